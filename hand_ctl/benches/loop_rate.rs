@@ -5,7 +5,8 @@
 //! the achieved rate, the period error p50/p99/max, the execution time per
 //! cycle and the bus load the rate implies.
 //!
-//! `cargo bench -p hand_ctl --bench loop_rate` (add `-- --seconds 20` for longer runs).
+//! `cargo bench -p hand_ctl --bench loop_rate` (add `-- --seconds 20` for
+//! longer runs, `--spin-us N` to change the poll before each period).
 
 use std::net::UdpSocket;
 use std::sync::Arc;
@@ -71,7 +72,42 @@ fn nodes(mut bus: CannelloniUdp, stop: Arc<AtomicBool>) {
     }
 }
 
-fn run_at(rate_hz: f64, seconds: f64) {
+/// The platform's own stalls: the calling (SCHED_FIFO) thread spins on the
+/// clock for `seconds` and counts the gaps it sees, as cyclictest would. No
+/// loop can start on time more often than this allows.
+fn platform_stalls(seconds: f64) {
+    let t0 = Instant::now();
+    let mut last = t0;
+    let (mut over100, mut over1000, mut max) = (0u64, 0u64, Duration::ZERO);
+    let mut chunk = t0;
+    while t0.elapsed().as_secs_f64() < seconds {
+        // Spin in 200 ms stretches: a FIFO thread spinning for 950 ms of a
+        // second is throttled by the kernel, which is not the platform's doing.
+        if chunk.elapsed() > Duration::from_millis(200) {
+            std::thread::sleep(Duration::from_millis(50));
+            chunk = Instant::now();
+            last = chunk;
+        }
+        let t = Instant::now();
+        let gap = t - last;
+        if gap > Duration::from_micros(100) {
+            over100 += 1;
+        }
+        if gap > Duration::from_millis(1) {
+            over1000 += 1;
+        }
+        max = max.max(gap);
+        last = t;
+    }
+    println!(
+        "platform: a SCHED_FIFO thread spinning on the clock for {seconds} s was stalled > 100 µs {:.0} times/s, > 1 ms {:.1} times/s, longest {:.0} µs",
+        over100 as f64 / (seconds * 0.8),
+        over1000 as f64 / (seconds * 0.8),
+        max.as_secs_f64() * 1e6
+    );
+}
+
+fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>) {
     let prefix = format!("bench{}x{}", std::process::id(), rate_hz as u32);
     let ipc = shm_layout::ipc::Ipc::open("hand_ctl", &prefix).expect("ipc");
     let ports = Ports::open(&ipc).expect("ports");
@@ -119,7 +155,13 @@ fn run_at(rate_hz: f64, seconds: f64) {
     let mut lp = ServoLoop::start(
         host,
         ports,
-        LoopConfig::at(rate_hz),
+        {
+            let mut c = LoopConfig::at(rate_hz);
+            if let Some(us) = spin_us {
+                c.spin_ns = us * 1000;
+            }
+            c
+        },
         Duration::from_secs(2),
         |q| Servo::new(cfg, robot, poses, q),
     )
@@ -156,7 +198,7 @@ fn run_at(rate_hz: f64, seconds: f64) {
     let s = lp.stats();
     let us = |ns: u64| ns as f64 / 1000.0;
     println!(
-        "{:>7.1} Hz target | {:>7.2} Hz achieved | period error p50 {:>6.1} µs p99 {:>6.1} µs max {:>7.1} µs | exec p50 {:>5.1} µs p99 {:>5.1} µs max {:>6.1} µs | SYNC→state round trip p50 {:>5.1} µs p99 {:>6.1} µs | bus load {:>5.1}% | {} cycles, {} overruns, {} IK misses",
+        "{:>7.1} Hz target | {:>7.2} Hz achieved | period error p50 {:>6.1} µs p99 {:>6.1} µs max {:>7.1} µs | exec p50 {:>5.1} µs p99 {:>5.1} µs max {:>6.1} µs | bus writes p50 {:>5.1} µs p99 {:>5.1} µs | exec+writes p50 {:>5.1} µs p99 {:>5.1} µs | SYNC→state round trip p50 {:>5.1} µs p99 {:>6.1} µs | bus load {:>5.1}% | {} cycles, {} overruns, {} IK misses, {} full IK solves",
         rate_hz,
         cycles as f64 / elapsed,
         us(s.period_err_quantile_ns(0.5)),
@@ -165,17 +207,22 @@ fn run_at(rate_hz: f64, seconds: f64) {
         us(s.exec_quantile_ns(0.5)),
         us(s.exec_quantile_ns(0.99)),
         us(s.exec_max_ns()),
+        us(s.write_quantile_ns(0.5)),
+        us(s.write_quantile_ns(0.99)),
+        us(s.busy_quantile_ns(0.5)),
+        us(s.busy_quantile_ns(0.99)),
         us(s.round_trip_quantile_ns(0.5)),
         us(s.round_trip_quantile_ns(0.99)),
         100.0 * bus_load(rate_hz, 1e6),
         cycles,
         s.figures().overruns,
         lp.servo().ik_misses,
+        lp.servo().ik_full_solves,
     );
 }
 
 fn main() {
-    let mut seconds = 10.0;
+    let mut seconds: f64 = 10.0;
     let args: Vec<String> = std::env::args().collect();
     if let Some(i) = args.iter().position(|a| a == "--seconds") {
         seconds = args
@@ -187,14 +234,21 @@ fn main() {
     if !args.iter().any(|a| a == "--bench") {
         seconds = 0.5;
     }
-    match hand_ctl::rt::make_realtime(80) {
-        None => println!("real-time: memory locked, SCHED_FIFO 80"),
+    let (_realtime, warning) = hand_ctl::rt::make_realtime(80);
+    match warning {
+        None => println!("real-time: memory locked, SCHED_FIFO 80, CPU wake-up latency 0"),
         Some(w) => println!("real-time: {w}"),
     }
     let max = max_rate_hz(1e6).floor();
     println!(
         "hand_ctl servo loop, cannelloni UDP on loopback, fingertip trajectories on all four fingers, {seconds} s per rate"
     );
-    run_at(250.0, seconds);
-    run_at(max, seconds);
+    let spin_us = args
+        .iter()
+        .position(|a| a == "--spin-us")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|s| s.parse().ok());
+    platform_stalls((seconds / 5.0).clamp(0.1, 2.0));
+    run_at(250.0, seconds, spin_us);
+    run_at(max, seconds, spin_us);
 }

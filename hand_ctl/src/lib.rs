@@ -52,6 +52,12 @@ pub struct Args {
     /// How long after SYNC to wait for the state frames, µs (default: 40% of the period).
     #[arg(long)]
     pub gather_us: Option<u64>,
+    /// How long before each period to stop sleeping and poll the bus, µs
+    /// (default: 1000 or a quarter of the period, whichever is less). A
+    /// timed wake-up is late by up to hundreds of µs on a busy machine; the
+    /// poll costs this much CPU per period.
+    #[arg(long)]
+    pub spin_us: Option<u64>,
     /// Robot model (URDF).
     #[arg(long, default_value_os_t = kinematics::Robot::default_model_path())]
     pub model: PathBuf,
@@ -67,7 +73,7 @@ pub struct Args {
     /// Bus bit rate, bit/s (for the bus-load figure).
     #[arg(long, default_value_t = 1_000_000)]
     pub bitrate: u32,
-    /// Do not lock memory or ask for SCHED_FIFO.
+    /// Do not lock memory, ask for SCHED_FIFO or request zero CPU wake-up latency.
     #[arg(long)]
     pub no_realtime: bool,
     /// SCHED_FIFO priority.
@@ -137,6 +143,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(us) = args.gather_us {
         cfg.gather_ns = us * 1000;
     }
+    if let Some(us) = args.spin_us {
+        cfg.spin_ns = us * 1000;
+    }
     let servo_cfg = ServoConfig {
         rate_hz: args.rate_hz,
         tendon_limit_n: args.tendon_limit_n,
@@ -145,11 +154,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut lp = ServoLoop::start(bus, ports, cfg, Duration::from_secs(2), |q| {
         Servo::new(servo_cfg, robot, poses, q)
     })?;
-    if !args.no_realtime
-        && let Some(w) = rt::make_realtime(args.rt_priority)
-    {
-        eprintln!("hand_ctl: warning: {w}");
-    }
+    let _realtime = (!args.no_realtime).then(|| {
+        let (guard, warning) = rt::make_realtime(args.rt_priority);
+        if let Some(w) = warning {
+            eprintln!("hand_ctl: warning: {w}");
+        }
+        guard
+    });
     let mut n = 0u64;
     while !terminate_requested() && (args.cycles == 0 || n < args.cycles) {
         lp.cycle()?;

@@ -34,10 +34,10 @@ use crate::timing::LoopStats;
 pub const MISSING_CYCLES_FAULT: u32 = 3;
 /// Consecutive complete cycles before a faulted node is taken back.
 pub const RECOVERY_CYCLES: u32 = 25;
+/// The warm-up runs this long before a period starts (ns).
+const WARM_NS: u64 = 40_000;
 /// A tactile scan older than this no longer counts (ns).
 const TACTILE_STALE_NS: u64 = 200_000_000;
-/// The last stretch before a period starts is polled rather than slept (ns).
-const SPIN_NS: u64 = 150_000;
 /// CONTROL frames are repeated at this period (cycles are counted at the
 /// configured rate), so a lost one is made good.
 const CONTROL_REFRESH_S: f64 = 0.1;
@@ -94,14 +94,20 @@ pub struct LoopConfig {
     pub rate_hz: f64,
     /// How long after SYNC state frames are waited for, ns.
     pub gather_ns: u64,
+    /// How long before each period the loop stops sleeping on the bus and
+    /// polls it, ns: a timed wake-up can be late by hundreds of µs, a poll
+    /// is not.
+    pub spin_ns: u64,
 }
 
 impl LoopConfig {
-    /// `rate_hz` with the gather deadline at 40% of the period.
+    /// `rate_hz` with the gather deadline at 40% of the period and the
+    /// poll 1 ms (at most a quarter of the period) before each period.
     pub fn at(rate_hz: f64) -> Self {
         Self {
             rate_hz,
             gather_ns: (0.4e9 / rate_hz) as u64,
+            spin_ns: ((0.25e9 / rate_hz) as u64).min(1_000_000),
         }
     }
 }
@@ -343,14 +349,30 @@ impl<B: CanBus> ServoLoop<B> {
         }
     }
 
+    /// Just before a cycle, touches what the cycle will use that has no
+    /// effect but to bring it into the caches: on a shared VM a few hundred
+    /// µs of idle leave the shared-memory ports cold and the first touch
+    /// costs tens of µs. Loaning a `hand/state` sample and dropping it
+    /// unsent returns it to the pool; polling the stop latch is what the
+    /// cycle does first anyway.
+    fn warm_up(&mut self) {
+        let _ = self.ports.estop.poll();
+        drop(self.ports.state.loan_uninit());
+    }
+
     /// One servo cycle, starting with the wait for its scheduled time.
     pub fn cycle(&mut self) -> Result<(), LoopError> {
         // Sleep on the bus until just before the period starts, then poll the
         // last stretch: a timed wake-up is late by tens of µs, a poll is not.
-        self.pump_until(self.next_ns.saturating_sub(SPIN_NS), false)?;
+        self.pump_until(self.next_ns.saturating_sub(self.cfg.spin_ns), false)?;
+        let mut warmed = false;
         while monotonic_ns() < self.next_ns {
             if let Some(f) = self.bus.recv_timeout(Duration::ZERO)? {
                 self.m.take(&f);
+            }
+            if !warmed && monotonic_ns() + WARM_NS >= self.next_ns {
+                self.warm_up();
+                warmed = true;
             }
         }
         let start = monotonic_ns();
@@ -394,6 +416,9 @@ impl<B: CanBus> ServoLoop<B> {
         let desired = *self.servo.step(&inputs);
         let modes = *self.servo.modes();
         let refresh = self.servo.cycle().is_multiple_of(self.control_refresh);
+        // Mode changes and the four commands go out together: one datagram
+        // on cannelloni, one write per frame on SocketCAN.
+        let mut out: heapless::Vec<crate::bus::CanFrame, 8> = heapless::Vec::new();
         for f in 0..4 {
             if refresh || self.sent_modes[f] != Some(modes[f]) {
                 let m = Message::Control {
@@ -401,26 +426,35 @@ impl<B: CanBus> ServoLoop<B> {
                     mode: modes[f],
                     clear_faults: !self.clear_sent,
                 };
-                self.bus.send(&protocol::encode(&m).frame)?;
+                let _ = out.push(protocol::encode(&m).frame);
                 self.sent_modes[f] = Some(modes[f]);
             }
         }
         self.clear_sent = true;
-        let cmds: [crate::bus::CanFrame; 4] = core::array::from_fn(|f| {
-            protocol::encode(&Message::PositionCmd {
+        for (f, target_rad) in desired.iter().enumerate() {
+            let m = Message::PositionCmd {
                 finger: f as u8,
-                target_rad: desired[f],
-            })
-            .frame
-        });
-        self.bus.send_batch(&cmds)?;
+                target_rad: *target_rad,
+            };
+            let _ = out.push(protocol::encode(&m).frame);
+        }
+        let computed = monotonic_ns();
+        self.bus.send_batch(&out)?;
+        let written = monotonic_ns();
 
         self.publish(estop);
-        // Execution is the loop's own work: the wait for the nodes' answers is the bus's.
-        let exec = monotonic_ns().saturating_sub(start) - gathered.saturating_sub(sync_sent);
+        // Execution is the loop's own work; the time inside the bus (the
+        // SYNC and command writes, the wait for the nodes' answers) is the
+        // transport's and is measured apart.
+        let end = monotonic_ns();
+        let write = sync_sent.saturating_sub(start) + written.saturating_sub(computed);
+        let exec = end
+            .saturating_sub(start)
+            .saturating_sub(write)
+            .saturating_sub(gathered.saturating_sub(sync_sent));
         self.stats.record(start, err, exec);
         self.stats
-            .record_round_trip(gathered.saturating_sub(sync_sent));
+            .record_bus(gathered.saturating_sub(sync_sent), write);
         Ok(())
     }
 

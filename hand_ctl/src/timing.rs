@@ -11,8 +11,11 @@ pub struct LoopStats {
     period_err: Histogram<u64>,
     exec: Histogram<u64>,
     round_trip: Histogram<u64>,
+    write: Histogram<u64>,
+    busy: Histogram<u64>,
     period_ns: u64,
     overruns: u64,
+    last_exec: u64,
     window_start_ns: u64,
     window_cycles: u64,
     rate_hz: f64,
@@ -33,8 +36,11 @@ impl LoopStats {
             period_err: h(),
             exec: h(),
             round_trip: h(),
+            write: h(),
+            busy: h(),
             period_ns,
             overruns: 0,
+            last_exec: 0,
             window_start_ns: 0,
             window_cycles: 0,
             rate_hz: 0.0,
@@ -47,6 +53,7 @@ impl LoopStats {
     pub fn record(&mut self, start_ns: u64, period_err_ns: u64, exec_ns: u64) {
         let _ = self.period_err.record(period_err_ns.clamp(1, MAX_NS));
         let _ = self.exec.record(exec_ns.clamp(1, MAX_NS));
+        self.last_exec = exec_ns;
         if exec_ns > self.period_ns {
             self.overruns += 1;
         }
@@ -62,9 +69,26 @@ impl LoopStats {
         }
     }
 
-    /// One SYNC-to-last-state-frame time (ns): the bus and the nodes, not the loop.
-    pub fn record_round_trip(&mut self, ns: u64) {
-        let _ = self.round_trip.record(ns.clamp(1, MAX_NS));
+    /// One cycle's time in the bus, ns: `round_trip` from SYNC to the last
+    /// state frame (the bus and the nodes), `write` inside the SYNC and
+    /// command writes (the transport: on loopback UDP this includes waking
+    /// the receiver).
+    /// Call it after [`LoopStats::record`] of the same cycle.
+    pub fn record_bus(&mut self, round_trip: u64, write: u64) {
+        let _ = self.round_trip.record(round_trip.clamp(1, MAX_NS));
+        let _ = self.write.record(write.clamp(1, MAX_NS));
+        let _ = self.busy.record((self.last_exec + write).clamp(1, MAX_NS));
+    }
+
+    /// Busy time percentile (ns): execution plus bus writes, the cycle's
+    /// time but for the wait for the nodes.
+    pub fn busy_quantile_ns(&self, q: f64) -> u64 {
+        self.busy.value_at_quantile(q)
+    }
+
+    /// Bus write time percentile (ns).
+    pub fn write_quantile_ns(&self, q: f64) -> u64 {
+        self.write.value_at_quantile(q)
     }
 
     /// SYNC-to-state round trip percentile (ns).

@@ -6,9 +6,10 @@
 //! One exception is iceoryx2's, not ours: iceoryx2 0.10 boxes a 48-byte
 //! `Rc` for the shared state of every sample it loans
 //! (`ChunkMutSharedState::new` in `Publisher::loan_uninit`, which
-//! `send_copy` calls), so each `hand/state` sample and each heartbeat costs
-//! one small allocation inside iceoryx2. The test counts those apart and
-//! checks there is at most one per published sample and nothing else.
+//! `send_copy` calls), so each `hand/state` sample (and the one the loop
+//! loans and drops to warm its caches before each cycle) and each heartbeat
+//! costs one small allocation inside iceoryx2. The test counts those apart
+//! and checks there is at most one per loaned sample and nothing else.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -174,10 +175,11 @@ fn the_servo_loop_allocates_nothing_after_start_up() {
     let rcs = SAMPLE_RCS.load(Ordering::Relaxed);
     assert!(lp.servo().cycle() > 1500);
     assert_eq!(n, 0, "{n} allocations in {cycles} servo cycles");
-    // One hand/state sample per cycle, a heartbeat at 10 Hz (1000 Hz loop: every 100 cycles).
-    let published = cycles + cycles / 100 + 2;
+    // Per cycle one hand/state sample sent and one loaned and dropped by the
+    // cache warm-up; a heartbeat at 10 Hz (1000 Hz loop: every 100 cycles).
+    let loaned = 2 * cycles + cycles / 100 + 2;
     assert!(
-        rcs <= published,
-        "{rcs} small allocations for {published} published samples"
+        rcs <= loaned,
+        "{rcs} small allocations for {loaned} loaned samples"
     );
 }

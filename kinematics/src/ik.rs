@@ -26,24 +26,49 @@ pub struct IkOptions {
     pub damping_m: f64,
     /// Largest change of any joint in one iteration (rad).
     pub max_step_rad: f64,
+    /// Iteration stops once the error is below this (m), well inside the
+    /// tolerance: the default polishes to 0.1 µm; a servo loop that solves
+    /// every cycle from the last cycle's answer can stop far sooner.
+    pub converged_m: f64,
+    /// Whether to try the fallback seeds when the caller's seed fails (a
+    /// servo loop tracking a checked path does not need them).
+    pub fallback_seeds: bool,
 }
 
 impl Default for IkOptions {
-    /// 0.5 mm tolerance, 100 iterations per start, λ = 10 mm, 0.25 rad steps.
+    /// 0.5 mm tolerance, 100 iterations per start, λ = 10 mm, 0.25 rad
+    /// steps, polished to 0.1 µm, fallback seeds on.
     fn default() -> Self {
         IkOptions {
             tolerance_m: 5e-4,
             max_iterations: 100,
             damping_m: 1e-2,
             max_step_rad: 0.25,
+            converged_m: 1e-7,
+            fallback_seeds: true,
+        }
+    }
+}
+
+impl IkOptions {
+    /// Tuning for a servo loop that solves every cycle, seeded with the last
+    /// cycle's answer along a path already checked reachable: the target
+    /// moves a fraction of a millimetre per cycle, so light damping, a 1 µm
+    /// stop, at most 8 iterations and no fallback seeds.
+    pub const fn tracking() -> Self {
+        IkOptions {
+            tolerance_m: 5e-4,
+            max_iterations: 8,
+            damping_m: 1e-3,
+            max_step_rad: 0.25,
+            converged_m: 1e-6,
+            fallback_seeds: false,
         }
     }
 }
 
 /// Fractions of each joint's range used as fallback seeds.
 const FALLBACK_SEEDS: [f64; 3] = [0.5, 0.2, 0.8];
-/// Error below which iteration stops early (m); well under any useful tolerance.
-const STOP_M: f64 = 1e-7;
 
 impl Robot {
     /// Joint angles (rad, within limits) that put finger `f`'s tip on
@@ -76,7 +101,12 @@ impl Robot {
         let limits: [JointLimit; FINGER_DOF] =
             std::array::from_fn(|j| self.limits(Robot::finger_joint(f, j)));
         let mut best = (f64::INFINITY, *seed);
-        let starts = std::iter::once(*seed).chain(FALLBACK_SEEDS.iter().map(|&frac| {
+        let fallbacks = if options.fallback_seeds {
+            &FALLBACK_SEEDS[..]
+        } else {
+            &[]
+        };
+        let starts = std::iter::once(*seed).chain(fallbacks.iter().map(|&frac| {
             std::array::from_fn(|j| {
                 let l = &limits[j];
                 l.lower + frac * (l.upper - l.lower)
@@ -117,7 +147,7 @@ impl Robot {
         let mut err = e.norm();
         let mut lambda = options.damping_m;
         for _ in 0..options.max_iterations {
-            if err < STOP_M || !err.is_finite() {
+            if err < options.converged_m || !err.is_finite() {
                 break;
             }
             let dq = limited_dls_step(&jac, &e, lambda, &q, limits, options.max_step_rad);

@@ -129,6 +129,9 @@ pub struct Servo {
     pub tendon_limit_hits: u64,
     /// Fingertip-trajectory cycles whose IK missed its tolerance.
     pub ik_misses: u64,
+    /// Fingertip-trajectory solves the light per-cycle iterations did not
+    /// settle, so the full solve ran.
+    pub ik_full_solves: u64,
 }
 
 /// A short message without allocation.
@@ -175,6 +178,7 @@ impl Servo {
             limit_clamps: 0,
             tendon_limit_hits: 0,
             ik_misses: 0,
+            ik_full_solves: 0,
         }
     }
 

@@ -13,6 +13,8 @@ use super::{Inputs, Msg, Servo, msg};
 
 /// All fingers.
 const ALL: u8 = 0xF;
+/// Per-cycle fingertip IK along a Cartesian path.
+const TRACKING: kinematics::IkOptions = kinematics::IkOptions::tracking();
 /// GRASP WITH FORCE stops a finger at this multiple of the threshold.
 const GRASP_MARGIN: f64 = 1.25;
 /// ... and completes once every monitored pair has been over the threshold this long (s).
@@ -356,7 +358,17 @@ impl Primitive {
                     }
                     let p = from[f] + (to[f] - from[f]) * sprog;
                     let seed = s.desired[f];
-                    s.desired[f] = match s.robot.fingertip_ik(f, &p, &seed) {
+                    // A few light iterations from last cycle's answer track
+                    // the path; the full solve (fallback seeds) only if they
+                    // do not converge.
+                    let solved = match s.robot.fingertip_ik_with(f, &p, &seed, &TRACKING) {
+                        Ok(q) => Ok(q),
+                        Err(_) => {
+                            s.ik_full_solves += 1;
+                            s.robot.fingertip_ik(f, &p, &seed)
+                        }
+                    };
+                    s.desired[f] = match solved {
                         Ok(q) => q,
                         Err(kinematics::IkError::Unreachable { best, .. }) => {
                             s.ik_misses += 1;
