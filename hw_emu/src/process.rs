@@ -263,6 +263,18 @@ fn start_devices(
         config.emu_control_prefix = Some(args.prefix.clone());
         let (world, stop) = (world.clone(), stop.clone());
         devices.push(spawn_device("finger nodes", move || {
+            // Real nodes answer SYNC within the cycle whatever the host is
+            // doing: ask for SCHED_FIFO below hand_ctl's 80 (best effort: a
+            // refusal leaves the emulator at normal priority, and a loaded
+            // machine then shows as missed frames, which hand_ctl counts).
+            let param = libc::sched_param { sched_priority: 70 };
+            // SAFETY: plain system call on the calling thread with a valid sched_param.
+            if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+                eprintln!(
+                    "hw_emu: note: finger nodes at normal priority (SCHED_FIFO refused: {})",
+                    std::io::Error::last_os_error()
+                );
+            }
             crate::finger_nodes::serve(bus, world, config, &stop).map_err(anyhow::Error::from)
         })?);
     }

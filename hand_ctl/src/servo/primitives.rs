@@ -19,6 +19,9 @@ const TRACKING: kinematics::IkOptions = kinematics::IkOptions::tracking();
 const GRASP_MARGIN: f64 = 1.25;
 /// ... and completes once every monitored pair has been over the threshold this long (s).
 const GRASP_SETTLE_S: f64 = 0.1;
+/// How long every finger may sit stopped on contact with a monitored pair
+/// still under threshold before the grasp fails (s).
+const GRASP_STALL_S: f64 = 0.5;
 
 /// What the servo is doing. Variants are held inline, not boxed: the loop
 /// never allocates.
@@ -62,6 +65,9 @@ pub(crate) enum Primitive {
         at_limit: [u32; 4],
         /// Consecutive cycles with every monitored pair over threshold.
         held: u32,
+        /// Consecutive cycles with every closing finger stopped on contact
+        /// but some monitored pair still under threshold.
+        stalled: u32,
     },
     /// LIMP: the joints in `jmask` follow an outside push.
     Limp { jmask: u16, end: Option<u64> },
@@ -234,6 +240,7 @@ impl Primitive {
                     threshold: cmd.threshold,
                     at_limit: [0; 4],
                     held: 0,
+                    stalled: 0,
                 }
             }
             HandCommandKind::Limp => Primitive::Limp {
@@ -445,8 +452,10 @@ impl Primitive {
                 threshold,
                 at_limit,
                 held,
+                stalled,
             } => {
                 let step = s.cfg.grasp_speed_rad_s / s.cfg.rate_hz;
+                let mut any_closing = false;
                 for f in 0..4 {
                     let closing = nibble(*jmask, f);
                     let monitored = nibble(*tmask, f);
@@ -468,6 +477,7 @@ impl Primitive {
                         at_limit[f] = 0;
                         continue;
                     }
+                    any_closing = true;
                     let mut all_at_limit = true;
                     for j in 0..4 {
                         if closing & (1 << j) == 0 {
@@ -493,6 +503,31 @@ impl Primitive {
                     (0..4).all(|j| m & (1 << j) == 0 || inp.diff(f, j) > *threshold)
                 });
                 *held = if all_over { *held + 1 } else { 0 };
+                // Every finger has stopped on contact, yet a monitored pair
+                // stays under THRESHOLD (its joint is not the one the contact
+                // loads): nothing will change, so say which pair instead of
+                // waiting for the caller's timeout.
+                *stalled = if !any_closing && !all_over {
+                    *stalled + 1
+                } else {
+                    0
+                };
+                if f64::from(*stalled) > GRASP_STALL_S * s.cfg.rate_hz {
+                    let under = (0..4)
+                        .flat_map(|f| (0..4).map(move |j| (f, j)))
+                        .find(|&(f, j)| {
+                            nibble(*tmask, f) & (1 << j) != 0 && inp.diff(f, j) <= *threshold
+                        });
+                    if let Some((f, j)) = under {
+                        return Some((
+                            Outcome::Failed,
+                            msg(format_args!(
+                                "grasp_force: fingers stopped on contact; finger {f} joint {j} pair stays at {:.2} N < {threshold:.2} N",
+                                inp.diff(f, j)
+                            )),
+                        ));
+                    }
+                }
                 (f64::from(*held) >= GRASP_SETTLE_S * s.cfg.rate_hz).then(|| {
                     (
                         Outcome::Grasped,

@@ -132,6 +132,32 @@ fn grasp_fails_when_a_finger_closes_to_its_limit_without_contact() {
 }
 
 #[test]
+fn grasp_fails_at_once_when_every_finger_stopped_but_a_monitored_pair_stays_unloaded() {
+    // The contact loads joint 1 only; joint 2's pair is monitored too, so the
+    // grasp can never complete: it says which pair instead of hanging.
+    let mut p = Plant::new();
+    p.wall[1][1] = Some(0.6);
+    p.wall[2][1] = Some(0.6);
+    let mut s = servo(&p);
+    let mut c = cmd(3, HandCommandKind::Grasp);
+    c.joint_mask = 0x0660;
+    c.tendon_mask = 0x0660;
+    c.threshold = 2.0;
+    s.accept(&c, &p.inputs());
+    let done = run_until_done(&mut s, &mut p, 3, 5000);
+    assert_eq!(done.outcome, Outcome::Failed.as_u8());
+    assert!(
+        done.message.as_str().starts_with(
+            "grasp_force: fingers stopped on contact; finger 1 joint 2 pair stays at 0.00 N < 2.00 N"
+        ),
+        "{}",
+        done.message.as_str()
+    );
+    // ... and within a second of stopping (250 Hz), not at a caller's timeout.
+    assert!(done.ended_cycle - done.accepted_cycle < 1000, "{done:?}");
+}
+
+#[test]
 fn guarded_force_move_stops_the_touching_finger_and_the_other_goes_on() {
     let mut p = Plant::new();
     p.wall[1][2] = Some(0.5);
