@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
+use anyhow::Context;
 use clap::{Parser, Subcommand};
 use supervisor::{echo, manifest, plan, status, stop, up, world_cmd};
 
@@ -30,6 +31,10 @@ enum Command {
         /// Print the built-in manifest and exit.
         #[arg(long)]
         print_default: bool,
+        /// World file for hw_emu, instead of the manifest's `hw_emu.world`
+        /// (a relative path is taken from the current directory).
+        #[arg(long, value_name = "FILE")]
+        world: Option<PathBuf>,
     },
     /// Print the status table of the running set.
     Status {
@@ -82,15 +87,21 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Up {
             config,
             print_default,
+            world,
         } => {
             if print_default {
                 print!("{}", manifest::DEFAULT_MANIFEST);
                 return Ok(ExitCode::SUCCESS);
             }
-            let loaded = match &config {
+            let mut loaded = match &config {
                 Some(path) => manifest::load(path)?,
                 None => manifest::builtin(),
             };
+            if let Some(world) = &world {
+                let cwd = std::env::current_dir()
+                    .context("--world: find the current directory a relative path is taken from")?;
+                loaded.override_world(world, &cwd)?;
+            }
             let prefix = prefix(&cli.prefix, Some(&loaded));
             shm_layout::ipc::validate_prefix(&prefix)?;
             let plan = plan::plan(&loaded, &prefix)?;

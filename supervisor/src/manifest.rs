@@ -455,6 +455,43 @@ impl Loaded {
         Ok(())
     }
 
+    /// Makes hw_emu load `world` instead of the manifest's `hw_emu.world`
+    /// (`dexctl up --world FILE`). A relative `world` is taken from `cwd`,
+    /// where the user typed it, not from the manifest's directory. Refused,
+    /// before anything starts, unless the set runs hw_emu and the file
+    /// exists.
+    pub fn override_world(&mut self, world: &Path, cwd: &Path) -> anyhow::Result<()> {
+        let shown = world.display();
+        if !self.manifest.hw_emu.enabled {
+            anyhow::bail!(
+                "--world {shown}: {} runs no emulators (hw_emu.enabled = false), so there is no world to load",
+                self.file
+            );
+        }
+        let abs = cwd.join(world);
+        let meta = std::fs::metadata(&abs).map_err(|e| {
+            let hint = if world.is_relative() {
+                " (a relative path is taken from the current directory)"
+            } else {
+                ""
+            };
+            anyhow::anyhow!("--world {shown}: cannot read {}: {e}{hint}", abs.display())
+        })?;
+        if !meta.is_file() {
+            anyhow::bail!(
+                "--world {shown}: {} is not a file; expected a world file such as models/worlds/default.toml",
+                abs.display()
+            );
+        }
+        let Some(text) = abs.to_str() else {
+            anyhow::bail!(
+                "--world {shown}: the path is not valid UTF-8; rename the file or give a path that is"
+            );
+        };
+        self.manifest.hw_emu.world = text.to_string();
+        Ok(())
+    }
+
     /// `p` made absolute against the manifest's directory.
     pub fn path(&self, p: &str) -> PathBuf {
         let p = Path::new(p);
@@ -536,6 +573,54 @@ mod tests {
     fn toml_syntax_error_points_at_it() {
         let e = err("[hand_ctl\nrate_hz = 1\n");
         assert!(e.starts_with("set.toml:1:"), "{e}");
+    }
+
+    #[test]
+    fn world_override_is_taken_from_the_current_directory_and_must_exist() {
+        let cwd = tempfile::tempdir().unwrap();
+        std::fs::create_dir(cwd.path().join("w")).unwrap();
+        std::fs::write(cwd.path().join("w/bulb.toml"), "").unwrap();
+        let mut l = parse(
+            "[hw_emu]\nworld = \"worlds/a.toml\"\n",
+            "set.toml",
+            Path::new("/lab"),
+        )
+        .unwrap();
+        assert_eq!(
+            l.path(&l.manifest.hw_emu.world),
+            PathBuf::from("/lab/worlds/a.toml")
+        );
+        l.override_world(Path::new("w/bulb.toml"), cwd.path())
+            .unwrap();
+        assert_eq!(
+            l.path(&l.manifest.hw_emu.world),
+            cwd.path().join("w/bulb.toml"),
+            "relative to the current directory, not the manifest's"
+        );
+        let e = l
+            .override_world(Path::new("w/none.toml"), cwd.path())
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("--world w/none.toml: cannot read "), "{e}");
+        assert!(e.contains("taken from the current directory"), "{e}");
+        assert_eq!(
+            l.path(&l.manifest.hw_emu.world),
+            cwd.path().join("w/bulb.toml"),
+            "a refused override changes nothing"
+        );
+        let e = l
+            .override_world(Path::new("w"), cwd.path())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("is not a file"), "{e}");
+        let src = "[hw_emu]\nenabled = false\n[hand_ctl]\nbus = \"socketcan:can0\"\n\
+                   [tactile_ctl]\nport = \"/dev/ttyACM0\"\n[arm_bridge]\nport = \"/dev/ttyS0\"\n";
+        let mut real = parse(src, "lab.toml", Path::new("/lab")).unwrap();
+        let e = real
+            .override_world(Path::new("w/bulb.toml"), cwd.path())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("lab.toml runs no emulators"), "{e}");
     }
 
     #[test]

@@ -202,3 +202,23 @@ pub fn plan(loaded: &Loaded, prefix: &str) -> anyhow::Result<Plan> {
         link_dir,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_overridden_world_is_the_one_hw_emu_is_started_with() {
+        let cwd = tempfile::tempdir().unwrap();
+        let world = cwd.path().join("bulb.toml");
+        std::fs::write(&world, "").unwrap();
+        let mut loaded = crate::manifest::builtin();
+        loaded
+            .override_world(Path::new("bulb.toml"), cwd.path())
+            .unwrap();
+        let plan = plan(&loaded, "tplanworld").unwrap();
+        let emu = plan.procs.iter().find(|p| p.name == "hw_emu").unwrap();
+        let at = emu.args.iter().position(|a| a == "--world").unwrap();
+        assert_eq!(emu.args[at + 1], world.display().to_string());
+    }
+}

@@ -108,6 +108,49 @@ fn dry_run_exits_zero_and_reports_every_occurrence() {
     assert!(t.ends_with("130 ticks, 13.000 s simulated\n"), "{t}");
 }
 
+/// `dexctl run --dry-run` as a user runs it; returns its stdout.
+fn dexctl_dry_run(file: &str, json: bool) -> String {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_dexctl"));
+    cmd.args(["--prefix", &format!("tdialdry{}", std::process::id())])
+        .args(["run", "--dry-run", "--tick-ms", "10"])
+        .arg(script(file))
+        .arg("--poses")
+        .arg(root().join("models/poses.toml"))
+        .arg("--val2")
+        .arg(root().join("models/val2"));
+    if json {
+        cmd.arg("--json");
+    }
+    let out = cmd.output().unwrap();
+    assert!(out.status.success(), "{out:?}");
+    String::from_utf8(out.stdout).unwrap()
+}
+
+#[test]
+fn run_prints_each_start_and_end_live_then_the_table_and_json_stays_one_document() {
+    let text = dexctl_dry_run("curl_extend.dial", false);
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(
+        &lines[..6],
+        [
+            "tick   1  start  curl (move_finger, finger 1)",
+            "tick   6  end    curl: reached",
+            "tick   7  start  extend (move_finger, finger 1)",
+            "tick  10  end    extend: reached",
+            "tick  11  start  curl (move_finger, finger 1)",
+            "tick  20  end    curl: reached",
+        ],
+        "{text}"
+    );
+    assert!(lines[6].starts_with("event"), "the table follows: {text}");
+    assert!(text.ends_with("20 ticks, 0.200 s simulated\n"), "{text}");
+    let json: serde_json::Value =
+        serde_json::from_str(&dexctl_dry_run("curl_extend.dial", true)).unwrap();
+    assert_eq!(json["ok"], true);
+    assert_eq!(json["report"]["ticks"], 20);
+    assert!(json["world"].is_null(), "a dry run has no world: {json}");
+}
+
 #[test]
 fn run_on_a_prefix_with_no_set_says_which_processes_are_missing() {
     let prefix = format!("tdialcli{}", std::process::id());

@@ -12,7 +12,9 @@ use std::time::Duration;
 
 use dial_common::{library, load, load_in, script};
 use supervisor::dial::Program;
-use supervisor::dial::engine::{self, Backend, Options, Report, RunError, Start, Status, Time};
+use supervisor::dial::engine::{
+    self, Backend, Options, Progress, Report, RunError, Start, Status, Time,
+};
 use supervisor::dial::load_file;
 use supervisor::dial::predicate::{Outcome, Sensor};
 use supervisor::dial::sim::{Behaviour, SimBackend, SimClock};
@@ -190,6 +192,48 @@ fn planned_motions_pause_while_a_slow_arm_program_stretches_its_last_tick() {
         (done.start, done.end, done.outcome),
         (5, 14, Outcome::Reached)
     );
+}
+
+#[test]
+fn the_observer_hears_each_start_end_and_stretch_as_it_happens() {
+    let text = "% g grasp_force 0x0666 0x0666 300\n% s guarded_force 1 0 5000 5000 5000\n\
+                % arm puma_command \"ex relocate_object\"\n\
+                g   #\ns    #===\narm  #==\n";
+    let p = load(text).unwrap();
+    let mut sim = SimBackend::new()
+        .with("g", vec![Behaviour::Takes(Duration::from_millis(1350))])
+        .with("s", vec![Behaviour::ContactAt(0.5)]);
+    let clock = SimClock::default();
+    let mut heard = Vec::new();
+    let mut lasts = Vec::new();
+    let (report, res) = engine::run_observed(&p, &clock, &mut sim, &Options::default(), &mut |e| {
+        if let Progress::Start { event, last, .. } = e {
+            lasts.push((event.to_string(), *last));
+        }
+        heard.push(e.to_string());
+    });
+    res.unwrap();
+    assert_eq!(
+        heard,
+        [
+            "tick   1  start  g (grasp_force, hand)",
+            "tick   1  end    g: reached",
+            "tick   1  stretched 1.250 s",
+            "tick   2  start  s (guarded_force, finger 1)",
+            "tick   2  start  arm (puma_command, arm)",
+            "tick   3  end    s: contact",
+            "tick   4  end    arm: reached",
+        ]
+    );
+    assert_eq!(lasts, [("g".into(), 1), ("s".into(), 5), ("arm".into(), 4)]);
+    // The same run without an observer reports the same.
+    let mut again = SimBackend::new()
+        .with("g", vec![Behaviour::Takes(Duration::from_millis(1350))])
+        .with("s", vec![Behaviour::ContactAt(0.5)]);
+    let (quiet, res, _) = run_with(&p, &mut again, &Options::default());
+    res.unwrap();
+    assert_eq!(quiet.executed, report.executed);
+    assert_eq!(quiet.stretches, report.stretches);
 }
 
 #[test]

@@ -1,16 +1,24 @@
 //! `dexctl check FILE` and `dexctl run [--dry-run] FILE`: the DIAL engine's
 //! command line. The lead's dexctl wires these `Args` structs and `check`/
 //! `run` functions into its subcommands.
+//!
+//! `dexctl run` prints each start, end and stretch to stdout as it happens
+//! (one line each, [`Progress`]'s format), then the report table, then —
+//! when the set runs on hw_emu — the world as the run left it. With
+//! `--json` it prints no live lines: stdout holds one JSON document, the
+//! report with a `world` field (null on real hardware and in dry runs).
 
 use std::fmt::Write as _;
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
+use shm_layout::emu::WorldState;
 
 use super::devices::DeviceBackend;
-use super::engine::{self, Options, RealClock};
+use super::engine::{self, Options, Progress, RealClock};
 use super::library::{Library, LibraryPaths};
 use super::schedule::Schedule;
 use super::sim::{SimBackend, SimClock};
@@ -63,12 +71,21 @@ pub struct RunArgs {
     /// Run against a simulated clock and backend: no devices, no waiting.
     #[arg(long)]
     pub dry_run: bool,
-    /// Print the report as JSON.
+    /// Print the report (and the world, on hw_emu) as one JSON document, and no live lines.
     #[arg(long)]
     pub json: bool,
     #[command(flatten)]
     pub models: ModelArgs,
 }
+
+/// How long `dexctl run` waits for hw_emu's world after a run; real
+/// hardware has none, and this is what it costs there.
+const WORLD_WAIT: Duration = Duration::from_millis(300);
+
+/// hw_emu publishes the world every 50 ms, and a new subscriber first gets
+/// the last sample: waiting a little longer makes that one from after the
+/// run's last tick.
+const WORLD_SETTLE: Duration = Duration::from_millis(60);
 
 fn load(
     file: &std::path::Path,
@@ -141,23 +158,42 @@ pub fn run(args: &RunArgs, prefix: &str) -> anyhow::Result<ExitCode> {
         tick_override: args.tick_ms.map(Duration::from_millis),
         ..Options::default()
     };
+    // A closed stdout (`dexctl run … | head`) must not panic in the middle
+    // of a run, which would leave the hand and the arm without a hold or a
+    // stop: write errors are dropped.
+    let mut live = |p: &Progress<'_>| {
+        let _ = writeln!(std::io::stdout(), "{p}");
+    };
+    let mut quiet = |_: &Progress<'_>| {};
+    let observer: &mut dyn FnMut(&Progress<'_>) = if args.json { &mut quiet } else { &mut live };
     if !args.dry_run {
         let mut backend = DeviceBackend::open(prefix)
             .with_context(|| format!("running {}", args.file.display()))?;
         let clock = RealClock::default();
-        let (report, result) = engine::run(&program, &clock, &mut backend, &opts);
-        return finish(args.json, &report, result, engine::Clock::now(&clock), "s");
+        let (report, result) =
+            engine::run_observed(&program, &clock, &mut backend, &opts, observer);
+        let elapsed = engine::Clock::now(&clock);
+        let world = world_after_run(prefix);
+        return finish(args.json, &report, result, elapsed, "s", world.as_ref());
     }
     let clock = SimClock::default();
     let mut backend = SimBackend::new();
-    let (report, result) = engine::run(&program, &clock, &mut backend, &opts);
+    let (report, result) = engine::run_observed(&program, &clock, &mut backend, &opts, observer);
     finish(
         args.json,
         &report,
         result,
         engine::Clock::now(&clock),
         "s simulated",
+        None,
     )
+}
+
+/// The world as the run left it, when the set runs on hw_emu; `None` on
+/// real hardware, which has no world (not an error).
+fn world_after_run(prefix: &str) -> Option<WorldState> {
+    std::thread::sleep(WORLD_SETTLE);
+    crate::world_cmd::latest_world(prefix, WORLD_WAIT).ok()
 }
 
 fn finish(
@@ -166,6 +202,7 @@ fn finish(
     result: Result<(), engine::RunError>,
     elapsed: Duration,
     unit: &str,
+    world: Option<&WorldState>,
 ) -> anyhow::Result<ExitCode> {
     if json {
         let v = serde_json::json!({
@@ -173,6 +210,7 @@ fn finish(
             "error": result.as_ref().err().map(|e| e.to_string()),
             "report": report,
             "elapsed_s": elapsed.as_secs_f64(),
+            "world": world,
         });
         println!(
             "{}",
@@ -180,6 +218,9 @@ fn finish(
         );
     } else {
         print!("{}", report_table(report, elapsed, unit));
+        if let Some(w) = world {
+            print!("{}", crate::world_cmd::render(w));
+        }
     }
     match result {
         Ok(()) => Ok(ExitCode::SUCCESS),
@@ -200,14 +241,15 @@ pub fn report_table(report: &engine::Report, elapsed: Duration, unit: &str) -> S
         "event", "instruction", "start", "end", "outcome", "resource"
     );
     for r in &rows {
-        let outcome = match r.outcome {
-            super::predicate::Outcome::Reached => "reached",
-            super::predicate::Outcome::Contact => "contact",
-        };
         let _ = writeln!(
             out,
             "{:<16}  {:<14}  {:>5}  {:>5}  {:<8}  {}",
-            r.event, r.instruction, r.start, r.end, outcome, r.resource
+            r.event,
+            r.instruction,
+            r.start,
+            r.end,
+            r.outcome.as_str(),
+            r.resource
         );
     }
     for (tick, d) in &report.stretches {

@@ -10,7 +10,8 @@
 //!
 //! Time is injected ([`Clock`]), so tests run the scheduler against a
 //! simulated clock and backend ([`super::sim`]); `dexctl run` uses
-//! [`RealClock`].
+//! [`RealClock`]. An observer given to [`run_observed`] hears each start,
+//! end and stretch as it happens ([`Progress`]); `dexctl run` prints them.
 
 use std::collections::HashMap;
 use std::time::Duration;
@@ -20,6 +21,7 @@ pub use super::clock::{Clock, RealClock};
 use super::instr::describe;
 use super::predicate::{Inputs, Outcome, Sensor};
 use super::program::{Block, Program, Step};
+pub use super::progress::Progress;
 
 /// Run parameters.
 #[derive(Debug, Clone)]
@@ -116,10 +118,24 @@ pub fn run(
     backend: &mut dyn Backend,
     opts: &Options,
 ) -> (Report, Result<(), RunError>) {
+    run_observed(program, clock, backend, opts, &mut |_| {})
+}
+
+/// [`run`], telling `observer` each occurrence's start and end and each
+/// stretch as it happens, in that order. The observer runs on the
+/// scheduler's thread between polls: a slow one makes ticks start late.
+pub fn run_observed(
+    program: &Program,
+    clock: &dyn Clock,
+    backend: &mut dyn Backend,
+    opts: &Options,
+    observer: &mut dyn FnMut(&Progress<'_>),
+) -> (Report, Result<(), RunError>) {
     let now = clock.now();
     let mut e = Engine {
         clock,
         backend,
+        observer,
         opts,
         period: opts.tick_override.unwrap_or(opts.default_tick),
         limit: opts.default_stretch_limit,
@@ -148,6 +164,7 @@ struct Active {
 struct Engine<'a> {
     clock: &'a dyn Clock,
     backend: &'a mut dyn Backend,
+    observer: &'a mut dyn FnMut(&Progress<'_>),
     opts: &'a Options,
     period: Duration,
     limit: Duration,
@@ -312,6 +329,11 @@ impl Engine<'_> {
                 Status::Done(outcome) => {
                     let a = active.remove(i);
                     let e = &p.events[a.event];
+                    (self.observer)(&Progress::End {
+                        tick,
+                        event: &e.name,
+                        outcome,
+                    });
                     self.outcomes.insert((p.id, a.event), outcome);
                     self.report.executed.push(Executed {
                         event: e.name.clone(),
@@ -361,6 +383,13 @@ impl Engine<'_> {
                 if let Err(cause) = self.backend.start(&req, now) {
                     return Err(self.fail(p, &a, tick, format!("refused: {cause}")));
                 }
+                (self.observer)(&Progress::Start {
+                    tick,
+                    event: &e.name,
+                    instruction: e.instr_name,
+                    resource: &describe(e.drives),
+                    last: a.end,
+                });
                 active.push(a);
             }
             let end_at = self.boundary(tick);
@@ -396,9 +425,9 @@ impl Engine<'_> {
             }
             if stretched {
                 let now = self.clock.now();
-                self.report
-                    .stretches
-                    .push((tick, now.saturating_sub(stretch_from)));
+                let duration = now.saturating_sub(stretch_from);
+                (self.observer)(&Progress::Stretch { tick, duration });
+                self.report.stretches.push((tick, duration));
                 self.anchor = (tick, now);
             }
             self.done = tick;

@@ -8,7 +8,8 @@
 //! [`directives`] and [`predicate`]s, resource conflicts, sub-scripts) →
 //! a [`program::Program`] → [`schedule`] (the nominal timetable) and
 //! [`engine`] (the scheduler that drives a [`backend::Backend`] with an
-//! injected [`clock::Clock`]; [`sim`] is the simulated pair) → [`cli`].
+//! injected [`clock::Clock`]; [`sim`] is the simulated pair, [`progress`]
+//! what it reports as it goes) → [`cli`].
 //!
 //! Choices where DIAL.md is silent (written down as it asks):
 //! - Definitions may appear anywhere in a script; an execution line may name
@@ -48,6 +49,7 @@ pub mod library;
 pub mod parse;
 pub mod predicate;
 pub mod program;
+pub mod progress;
 pub mod resolve;
 pub mod schedule;
 pub mod sim;

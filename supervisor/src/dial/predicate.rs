@@ -58,6 +58,16 @@ pub enum Outcome {
     Contact,
 }
 
+impl Outcome {
+    /// `reached` or `contact`, as tables and progress lines print it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Outcome::Reached => "reached",
+            Outcome::Contact => "contact",
+        }
+    }
+}
+
 /// A resolved predicate; events are indices into the script's definitions.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
