@@ -178,6 +178,17 @@ impl World {
                     .filter(|d| d.body == c.body && hold.fingers & (1 << d.finger) != 0)
                     .count();
                 force += hold.reaction / sharing.max(1) as f64;
+                // The thread's torque reaches the fingers as tangential
+                // forces about the bulb's axis, shared by the holding contacts.
+                let obj = &self.objects[i].pose;
+                let axis = obj.rotation * Vector3::z();
+                let arm = c.point.coords - obj.translation.vector;
+                let radial = arm - axis * axis.dot(&arm);
+                let r = radial.norm();
+                if hold.thread_torque_nm != 0.0 && r > 1e-4 {
+                    let tangent = axis.cross(&radial) / r;
+                    force += tangent * (hold.thread_torque_nm / (sharing.max(1) as f64 * r));
+                }
             }
             let hl = &self.hand.links[c.link];
             let local = self.poses[hl.link].inverse_transform_point(&c.point);

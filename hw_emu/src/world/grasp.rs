@@ -79,6 +79,7 @@ impl World {
                         fingers: f,
                         relative: palm.inverse() * obj.pose,
                         reaction: Vector3::zeros(),
+                        thread_torque_nm: 0.0,
                     });
                 }
             }

@@ -21,6 +21,10 @@ use std::f64::consts::PI;
 /// (degrees).
 pub const SLIDE_OFF_DEG: f64 = 45.0;
 
+/// Friction torque of a bulb's thread while it holds (N·m): what turning a
+/// small bulb in its socket takes.
+pub const THREAD_TORQUE_NM: f64 = 0.04;
+
 /// Wraps an angle to (−π, π].
 fn wrap_pi(a: f64) -> f64 {
     let w = (a + PI).rem_euclid(2.0 * PI) - PI;
@@ -69,6 +73,13 @@ impl World {
         if socket.unscrewed_deg >= socket.free_after_deg - 1e-6 {
             socket.unscrewed_deg = socket.unscrewed_deg.max(socket.free_after_deg);
             socket.engaged = false;
+        }
+        // The thread resists the turn (and its wind-up stays in the grip
+        // after the hand stops); once it lets go, nothing resists.
+        if !socket.engaged {
+            hold.thread_torque_nm = 0.0;
+        } else if twist.abs() > 1e-9 {
+            hold.thread_torque_nm = -THREAD_TORQUE_NM * twist.signum();
         }
         // The grip follows the bulb: what the hand did besides twisting
         // slips, so the next step measures only the next twist.

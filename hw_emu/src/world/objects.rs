@@ -139,6 +139,12 @@ pub struct Hold {
     /// The force the support (table, another object) last pushed back on the
     /// held object with (N, base frame); it loads the holding fingers.
     pub reaction: Vector3<f64>,
+    /// Torque the socket's thread exerts on a held bulb about its axis (N·m,
+    /// signed about the bulb's z): set against the last twist while the
+    /// thread holds, and kept (static friction holds the wind-up in the
+    /// grip) until the grip or the thread lets go; it loads the holding
+    /// fingers tangentially.
+    pub thread_torque_nm: f64,
 }
 
 /// A light bulb's socket: a fixture on the table that lets the bulb only

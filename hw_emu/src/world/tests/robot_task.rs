@@ -203,11 +203,21 @@ fn the_model_hand_unscrews_the_shipped_bulb_by_twists_about_its_axis_then_lifts_
         let held = close_until_held(&mut w, &mut q, b);
         assert!(held.is_some(), "cycle {cycles}: {:?}", w.contacts());
         let grip = q;
+        let gripped = w.joint_contact_torques()[0][0];
         // Twist counter-clockwise about the bulb's axis, in small IK steps.
         for k in 1..=15 {
             let to = arm_ik(&r, &q, glass, turn * k as f64 / 15.0);
             arm_to(&mut w, &mut q, &to, 2);
             assert_eq!(w.objects()[b].held_by(), 0b11, "cycle {cycles} step {k}");
+        }
+        // While the thread holds, its friction stays wound up in the grip
+        // and loads the thumb's abduction (about 0.075 N·m); once it lets go
+        // only the grip's own shift with the last turn remains (~0.01).
+        let wound = (w.joint_contact_torques()[0][0] - gripped).abs();
+        if w.objects()[b].in_socket() {
+            assert!(wound > 0.05, "cycle {cycles}: thread torque {wound} N·m");
+        } else {
+            assert!(wound < 0.025, "cycle {cycles}: free bulb {wound} N·m");
         }
         assert!(
             w.objects()[b].held_by() == 0b11,
