@@ -261,6 +261,10 @@ fn start_devices(
             .with_context(|| format!("load the robot model {}", args.model.display()))?;
         let mut config = crate::finger_nodes::Config::new(f64::from(args.servo_rate), Some(&robot));
         config.emu_control_prefix = Some(args.prefix.clone());
+        // A world file may say where its scene needs the fingers at power-up.
+        if let Some(q) = world.lock().ok().and_then(|w| w.hand_start()) {
+            config.initial_rad = q;
+        }
         let (world, stop) = (world.clone(), stop.clone());
         devices.push(spawn_device("finger nodes", move || {
             // Real nodes answer SYNC within the cycle whatever the host is
@@ -306,8 +310,9 @@ fn start_devices(
             ..crate::puma::PumaConfig::default()
         };
         // A world file may say where its scene needs the arm at power-up.
-        if let Some(deg) = world.lock().ok().and_then(|w| w.arm_start()) {
-            config.start = crate::puma::Start::JointsDeg(deg);
+        // (The world keeps it in radians.)
+        if let Some(rad) = world.lock().ok().and_then(|w| w.arm_start()) {
+            config.start = crate::puma::Start::JointsDeg(rad.map(f64::to_degrees));
         }
         let (world, stop) = (world.clone(), stop.clone());
         devices.push(spawn_device("PUMA controller", move || {

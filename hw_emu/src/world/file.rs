@@ -10,6 +10,9 @@
 //! [arm]                      # optional: where the arm starts in this world
 //! start_deg = [0, 30, -150, 0, -30, 0]   # the six PUMA joints, degrees
 //!
+//! [hand]                     # optional: where the fingers start (default straight)
+//! thumb = [0, -10, 0, 0]     # degrees, joints 0..3; also index, middle, ring
+//!
 //! [contact]                  # optional; defaults shown
 //! stiffness = 2000.0         # N/m, finger and pad contacts
 //! damping = 5.0              # N·s/m
@@ -144,6 +147,8 @@ pub struct WorldSpec {
     pub objects: Vec<Object>,
     /// Where the arm starts in this world, if the file says (rad).
     pub arm_start: Option<[f64; 6]>,
+    /// Where the fingers start, if the file says (rad, `[finger][joint]`).
+    pub hand_start: Option<[[f64; 4]; 4]>,
 }
 
 impl WorldSpec {
@@ -166,7 +171,11 @@ impl WorldSpec {
                 message: e.to_string(),
             })?;
         let p = Parser { file };
-        p.keys(&root, "the file", &["table", "arm", "contact", "object"])?;
+        p.keys(
+            &root,
+            "the file",
+            &["table", "arm", "hand", "contact", "object"],
+        )?;
         let arm_start = match p.sub(&root, "arm", "the file")? {
             None => None,
             Some(arm) => {
@@ -176,6 +185,21 @@ impl WorldSpec {
                     .numbers(&arm, "start_deg", "[arm]", &[6], what)?
                     .ok_or_else(|| p.err("[arm]", "start_deg", what, "nothing".into()))?;
                 Some(std::array::from_fn(|i| deg[i].to_radians()))
+            }
+        };
+        let hand_start = match p.sub(&root, "hand", "the file")? {
+            None => None,
+            Some(hand) => {
+                const FINGERS: [&str; 4] = ["thumb", "index", "middle", "ring"];
+                p.keys(&hand, "[hand]", &FINGERS)?;
+                let what = "four joint angles (degrees)";
+                let mut q = [[0.0; 4]; 4];
+                for (f, name) in FINGERS.iter().enumerate() {
+                    if let Some(deg) = p.numbers(&hand, name, "[hand]", &[4], what)? {
+                        q[f] = std::array::from_fn(|j| deg[j].to_radians());
+                    }
+                }
+                Some(q)
             }
         };
         let table = p.table(p.sub(&root, "table", "the file")?.as_ref())?;
@@ -202,6 +226,7 @@ impl WorldSpec {
             contact,
             objects,
             arm_start,
+            hand_start,
         })
     }
 }

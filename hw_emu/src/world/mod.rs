@@ -76,6 +76,7 @@ pub struct World {
     aabb_buf: Vec<parry3d::bounding_volume::Aabb>,
     time_s: f64,
     arm_start: Option<[f64; 6]>,
+    hand_start: Option<[[f64; 4]; 4]>,
 }
 
 impl World {
@@ -88,6 +89,7 @@ impl World {
             contact: params,
             objects,
             arm_start,
+            hand_start,
         } = spec;
         // The table top is a half-space (exact contacts however shallow),
         // limited to its extent by `over_table`.
@@ -124,6 +126,7 @@ impl World {
             colliders,
             q: [0.0; DOF],
             arm_start,
+            hand_start,
             poses,
             contacts: Vec::new(),
             last_depth,
@@ -134,8 +137,20 @@ impl World {
         if let Some(arm) = arm_start {
             world.q[..6].copy_from_slice(&arm);
         }
+        if let Some(hand) = hand_start {
+            for (f, q) in hand.iter().enumerate() {
+                for (j, a) in q.iter().enumerate() {
+                    world.q[hand::finger_joint(f, j)] = *a;
+                }
+            }
+        }
         world.hand.kinematics.forward(&world.q, &mut world.poses);
         world
+    }
+
+    /// The finger joints (rad) the world file asks the hand to start at.
+    pub fn hand_start(&self) -> Option<[[f64; 4]; 4]> {
+        self.hand_start
     }
 
     /// The arm joints (rad) the world file asks the arm to start at.

@@ -1,0 +1,239 @@
+//! The reference DIAL scripts end to end on the emulated set: `dexctl up
+//! --world W` (hw_emu, hand_ctl, tactile_ctl, arm_bridge on loopback
+//! transports, the PUMA at 9600 baud), then `dexctl run SCRIPT --json`, and
+//! the task judged by the world's outcome report that `dexctl run` prints at
+//! the end (hw_emu's `emu/world`), not by the script's own outcomes.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use dex_tests::{PrefixGuard, Proc, bin_dir, run, unique_prefix, wait_until};
+use nix::sys::signal::Signal;
+use serde_json::Value;
+
+fn project(rel: &str) -> String {
+    let p: PathBuf = bin_dir().join("../..").join(rel);
+    p.canonicalize()
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+        .display()
+        .to_string()
+}
+
+/// A set up on `world`, stopped (SIGINT) when dropped.
+struct Set {
+    prefix: String,
+    up: Proc,
+    _dir: tempfile::TempDir,
+    _guard: PrefixGuard,
+}
+
+impl Set {
+    fn up(world: &str) -> Set {
+        let prefix = unique_prefix("e2e");
+        let guard = PrefixGuard(prefix.clone());
+        let dir = tempfile::tempdir().expect("tmp");
+        let world = project(&format!("models/worlds/{world}"));
+        let up = Proc::spawn("dexctl", &["up", "--world", &world], &prefix, dir.path());
+        assert!(
+            wait_until(Duration::from_secs(20), || up
+                .stdout()
+                .contains("all 4 processes healthy")),
+            "the set on {world} was not healthy; stdout:\n{}\nstderr:\n{}",
+            up.stdout(),
+            up.stderr()
+        );
+        Set {
+            prefix,
+            up,
+            _dir: dir,
+            _guard: guard,
+        }
+    }
+
+    /// Runs `scripts/NAME`; returns the run's JSON document.
+    fn run(&self, script: &str) -> Value {
+        let path = project(&format!("scripts/{script}"));
+        let (st, out, err) = run("dexctl", &["run", &path, "--json"], &self.prefix);
+        let doc: Value = serde_json::from_str(&out).unwrap_or_else(|e| {
+            panic!("dexctl run {script}: no JSON ({e}); stdout:\n{out}\nstderr:\n{err}")
+        });
+        assert!(
+            st.success() && doc["ok"] == true,
+            "dexctl run {script} failed: {}\nreport: {}\nset stderr:\n{}",
+            doc["error"],
+            doc["report"],
+            self.up.stderr()
+        );
+        doc
+    }
+}
+
+impl Drop for Set {
+    fn drop(&mut self) {
+        self.up.signal(Signal::SIGINT);
+        let _ = self.up.wait_exit(Duration::from_secs(10));
+    }
+}
+
+/// The world object `name` of a run's report.
+fn object<'a>(doc: &'a Value, name: &str) -> &'a Value {
+    let world = &doc["world"];
+    let n = world["n_objects"].as_u64().unwrap_or(0) as usize;
+    world["objects"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .take(n)
+        .find(|o| o["name"] == name)
+        .unwrap_or_else(|| panic!("no object {name} in the world: {world}"))
+}
+
+fn position(o: &Value) -> [f64; 3] {
+    core::array::from_fn(|i| o["position_m"][i].as_f64().expect("position"))
+}
+
+fn num(o: &Value, key: &str) -> f64 {
+    o[key].as_f64().unwrap_or_else(|| panic!("{key} of {o}"))
+}
+
+/// Occurrences of `event` in the run's report, in order: (start, end, outcome).
+fn occurrences(doc: &Value, event: &str) -> Vec<(u64, u64, String)> {
+    let mut v: Vec<(u64, u64, String)> = doc["report"]["executed"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|e| e["event"] == event)
+        .map(|e| {
+            (
+                e["start"].as_u64().unwrap_or(0),
+                e["end"].as_u64().unwrap_or(0),
+                e["outcome"].as_str().unwrap_or("").to_string(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn pick_and_place_leaves_the_block_on_the_table_at_the_place_location_and_the_hand_open() {
+    let set = Set::up("pick_and_place.toml");
+    let doc = set.run("pick_and_place.dial");
+    let block = object(&doc, "block");
+    let [x, y, z] = position(block);
+    // block_place puts the grasp centre over (500, 150) mm; the table top is at 100 mm.
+    assert!(
+        (x - 0.5).abs() < 0.01 && (y - 0.15).abs() < 0.01 && (z - 0.10).abs() < 0.002,
+        "block at ({x:.4}, {y:.4}, {z:.4}): {block}"
+    );
+    assert_eq!(block["on_table"], 1, "{block}");
+    assert_eq!(block["held_by"], 0, "the hand let go: {block}");
+    assert_eq!(occurrences(&doc, "findtable")[0].2, "contact");
+    // The hand ends open: every finger at open_hand's extension, not on the block.
+    let (st, out, _) = run(
+        "dexctl",
+        &["echo", "hand/state", "--count", "1", "--json"],
+        &set.prefix,
+    );
+    assert!(st.success());
+    let hand: Value = serde_json::from_str(out.lines().next().unwrap_or("")).expect("hand/state");
+    for f in 0..3 {
+        let mcp = hand["joint_rad"][f][1].as_f64().unwrap_or(f64::NAN);
+        assert!(
+            (mcp - (-10f64).to_radians()).abs() < 0.03,
+            "finger {f} MCP {mcp} rad: not open"
+        );
+    }
+}
+
+#[test]
+fn the_pitcher_ends_with_the_top_on_the_table_and_the_pitcher_poured_and_back_in_place() {
+    let set = Set::up("pitcher.toml");
+    let doc = set.run("pitcher.dial");
+    let lid = object(&doc, "lid");
+    let pitcher = object(&doc, "pitcher");
+    let [lx, ly, lz] = position(lid);
+    assert!(
+        lid["on_table"] == 1 && (lz - 0.10).abs() < 0.002,
+        "the top is not on the table: {lid}"
+    );
+    // lid_place sets it down at (500, -200) mm.
+    assert!(
+        (lx - 0.5).abs() < 0.01 && (ly + 0.2).abs() < 0.01,
+        "top at ({lx:.3}, {ly:.3}): {lid}"
+    );
+    let [px, py, pz] = position(pitcher);
+    assert!(
+        pitcher["on_table"] == 1
+            && pitcher["held_by"] == 0
+            && (px - 0.5).abs() < 0.005
+            && py.abs() < 0.005
+            && (pz - 0.10).abs() < 0.002,
+        "the pitcher is not back in place: {pitcher}"
+    );
+    let tilt = num(pitcher, "max_tilt_deg");
+    assert!(tilt > 90.0, "poured only {tilt:.1} degrees: {pitcher}");
+    assert!(
+        num(lid, "max_tilt_deg") < 30.0,
+        "the top was poured with the pitcher: {lid}"
+    );
+}
+
+#[test]
+fn the_light_bulb_ends_out_of_its_socket_and_held() {
+    let set = Set::up("light_bulb.toml");
+    let doc = set.run("light_bulb.dial");
+    let bulb = object(&doc, "bulb");
+    assert_eq!(bulb["in_socket"], 0, "still in its socket: {bulb}");
+    assert!(num(bulb, "unscrewed_deg") >= 540.0, "{bulb}");
+    let held = bulb["held_by"].as_u64().unwrap_or(0);
+    assert!(
+        held & 1 != 0 && held & 0b110 != 0,
+        "not held by the thumb against a finger: {bulb}"
+    );
+    // retract_arm lifted it well clear of the socket (top of the socket at 140 mm).
+    let [_, _, z] = position(bulb);
+    assert!(z > 0.25, "bulb at z = {z:.3} m: {bulb}");
+    // Six twists: the sixth frees it.
+    assert_eq!(occurrences(&doc, "twist_armCCW").len(), 6);
+}
+
+#[test]
+fn the_guarded_moves_stop_each_finger_at_its_own_contact() {
+    let set = Set::up("guarded.toml");
+    let doc = set.run("guarded_moves.dial");
+    let stop0 = occurrences(&doc, "stop0");
+    let stop1 = occurrences(&doc, "stop1");
+    assert_eq!(stop0[0].2, "contact", "{stop0:?}");
+    assert_eq!(stop1[0].2, "contact", "{stop1:?}");
+    // Both stopped short of their targets (thumb MCP 60°, index MCP 80°),
+    // each where its own pad met the post, which did not move.
+    let (st, out, _) = run(
+        "dexctl",
+        &["echo", "hand/state", "--count", "1", "--json"],
+        &set.prefix,
+    );
+    assert!(st.success());
+    let hand: Value = serde_json::from_str(out.lines().next().unwrap_or("")).expect("hand/state");
+    let mcp = |f: usize| {
+        hand["joint_rad"][f][1]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+            .to_degrees()
+    };
+    assert!(
+        mcp(0) < 20.0 && mcp(1) < 20.0,
+        "MCP {} / {}",
+        mcp(0),
+        mcp(1)
+    );
+    let post = object(&doc, "post");
+    let [x, y, _] = position(post);
+    assert!(
+        (x - 0.5).abs() < 1e-3 && y.abs() < 1e-3,
+        "the post was pushed: {post}"
+    );
+    // ... and each pad touches it (the world's grasp rule sees thumb and index on it).
+    let held = post["held_by"].as_u64().unwrap_or(0);
+    assert_eq!(held & 0b11, 0b11, "thumb and index on the post: {post}");
+}
