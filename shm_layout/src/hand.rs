@@ -38,6 +38,14 @@ wire_enum! {
         Relax = 9 => "relax",
         /// Streamed joint targets (teleoperation): newest wins; stale for more than 3 cycles → hold.
         Stream = 10 => "stream",
+        /// Planned motions (joint, pose and fingertip trajectories, guarded
+        /// moves) of requests driving a finger in `finger_mask` (0: any)
+        /// stand where they are until `Resume` or any new motion request;
+        /// everything else (grasps, LIMP, streams) goes on. DIAL sends it
+        /// while a tick stretches (DIAL.md §5).
+        Pause = 11 => "pause",
+        /// Planned motions go on from where `Pause` stopped them.
+        Resume = 12 => "resume",
     }
 }
 

@@ -24,6 +24,8 @@ struct Recorder {
     sim: SimBackend,
     starts: Vec<(u64, String, u64, Time)>,
     polls: Vec<(u64, Time)>,
+    /// (tick, real time of the last poll): a stop with its tick, a restart as tick 0.
+    clock: Vec<(u64, Option<Duration>)>,
 }
 
 impl Recorder {
@@ -32,6 +34,7 @@ impl Recorder {
             sim,
             starts: Vec::new(),
             polls: Vec::new(),
+            clock: Vec::new(),
         }
     }
 }
@@ -54,6 +57,14 @@ impl Backend for Recorder {
     }
     fn sensor(&mut self, s: Sensor) -> Result<f64, String> {
         self.sim.sensor(s)
+    }
+    fn clock_stopped(&mut self, tick: u64) {
+        self.clock.push((tick, self.polls.last().map(|p| p.1.real)));
+        self.sim.clock_stopped(tick)
+    }
+    fn clock_running(&mut self) {
+        self.clock.push((0, self.polls.last().map(|p| p.1.real)));
+        self.sim.clock_running()
     }
 }
 
@@ -144,6 +155,8 @@ fn an_indeterminate_event_stretches_its_tick_and_the_clock_stands() {
     );
     let (report, res, end) = run_with(&p, &mut rec, &Options::default());
     res.unwrap();
+    // Nothing goes on past tick 1: the stretch pauses nothing.
+    assert!(rec.clock.is_empty(), "{:?}", rec.clock);
     assert_eq!(report.stretches.len(), 1);
     let (tick, d) = report.stretches[0];
     assert_eq!(tick, 1);
@@ -184,6 +197,16 @@ fn planned_motions_pause_while_a_slow_arm_program_stretches_its_last_tick() {
     assert!(
         during.iter().all(|l| *l == 10.0),
         "logical time must stand at 10: {during:?}"
+    );
+    // The backend was told the clock stopped in tick 10 (the pose goes on
+    // past it, so its motion pauses) and when it ran again.
+    assert_eq!(rec.clock.len(), 2, "{:?}", rec.clock);
+    assert_eq!(rec.clock[0].0, 10);
+    assert_eq!(rec.clock[1].0, 0);
+    assert!(
+        rec.clock[1].1.is_some_and(|t| secs(t) >= 2.49),
+        "{:?}",
+        rec.clock
     );
     // The pose ends at the end of tick 14: 1.5 s of stretch later than planned.
     assert!((secs(end) - 2.9).abs() < 0.01, "{end:?}");

@@ -237,3 +237,72 @@ fn the_guarded_moves_stop_each_finger_at_its_own_contact() {
     let held = post["held_by"].as_u64().unwrap_or(0);
     assert_eq!(held & 0b11, 0b11, "thumb and index on the post: {post}");
 }
+
+#[test]
+fn a_planned_hand_motion_pauses_while_a_slow_arm_program_stretches_the_clock() {
+    // The arm's program needs seconds for its 2 ticks; the hand pose runs
+    // ticks 1-10. Tick 2 stretches until the arm is done, the hand's motion
+    // stands meanwhile (DIAL.md §5), and it still arrives.
+    let set = Set::up("default.toml");
+    let dir = tempfile::tempdir().expect("tmp");
+    let script = dir.path().join("pause.dial");
+    std::fs::write(
+        &script,
+        "% park  puma_command \"ex retract_arm\"\n% pose  hand_pose \"fist\"\n\
+         park  #=\npose  #=========\n",
+    )
+    .expect("script");
+    let ipc = shm_layout::ipc::Ipc::open("e2e_watch", &set.prefix).expect("ipc");
+    let state = ipc
+        .subscriber::<shm_layout::hand::HandState>(&shm_layout::services::HAND_STATE)
+        .expect("hand/state");
+    let script_path = script.display().to_string();
+    let prefix = set.prefix.clone();
+    let runner =
+        std::thread::spawn(move || run("dexctl", &["run", &script_path, "--json"], &prefix));
+    // Index MCP target over time, sampled from hand/state.
+    let mut samples: Vec<(f64, f64)> = Vec::new();
+    let t0 = std::time::Instant::now();
+    while !runner.is_finished() && t0.elapsed() < Duration::from_secs(60) {
+        while let Ok(Some(s)) = state.receive() {
+            samples.push((t0.elapsed().as_secs_f64(), s.desired_rad[1][1]));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let (st, out, err) = runner.join().expect("runner");
+    let doc: Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}\n{err}"));
+    assert!(st.success() && doc["ok"] == true, "{}", doc["error"]);
+    let stretch = doc["report"]["stretches"][0].clone();
+    assert_eq!(
+        stretch[0], 2,
+        "tick 2 stretches: {}",
+        doc["report"]["stretches"]
+    );
+    let stretch_s = stretch[1]["secs"].as_f64().unwrap_or(0.0)
+        + stretch[1]["nanos"].as_f64().unwrap_or(0.0) * 1e-9;
+    assert!(stretch_s > 0.5, "the arm program was not slow: {stretch}");
+    assert_eq!(occurrences(&doc, "pose")[0].2, "reached");
+    // While the clock stood, so did the motion: the longest stretch of
+    // unchanged targets between start and goal lasts about as long.
+    let goal = 80f64.to_radians();
+    let moving: Vec<&(f64, f64)> = samples
+        .iter()
+        .filter(|(_, q)| *q > 0.01 && (*q - goal).abs() > 1e-3)
+        .collect();
+    let mut longest = 0.0f64;
+    let mut since = None;
+    for w in moving.windows(2) {
+        if (w[1].1 - w[0].1).abs() < 1e-9 {
+            let from = *since.get_or_insert(w[0].0);
+            longest = longest.max(w[1].0 - from);
+        } else {
+            since = None;
+        }
+    }
+    assert!(
+        longest > 0.8 * stretch_s,
+        "the motion stood {longest:.3} s of a {stretch_s:.3} s stretch"
+    );
+    let last = samples.last().map_or(0.0, |s| s.1);
+    assert!((last - goal).abs() < 1e-6, "ended at {last} rad");
+}

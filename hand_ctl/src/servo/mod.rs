@@ -101,6 +101,8 @@ struct Task {
     prim: Primitive,
     status: RequestStatus,
     fingers: u8,
+    /// Cycles this task's planned motion has run (stands while paused).
+    motion: u64,
 }
 
 /// The hand servo's state.
@@ -111,6 +113,11 @@ pub struct Servo {
     poses: PoseLibrary,
     limits: [[(f64, f64); 4]; 4],
     cycle: u64,
+    /// The clock of the task being built or stepped: its planned motion's
+    /// cycles, which stand while its fingers are paused.
+    motion_cycle: u64,
+    /// Fingers whose planned motions are paused.
+    paused: u8,
     desired: FingerJoints,
     history: [FingerJoints; 8],
     modes: [NodeMode; 4],
@@ -164,6 +171,8 @@ impl Servo {
             poses,
             limits,
             cycle: 0,
+            motion_cycle: 0,
+            paused: 0,
             desired: *measured,
             history: [*measured; 8],
             modes: [NodeMode::Servo; 4],
@@ -308,6 +317,32 @@ impl Servo {
             );
             return;
         }
+        if matches!(kind, HandCommandKind::Pause | HandCommandKind::Resume) {
+            self.paused = match kind {
+                HandCommandKind::Pause if cmd.finger_mask == 0 => 0xF,
+                HandCommandKind::Pause => cmd.finger_mask & 0xF,
+                _ => 0,
+            };
+            let note = if self.paused != 0 {
+                "planned motions paused"
+            } else {
+                "planned motions resumed"
+            };
+            self.post(RequestStatus {
+                request_id: cmd.request_id,
+                kind: cmd.kind,
+                outcome: Outcome::Reached.as_u8(),
+                finger_outcome: [0; 4],
+                _pad: [0; 2],
+                accepted_cycle: self.cycle,
+                ended_cycle: self.cycle.max(1),
+                message: FixedText::new(note),
+            });
+            return;
+        }
+        // Whoever asks for a new motion wants the hand to move: a pause
+        // left by a caller that went away does not outlive it.
+        self.paused = 0;
         if kind == HandCommandKind::Stream
             && let Some(t) = self
                 .tasks
@@ -320,6 +355,7 @@ impl Servo {
             t.status.request_id = cmd.request_id;
             return;
         }
+        self.motion_cycle = 0;
         let prim = match Primitive::build(self, kind, cmd, inputs) {
             Ok(p) => p,
             Err(why) => {
@@ -354,6 +390,7 @@ impl Servo {
             prim,
             status,
             fingers,
+            motion: 0,
         });
         self.newest = slot;
         match kind {
@@ -398,6 +435,10 @@ impl Servo {
                 let Some(mut t) = self.tasks[i].take() else {
                     continue;
                 };
+                if t.fingers & self.paused == 0 {
+                    t.motion += 1;
+                }
+                self.motion_cycle = t.motion;
                 let end = t.prim.step(self, inputs, &mut t.status);
                 self.tasks[i] = Some(t);
                 if let Some((outcome, note)) = end {
@@ -425,6 +466,11 @@ impl Servo {
             self.last_done = d;
         }
         &self.desired
+    }
+
+    /// Fingers whose planned motions are paused.
+    pub fn paused(&self) -> u8 {
+        self.paused
     }
 
     /// The targets of `lag` cycles ago (0: this cycle's).

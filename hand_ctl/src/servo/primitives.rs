@@ -123,14 +123,19 @@ impl Primitive {
                 m
             })
         };
+        // Planned motions run on the motion clock, which stands while paused.
         let traj = |end: FingerJoints, mask: u8| JointTrajectory {
             start: *s.desired(),
             end: merge(s.desired(), &end, mask),
-            start_cycle: s.cycle,
+            start_cycle: s.motion_cycle,
             cycles: cycles(cmd.duration_s),
         };
         Ok(match kind {
-            HandCommandKind::Hold | HandCommandKind::Relax => Primitive::Idle,
+            // (Pause and Resume are taken before a primitive is built.)
+            HandCommandKind::Hold
+            | HandCommandKind::Relax
+            | HandCommandKind::Pause
+            | HandCommandKind::Resume => Primitive::Idle,
             HandCommandKind::Goto | HandCommandKind::GotoPose => {
                 let (target, mask) = if kind == HandCommandKind::GotoPose {
                     (pose_target()?, ALL)
@@ -197,7 +202,7 @@ impl Primitive {
                     from,
                     to,
                     mask,
-                    start_cycle: s.cycle,
+                    start_cycle: s.motion_cycle,
                     cycles: cycles(cmd.duration_s),
                 }
             }
@@ -305,6 +310,7 @@ impl Primitive {
         status: &mut RequestStatus,
     ) -> Option<(Outcome, Msg)> {
         let cycle = s.cycle;
+        let motion = s.motion_cycle;
         match self {
             Primitive::Idle => None,
             Primitive::Goto {
@@ -344,10 +350,10 @@ impl Primitive {
             Primitive::Joint { traj, mask } => {
                 for f in 0..4 {
                     if *mask & (1 << f) != 0 {
-                        s.desired[f] = traj.at(f, cycle);
+                        s.desired[f] = traj.at(f, motion);
                     }
                 }
-                traj.done(cycle)
+                traj.done(motion)
                     .then(|| (Outcome::Reached, msg(format_args!("trajectory ended"))))
             }
             Primitive::Tip {
@@ -357,7 +363,7 @@ impl Primitive {
                 start_cycle,
                 cycles,
             } => {
-                let k = cycle.saturating_sub(*start_cycle);
+                let k = motion.saturating_sub(*start_cycle);
                 let sprog = min_jerk(k as f64 / (*cycles).max(1) as f64);
                 for f in 0..4 {
                     if *mask & (1 << f) == 0 {
@@ -415,13 +421,13 @@ impl Primitive {
                         if touched {
                             done[f] = Outcome::Contact.as_u8();
                             stop_at[f] = inp.joint_rad[f];
-                        } else if traj.done(cycle) {
+                        } else if traj.done(motion) {
                             done[f] = Outcome::Reached.as_u8();
                             stop_at[f] = traj.end[f];
                         }
                     }
                     s.desired[f] = if done[f] == 0 {
-                        traj.at(f, cycle)
+                        traj.at(f, motion)
                     } else {
                         stop_at[f]
                     };

@@ -333,6 +333,98 @@ fn goto_pose_arrives_and_unknown_poses_are_refused_with_the_list() {
 }
 
 #[test]
+fn a_paused_trajectory_stands_while_a_grasp_goes_on_and_resumes_where_it_stopped() {
+    let mut p = Plant::new();
+    p.wall[2][1] = Some(0.6);
+    let mut s = servo(&p);
+    // Finger 1 on a 1 s joint trajectory (250 cycles), finger 2 grasping.
+    let mut t = cmd(30, HandCommandKind::TrajectoryJoint);
+    t.finger_mask = 0b0010;
+    t.target_rad[1] = [0.0, 1.0, 1.0, 0.5];
+    t.duration_s = 1.0;
+    s.accept(&t, &p.inputs());
+    let mut g = cmd(31, HandCommandKind::Grasp);
+    g.joint_mask = 0x0600;
+    g.tendon_mask = 0x0200;
+    g.threshold = 2.0;
+    s.accept(&g, &p.inputs());
+    run(&mut s, &mut p, 100);
+    let before = s.desired()[1];
+    let grasp_before = s.desired()[2][1];
+    s.accept(&cmd(32, HandCommandKind::Pause), &p.inputs());
+    run(&mut s, &mut p, 1);
+    assert_eq!(s.last_done().request_id, 32);
+    assert_eq!(s.last_done().outcome, Outcome::Reached.as_u8());
+    assert_eq!(s.paused(), 0xF);
+    let at_pause = s.desired()[1];
+    run(&mut s, &mut p, 200);
+    // The trajectory stood (1 s of pause: it would have ended), the grasp went on.
+    assert_eq!(s.desired()[1], at_pause, "moved while paused");
+    assert_eq!(
+        at_pause, before,
+        "the pause takes effect in the cycle it arrives"
+    );
+    assert!(at_pause[1] > 0.2 && at_pause[1] < 0.9, "{at_pause:?}");
+    assert!(s.desired()[2][1] > grasp_before, "the grasp stood too");
+    s.accept(&cmd(33, HandCommandKind::Resume), &p.inputs());
+    run(&mut s, &mut p, 1);
+    assert_eq!(s.paused(), 0);
+    // The rest of the trajectory takes the rest of its time: 150 cycles more.
+    run(&mut s, &mut p, 140);
+    // 100 cycles before the pause, 141 after: where 241 of 250 cycles put it.
+    let expected = 0.1 + 0.9 * super::trajectory::min_jerk(241.0 / 250.0);
+    assert!(
+        (s.desired()[1][1] - expected).abs() < 1e-9 && expected < 0.9999,
+        "{:?} vs {expected}",
+        s.desired()[1]
+    );
+    let done = run_until_done(&mut s, &mut p, 30, 30);
+    assert_eq!(done.outcome, Outcome::Reached.as_u8(), "{:?}", done.message);
+    assert!((s.desired()[1][1] - 1.0).abs() < 1e-9);
+}
+
+#[test]
+fn a_pause_of_some_fingers_leaves_the_others_trajectories_running() {
+    let mut p = Plant::new();
+    let mut s = servo(&p);
+    for (id, f) in [(50, 1usize), (51, 2)] {
+        let mut t = cmd(id, HandCommandKind::TrajectoryJoint);
+        t.finger_mask = 1 << f;
+        t.target_rad[f] = [0.0, 1.0, 1.0, 0.5];
+        t.duration_s = 0.4;
+        s.accept(&t, &p.inputs());
+    }
+    run(&mut s, &mut p, 20);
+    let mut pause = cmd(52, HandCommandKind::Pause);
+    pause.finger_mask = 0b0010;
+    s.accept(&pause, &p.inputs());
+    let at_pause = s.desired()[1];
+    // Finger 2's motion ends on time; finger 1's stands.
+    let done = run_until_done(&mut s, &mut p, 51, 100);
+    assert_eq!(done.outcome, Outcome::Reached.as_u8());
+    assert!(done.ended_cycle - done.accepted_cycle <= 101, "{done:?}");
+    assert_eq!(s.desired()[1], at_pause);
+    s.accept(&cmd(53, HandCommandKind::Resume), &p.inputs());
+    let done = run_until_done(&mut s, &mut p, 50, 100);
+    assert_eq!(done.outcome, Outcome::Reached.as_u8());
+}
+
+#[test]
+fn a_new_motion_request_ends_a_pause_left_behind() {
+    let mut p = Plant::new();
+    let mut s = servo(&p);
+    s.accept(&cmd(40, HandCommandKind::Pause), &p.inputs());
+    run(&mut s, &mut p, 1);
+    let mut c = cmd(41, HandCommandKind::TrajectoryPose);
+    c.pose.set("open_hand");
+    c.duration_s = 0.2;
+    s.accept(&c, &p.inputs());
+    assert_eq!(s.paused(), 0);
+    let done = run_until_done(&mut s, &mut p, 41, 200);
+    assert_eq!(done.outcome, Outcome::Reached.as_u8());
+}
+
+#[test]
 fn fingertip_trajectory_targets_lie_on_the_straight_line() {
     let mut p = Plant::new();
     let mut s = servo(&p);

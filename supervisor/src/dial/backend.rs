@@ -64,4 +64,10 @@ pub trait Backend {
     fn stop_arm(&mut self);
     /// Reads a sensor for a predicate.
     fn sensor(&mut self, sensor: Sensor) -> Result<f64, String>;
+    /// The logical clock stops (a tick stretches) while occurrences that
+    /// go on past this tick are active: planned motions pause (§5); what a
+    /// device runs by itself goes on.
+    fn clock_stopped(&mut self, _tick: u64) {}
+    /// The logical clock runs again after [`Backend::clock_stopped`].
+    fn clock_running(&mut self) {}
 }

@@ -50,6 +50,8 @@ struct Pending {
     /// Its outcome must also wait for the end of its ticks.
     full_length: bool,
     end: f64,
+    /// The fingers a hand request drives (bit f for finger f).
+    fingers: u8,
 }
 
 /// The devices of a running set, reached over shared memory.
@@ -69,6 +71,8 @@ pub struct DeviceBackend {
     saved: HashMap<String, FingerJoints>,
     /// The last request id sent: unique per sender (time and pid in the high bits).
     last_id: u64,
+    /// A `Pause` is out (the clock stands) and wants its `Resume`.
+    paused: bool,
 }
 
 impl std::fmt::Debug for DeviceBackend {
@@ -99,6 +103,7 @@ impl DeviceBackend {
             pending: HashMap::new(),
             saved: HashMap::new(),
             last_id: (shm_layout::monotonic_ns() << 16) ^ (u64::from(std::process::id()) << 48),
+            paused: false,
         };
         let t0 = Instant::now();
         while b.hand.is_none() || b.arm.is_none() {
@@ -186,8 +191,10 @@ impl Backend for DeviceBackend {
             length_of(req.instr),
             Length::TicksOrLess | Length::Indeterminate
         );
+        let mut fingers = 0u8;
         let device = match wire::request(wire_id, req.instr, duration, &self.saved)? {
             Wire::Hand(mut c) => {
+                fingers = hand_fingers(&c);
                 let s = self.fresh_hand()?;
                 if s.estop != 0 {
                     return Err("the emergency stop is latched".into());
@@ -222,6 +229,7 @@ impl Backend for DeviceBackend {
                 wire_id,
                 full_length,
                 end: req.logical_end(),
+                fingers,
             },
         );
         Ok(())
@@ -271,6 +279,32 @@ impl Backend for DeviceBackend {
             self.pending.remove(&id);
         }
         status
+    }
+
+    fn clock_stopped(&mut self, tick: u64) {
+        // The hand's planned motions that go on past this tick pause; an
+        // arm program or a grasp runs by itself, and a motion that ends in
+        // this tick must be let finish.
+        let fingers = self
+            .pending
+            .values()
+            .filter(|p| matches!(p.device, Device::Hand) && p.end > tick as f64)
+            .fold(0u8, |m, p| m | p.fingers);
+        if fingers != 0 && !self.paused {
+            let mut c = HandCommand::new(self.next_id(), HandCommandKind::Pause);
+            c.finger_mask = fingers;
+            c.sent_ns = shm_layout::monotonic_ns();
+            self.paused = self.hand_cmd.send_copy(c).is_ok();
+        }
+    }
+
+    fn clock_running(&mut self) {
+        if self.paused {
+            let mut c = HandCommand::new(self.next_id(), HandCommandKind::Resume);
+            c.sent_ns = shm_layout::monotonic_ns();
+            let _ = self.hand_cmd.send_copy(c);
+            self.paused = false;
+        }
     }
 
     fn hold_hand(&mut self) {
@@ -331,6 +365,24 @@ impl Backend for DeviceBackend {
                 f64::from(u8::from(held))
             }
         })
+    }
+}
+
+/// The fingers a hand request drives: a whole-hand pose or hold drives all,
+/// a grasp the fingers of its masks, the rest those of `finger_mask`.
+fn hand_fingers(c: &HandCommand) -> u8 {
+    let nibbles = |m: u16| (0..4).fold(0u8, |a, f| a | (u8::from((m >> (4 * f)) & 0xF != 0) << f));
+    match HandCommandKind::try_from(c.kind) {
+        Ok(HandCommandKind::Grasp) => nibbles(c.joint_mask | c.tendon_mask),
+        Ok(HandCommandKind::Limp) => nibbles(c.joint_mask),
+        Ok(
+            HandCommandKind::TrajectoryJoint
+            | HandCommandKind::TrajectoryTip
+            | HandCommandKind::Goto
+            | HandCommandKind::Guarded
+            | HandCommandKind::Stream,
+        ) if c.finger_mask != 0 => c.finger_mask & 0xF,
+        _ => 0xF,
     }
 }
 

@@ -404,7 +404,13 @@ impl Engine<'_> {
             // End of the tick: stretch until every occurrence ending here is done.
             let stretch_from = self.clock.now().max(end_at);
             let mut stretched = false;
+            let mut stopped = false;
             while active.iter().any(|a| a.end == tick) {
+                if !stopped && active.iter().any(|a| a.end > tick) {
+                    // Occurrences that go on past this tick wait for the clock.
+                    self.backend.clock_stopped(tick);
+                    stopped = true;
+                }
                 let now = self.clock.now();
                 let over = now.saturating_sub(end_at);
                 if over > self.limit {
@@ -422,6 +428,9 @@ impl Engine<'_> {
                 stretched = true;
                 self.clock.sleep_until(now + self.opts.poll);
                 self.poll(p, &mut active, tick)?;
+            }
+            if stopped {
+                self.backend.clock_running();
             }
             if stretched {
                 let now = self.clock.now();

@@ -71,7 +71,8 @@ pub struct SimBackend {
     sensors: HashMap<Sensor, f64>,
     changes: Vec<(String, usize, Sensor, f64)>,
     running: HashMap<u64, Running>,
-    /// Every call, in order: `start <id> <event> tick <t>`, `hold_hand`, `stop_arm`.
+    /// Every call, in order: `start <id> <event> tick <t>`, `hold_hand`,
+    /// `stop_arm`, `clock_stopped`, `clock_running`.
     pub log: Vec<String>,
     /// True once the hand was told to hold.
     pub hand_holding: bool,
@@ -184,6 +185,14 @@ impl Backend for SimBackend {
     fn hold_hand(&mut self) {
         self.hand_holding = true;
         self.log.push("hold_hand".into());
+    }
+
+    fn clock_stopped(&mut self, _tick: u64) {
+        self.log.push("clock_stopped".into());
+    }
+
+    fn clock_running(&mut self) {
+        self.log.push("clock_running".into());
     }
 
     fn stop_arm(&mut self) {
