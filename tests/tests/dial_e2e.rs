@@ -306,3 +306,49 @@ fn a_planned_hand_motion_pauses_while_a_slow_arm_program_stretches_the_clock() {
     let last = samples.last().map_or(0.0, |s| s.1);
     assert!((last - goal).abs() < 1e-6, "ended at {last} rad");
 }
+
+#[test]
+fn a_grasp_that_closes_on_nothing_fails_naming_the_event_and_the_hand_holds() {
+    // The default world has nothing where pick and place reaches for its block.
+    let set = Set::up("default.toml");
+    let path = project("scripts/pick_and_place.dial");
+    let (st, out, err) = run("dexctl", &["run", &path, "--json"], &set.prefix);
+    assert!(!st.success(), "the run succeeded on an empty place: {out}");
+    let doc: Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}\n{err}"));
+    let error = doc["error"].as_str().unwrap_or("");
+    assert!(
+        error.contains("pick_and_place.dial:9: event `grasp` failed in tick 15")
+            && error.contains("closed to its limit without contact"),
+        "{error}"
+    );
+    // The hand holds where it was (two samples 300 ms apart agree) and the arm stands.
+    let sample = || -> Value {
+        let (st, out, _) = run(
+            "dexctl",
+            &["echo", "hand/state", "--count", "1", "--json"],
+            &set.prefix,
+        );
+        assert!(st.success());
+        serde_json::from_str(out.lines().next().unwrap_or("")).expect("hand/state")
+    };
+    let a = sample();
+    std::thread::sleep(Duration::from_millis(300));
+    let b = sample();
+    for f in 0..4 {
+        for j in 0..4 {
+            let (qa, qb) = (
+                a["desired_rad"][f][j].as_f64().unwrap_or(f64::NAN),
+                b["desired_rad"][f][j].as_f64().unwrap_or(f64::NAN),
+            );
+            assert!((qa - qb).abs() < 1e-6, "finger {f} joint {j}: {qa} → {qb}");
+        }
+    }
+    assert_eq!(b["active"]["outcome"], 0, "nothing runs: {}", b["active"]);
+    let (_, out, _) = run(
+        "dexctl",
+        &["echo", "arm/state", "--count", "1", "--json"],
+        &set.prefix,
+    );
+    let arm: Value = serde_json::from_str(out.lines().next().unwrap_or("")).expect("arm/state");
+    assert_eq!(arm["moving"], 0, "{arm}");
+}
