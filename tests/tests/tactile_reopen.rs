@@ -11,7 +11,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use dex_tests::{PrefixGuard, Proc, unique_prefix, wait_until};
-use hw_emu::tactile_board::{self, BoardConfig, BoardError, PadSource};
+use hw_emu::tactile_board::{self, BoardConfig, BoardError, PadImages, PadSource};
 use nix::sys::signal::Signal;
 use serialport::{SerialPort, TTYPort};
 use shm_layout::health::{Health, ProcessState};
@@ -19,10 +19,17 @@ use shm_layout::ipc::Ipc;
 use shm_layout::services;
 use shm_layout::tactile::TactileScan;
 
-#[derive(Debug)]
+#[derive(Debug, Clone, Copy)]
 struct Nothing;
 
 impl PadSource for Nothing {
+    type Scene = Nothing;
+    fn pad_scene(&self) -> Nothing {
+        Nothing
+    }
+}
+
+impl PadImages for Nothing {
     fn pad_depth(&self, _finger: usize) -> [[f32; 16]; 16] {
         [[0.0; 16]; 16]
     }

@@ -23,16 +23,34 @@ use tactile_ctl::protocol::{
 
 pub use sensor::{PadDepths, SensorConfig};
 
-/// Where the board gets its pad images: the penetration depth (m) at each
-/// taxel centre along the pad normal, `[row][col]`.
+/// Where the board gets its pad images: a cheap snapshot of what the pads
+/// see, taken under the world's lock, rendered after the lock is let go (a
+/// render takes milliseconds with contacts, and the finger nodes need the
+/// lock every servo cycle).
 pub trait PadSource {
+    /// The snapshot.
+    type Scene: PadImages;
+    /// Takes the snapshot (under the world's lock: keep it cheap).
+    fn pad_scene(&self) -> Self::Scene;
+}
+
+/// Pad images from a snapshot: the penetration depth (m) at each taxel
+/// centre along the pad normal, `[row][col]`.
+pub trait PadImages {
     /// Finger `finger`'s pad image.
     fn pad_depth(&self, finger: usize) -> [[f32; sensor::SIDE]; sensor::SIDE];
 }
 
 impl PadSource for crate::world::World {
+    type Scene = crate::world::PadScene;
+    fn pad_scene(&self) -> Self::Scene {
+        crate::world::World::pad_scene(self)
+    }
+}
+
+impl PadImages for crate::world::PadScene {
     fn pad_depth(&self, finger: usize) -> [[f32; sensor::SIDE]; sensor::SIDE] {
-        self.pad_pressure_image(finger)
+        self.pressure_image(finger)
     }
 }
 
@@ -158,14 +176,15 @@ impl Board {
     }
 }
 
-/// The four pad images from the world, taken under its lock briefly.
+/// The four pad images from the world: a snapshot under its lock, the
+/// rendering after.
 fn depths_of<W: PadSource>(world: &Mutex<W>) -> PadDepths {
-    let world = match world.lock() {
-        Ok(w) => w,
+    let scene = match world.lock() {
+        Ok(w) => w.pad_scene(),
         // A panicked holder leaves a world that is still worth reading.
-        Err(poisoned) => poisoned.into_inner(),
+        Err(poisoned) => poisoned.into_inner().pad_scene(),
     };
-    core::array::from_fn(|f| world.pad_depth(f))
+    core::array::from_fn(|f| scene.pad_depth(f))
 }
 
 /// Board time, µs: the host's monotonic clock.

@@ -4,12 +4,19 @@ use super::*;
 use tactile_ctl::protocol::RawPads;
 
 /// A pad source with one pressed taxel on pad 1.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone, Copy)]
 struct OneTaxel {
     depth_m: f32,
 }
 
 impl PadSource for OneTaxel {
+    type Scene = OneTaxel;
+    fn pad_scene(&self) -> Self::Scene {
+        *self
+    }
+}
+
+impl PadImages for OneTaxel {
     fn pad_depth(&self, finger: usize) -> [[f32; 16]; 16] {
         let mut img = [[0.0; 16]; 16];
         if finger == 1 {

@@ -34,6 +34,7 @@ mod motion;
 pub mod objects;
 pub mod outcome;
 pub mod pads;
+pub use pads::PadScene;
 pub mod rig;
 pub mod robot;
 #[cfg(test)]

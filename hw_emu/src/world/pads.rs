@@ -25,7 +25,100 @@ pub const PAD_RANGE_M: f64 = 0.004;
 /// Penetration depth (m) at each taxel, `[row][column]`.
 pub type PadImage = [[f32; PAD_TAXELS]; PAD_TAXELS];
 
+/// What finger pads see, copied from the world: each pad's pose and the
+/// solids near it with their poses. Taking it is cheap (bounding boxes and
+/// reference-counted shapes), rendering it is not (a ray per taxel), so the
+/// tactile board takes it under the world's lock and renders outside.
+#[derive(Clone, Default)]
+pub struct PadScene {
+    pads: [nalgebra::Isometry3<f64>; FINGERS],
+    /// Per pad: (solid, its body's pose, whether it is the table).
+    near: [Vec<(super::geometry::Solid, nalgebra::Isometry3<f64>, bool)>; FINGERS],
+    table_centre: [f64; 2],
+    table_size: [f64; 2],
+}
+
+impl std::fmt::Debug for PadScene {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PadScene")
+            .field("near", &self.near.each_ref().map(Vec::len))
+            .finish_non_exhaustive()
+    }
+}
+
+impl PadScene {
+    /// Finger `f`'s pad image: penetration depth (m) at every taxel centre,
+    /// `[row][column]`. All zeros for a finger number out of range.
+    pub fn pressure_image(&self, f: usize) -> PadImage {
+        let mut image = [[0.0; PAD_TAXELS]; PAD_TAXELS];
+        if f >= FINGERS || self.near[f].is_empty() {
+            return image;
+        }
+        for (r, row) in image.iter_mut().enumerate() {
+            for (c, px) in row.iter_mut().enumerate() {
+                *px = self.taxel_depth(f, r, c) as f32;
+            }
+        }
+        image
+    }
+
+    fn over_table(&self, p: &Point3<f64>) -> bool {
+        (p.x - self.table_centre[0]).abs() <= 0.5 * self.table_size[0]
+            && (p.y - self.table_centre[1]).abs() <= 0.5 * self.table_size[1]
+    }
+
+    fn taxel_depth(&self, f: usize, r: usize, c: usize) -> f64 {
+        let pad = self.pads[f];
+        let centre = Point3::new(
+            (c as f64 + 0.5) * TAXEL_PITCH_M,
+            (r as f64 + 0.5) * TAXEL_PITCH_M,
+            -PAD_RANGE_M,
+        );
+        let origin = parry_point(&(pad * centre));
+        let dir = (pad.rotation * Vector3::z()).cast::<f32>();
+        let ray = Ray::new(origin, dir);
+        let mut first = f64::INFINITY;
+        for (solid, body, is_table) in &self.near[f] {
+            let pose = solid.parry_pose(body);
+            if let Some(t) = solid.shape().cast_ray(&pose, &ray, mm(PAD_RANGE_M), true) {
+                let t = metres(t);
+                let at = pad * Point3::new(centre.x, centre.y, t - PAD_RANGE_M);
+                if !is_table || self.over_table(&at) {
+                    first = first.min(t);
+                }
+            }
+        }
+        if first.is_finite() {
+            (PAD_RANGE_M - first).max(0.0)
+        } else {
+            0.0
+        }
+    }
+}
+
 impl World {
+    /// The pads' view of the world now (see [`PadScene`]).
+    pub fn pad_scene(&self) -> PadScene {
+        PadScene {
+            pads: core::array::from_fn(|f| self.pad_pose(f)),
+            near: core::array::from_fn(|f| {
+                self.colliders_near_pad(f)
+                    .into_iter()
+                    .map(|ci| {
+                        let c = &self.colliders[ci];
+                        (
+                            self.collider_solid(c).clone(),
+                            self.body_pose(c.body),
+                            c.body == super::Body::Table,
+                        )
+                    })
+                    .collect()
+            }),
+            table_centre: self.table.centre,
+            table_size: self.table.size,
+        }
+    }
+
     /// Pose of finger `f`'s pad frame (base frame) at the last step.
     ///
     /// # Panics
@@ -41,27 +134,17 @@ impl World {
         if f >= FINGERS || r >= PAD_TAXELS || c >= PAD_TAXELS {
             return 0.0;
         }
-        let near = self.colliders_near_pad(f);
-        self.taxel_depth(f, r, c, &near)
+        f64::from(self.pad_scene().pressure_image(f)[r][c])
     }
 
     /// Finger `f`'s pad image: penetration depth (m) at every taxel centre,
-    /// `[row][column]`. All zeros for a finger number out of range.
+    /// `[row][column]`. All zeros for a finger number out of range. (The
+    /// [`PadScene`] of the world now, rendered.)
     pub fn pad_pressure_image(&self, f: usize) -> PadImage {
-        let mut image = [[0.0; PAD_TAXELS]; PAD_TAXELS];
         if f >= FINGERS {
-            return image;
+            return [[0.0; PAD_TAXELS]; PAD_TAXELS];
         }
-        let near = self.colliders_near_pad(f);
-        if near.is_empty() {
-            return image;
-        }
-        for (r, row) in image.iter_mut().enumerate() {
-            for (c, px) in row.iter_mut().enumerate() {
-                *px = self.taxel_depth(f, r, c, &near) as f32;
-            }
-        }
-        image
+        self.pad_scene().pressure_image(f)
     }
 
     /// Colliders whose bounding boxes reach the slab the taxel rays sweep.
@@ -83,35 +166,5 @@ impl World {
                     .intersects(&slab)
             })
             .collect()
-    }
-
-    fn taxel_depth(&self, f: usize, r: usize, c: usize, near: &[usize]) -> f64 {
-        let pad = self.pad_pose(f);
-        let centre = Point3::new(
-            (c as f64 + 0.5) * TAXEL_PITCH_M,
-            (r as f64 + 0.5) * TAXEL_PITCH_M,
-            -PAD_RANGE_M,
-        );
-        let origin = parry_point(&(pad * centre));
-        let dir = (pad.rotation * Vector3::z()).cast::<f32>();
-        let ray = Ray::new(origin, dir);
-        let mut first = f64::INFINITY;
-        for &ci in near {
-            let col = &self.colliders[ci];
-            let solid = self.collider_solid(col);
-            let pose = solid.parry_pose(&self.body_pose(col.body));
-            if let Some(t) = solid.shape().cast_ray(&pose, &ray, mm(PAD_RANGE_M), true) {
-                let t = metres(t);
-                let at = pad * Point3::new(centre.x, centre.y, t - PAD_RANGE_M);
-                if col.body != super::Body::Table || self.over_table(&at) {
-                    first = first.min(t);
-                }
-            }
-        }
-        if first.is_finite() {
-            (PAD_RANGE_M - first).max(0.0)
-        } else {
-            0.0
-        }
     }
 }
