@@ -117,8 +117,18 @@ impl Primitive {
             let name = cmd.pose.as_str();
             s.poses.get(name).copied().ok_or_else(|| {
                 let mut m = msg(format_args!("unknown pose {name:?}; the library has"));
-                for n in s.poses.names() {
-                    let _ = core::fmt::Write::write_fmt(&mut m, format_args!(" {n}"));
+                let names: heapless::Vec<&str, 64> = s.poses.names().take(64).collect();
+                for (i, n) in names.iter().enumerate() {
+                    // Whole names only: when the rest does not fit, say how many are left.
+                    let left = names.len() - i;
+                    let room = m.capacity() - m.len();
+                    let need = 1 + n.len() + if left > 1 { 10 } else { 0 };
+                    if need > room {
+                        let _ = core::fmt::Write::write_fmt(&mut m, format_args!(" +{left} more"));
+                        break;
+                    }
+                    let _ = m.push(' ');
+                    let _ = m.push_str(n);
                 }
                 m
             })

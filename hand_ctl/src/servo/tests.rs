@@ -325,11 +325,33 @@ fn goto_pose_arrives_and_unknown_poses_are_refused_with_the_list() {
     s.accept(&c, &p.inputs());
     s.step(&p.inputs());
     assert_eq!(s.last_done().outcome, Outcome::Failed.as_u8());
+    let m = s.last_done().message.as_str().to_string();
+    assert!(m.contains("open_hand"), "{m:?}");
+    // Whole names only, and what did not fit is counted, not cut.
+    let listed = m.split("the library has").nth(1).unwrap_or("");
+    let words: Vec<&str> = listed.split_whitespace().collect();
+    let (names, rest) = match words.iter().position(|w| w.starts_with('+')) {
+        Some(i) => (&words[..i], &words[i..]),
+        None => (&words[..], &words[words.len()..]),
+    };
+    let library: Vec<String> =
+        PoseLibrary::load(&PoseLibrary::default_path(), &|_, _| (-10.0, 10.0))
+            .expect("poses")
+            .names()
+            .map(str::to_string)
+            .collect();
     assert!(
-        s.last_done().message.as_str().contains("open_hand"),
-        "{:?}",
-        s.last_done().message
+        names.iter().all(|n| library.iter().any(|l| l == n)),
+        "{m:?}"
     );
+    if names.len() < library.len() {
+        assert_eq!(
+            rest,
+            [format!("+{}", library.len() - names.len()).as_str(), "more"],
+            "{m:?}"
+        );
+    }
+    assert!(!m.ends_with(' '), "{m:?}");
 }
 
 #[test]
