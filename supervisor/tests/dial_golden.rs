@@ -62,11 +62,14 @@ fn each_reference_script_schedules_as_the_paper_says() {
 #[test]
 fn the_repeat_until_bulb_runs_as_the_copied_one_when_the_sixth_twist_frees_it() {
     let p = load("light_bulb_repeat.dial");
+    // While the thread holds, the twist leaves the grip uneven (index over,
+    // middle under the even grip's ~4200 cN, as on the emulated set); the
+    // sixth twist frees the bulb and the grip is even again.
     let mut sim = SimBackend::new()
-        .sensor_value(Sensor::TendonDiff(1, 1), 400.0)
-        .sensor_value(Sensor::TendonDiff(2, 1), 400.0)
-        .on_completion("twist_armCCW", 6, Sensor::TendonDiff(1, 1), 20.0)
-        .on_completion("twist_armCCW", 6, Sensor::TendonDiff(2, 1), 20.0);
+        .sensor_value(Sensor::TendonDiff(1, 1), 5200.0)
+        .sensor_value(Sensor::TendonDiff(2, 1), 3100.0)
+        .on_completion("twist_armCCW", 6, Sensor::TendonDiff(1, 1), 4200.0)
+        .on_completion("twist_armCCW", 6, Sensor::TendonDiff(2, 1), 4200.0);
     let report = dry_run(&p, &mut sim);
     assert_eq!(executed(&report), golden("light_bulb.golden"));
 }
@@ -74,7 +77,9 @@ fn the_repeat_until_bulb_runs_as_the_copied_one_when_the_sixth_twist_frees_it() 
 #[test]
 fn the_repeat_until_bulb_fails_when_the_bulb_never_frees() {
     let p = load("light_bulb_repeat.dial");
-    let mut sim = SimBackend::new().sensor_value(Sensor::TendonDiff(1, 1), 400.0);
+    let mut sim = SimBackend::new()
+        .sensor_value(Sensor::TendonDiff(1, 1), 5200.0)
+        .sensor_value(Sensor::TendonDiff(2, 1), 3100.0);
     let clock = SimClock::default();
     let (report, result) = engine::run(&p, &clock, &mut sim, &Options::default());
     let e = result.unwrap_err().to_string();

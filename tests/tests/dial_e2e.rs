@@ -199,6 +199,22 @@ fn the_light_bulb_ends_out_of_its_socket_and_held() {
 }
 
 #[test]
+fn the_repeat_until_light_bulb_stops_repeating_when_the_bulb_turns_freely() {
+    let set = Set::up("light_bulb.toml");
+    let doc = set.run("light_bulb_repeat.dial");
+    let bulb = object(&doc, "bulb");
+    assert_eq!(bulb["in_socket"], 0, "still in its socket: {bulb}");
+    let held = bulb["held_by"].as_u64().unwrap_or(0);
+    assert!(held & 1 != 0 && held & 0b110 != 0, "not held: {bulb}");
+    let [_, _, z] = position(bulb);
+    assert!(z > 0.25, "bulb at z = {z:.3} m: {bulb}");
+    // The condition came true after the twist that freed it (the sixth),
+    // not before and not later: the same run as the copied blocks.
+    assert_eq!(occurrences(&doc, "twist_armCCW").len(), 6);
+    assert_eq!(doc["report"]["ticks"], 130);
+}
+
+#[test]
 fn the_guarded_moves_stop_each_finger_at_its_own_contact() {
     let set = Set::up("guarded.toml");
     let doc = set.run("guarded_moves.dial");
