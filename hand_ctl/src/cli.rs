@@ -19,11 +19,11 @@ pub struct HandArgs {
     /// The primitive.
     #[command(subcommand)]
     pub command: HandCmd,
-    /// Print the outcome as JSON.
-    #[arg(long)]
+    /// Print the outcome as JSON (before or after the primitive).
+    #[arg(long, global = true)]
     pub json: bool,
     /// Give up waiting for the outcome after this long, s.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, global = true, default_value_t = 30.0)]
     pub timeout_s: f64,
 }
 
@@ -322,6 +322,28 @@ pub fn run(args: &HandArgs, prefix: &str) -> anyhow::Result<ExitCode> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(Debug, clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        hand: HandArgs,
+    }
+
+    #[test]
+    fn json_and_timeout_go_before_or_after_the_primitive() {
+        use clap::Parser as _;
+        for argv in [
+            &["hand", "--json", "--timeout-s", "5", "pose", "open_hand"][..],
+            &["hand", "pose", "open_hand", "--json", "--timeout-s", "5"][..],
+        ] {
+            let c = Cli::try_parse_from(argv).unwrap_or_else(|e| panic!("{argv:?}: {e}"));
+            assert!(c.hand.json, "{argv:?}");
+            assert_eq!(c.hand.timeout_s, 5.0);
+            assert!(
+                matches!(c.hand.command, HandCmd::Pose { ref name, .. } if name == "open_hand")
+            );
+        }
+    }
 
     #[test]
     fn command_lines_become_requests_in_si_units() {

@@ -15,12 +15,20 @@ fn goto_a_named_pose_arrives_at_the_library_angles() {
     c.pose.set("3_fing_preshape");
     let done = rig.send(c, 10.0);
     assert_eq!(done.outcome, Outcome::Reached.as_u8(), "{:?}", done.message);
-    let want: [[f64; 4]; 4] = [
-        [10.0, 20.0, 15.0, 10.0],
-        [-5.0, 20.0, 15.0, 10.0],
-        [5.0, 20.0, 15.0, 10.0],
-        [0.0, 60.0, 70.0, 50.0],
-    ];
+    // The pose as the shipped library gives it (degrees).
+    let robot = hand_support::robot();
+    let lim = |f: usize, j: usize| {
+        let l = robot.limits(kinematics::Robot::finger_joint(f, j));
+        (l.lower, l.upper)
+    };
+    let lib = hand_ctl::poses::PoseLibrary::load(&hand_support::models().join("poses.toml"), &lim)
+        .expect("pose library");
+    let want: [[f64; 4]; 4] = lib
+        .get("3_fing_preshape")
+        .expect("3_fing_preshape")
+        .map(|f| f.map(f64::to_degrees));
+    // ... which moves every finger from straight.
+    assert!(want.iter().flatten().any(|a| a.abs() > 5.0));
     let emu = rig.emu();
     for f in 0..4 {
         for j in 0..4 {
