@@ -96,6 +96,17 @@ fn num(o: &Value, key: &str) -> f64 {
     o[key].as_f64().unwrap_or_else(|| panic!("{key} of {o}"))
 }
 
+/// The newest `hand/state` of the set, as `dexctl echo` prints it.
+fn hand_state(prefix: &str) -> Value {
+    let (st, out, _) = run(
+        "dexctl",
+        &["echo", "hand/state", "--count", "1", "--json"],
+        prefix,
+    );
+    assert!(st.success(), "dexctl echo hand/state");
+    serde_json::from_str(out.lines().next().unwrap_or("")).expect("hand/state")
+}
+
 /// Occurrences of `event` in the run's report, in order: (start, end, outcome).
 fn occurrences(doc: &Value, event: &str) -> Vec<(u64, u64, String)> {
     let mut v: Vec<(u64, u64, String)> = doc["report"]["executed"]
@@ -130,13 +141,7 @@ fn pick_and_place_leaves_the_block_on_the_table_at_the_place_location_and_the_ha
     assert_eq!(block["held_by"], 0, "the hand let go: {block}");
     assert_eq!(occurrences(&doc, "findtable")[0].2, "contact");
     // The hand ends open: every finger at open_hand's extension, not on the block.
-    let (st, out, _) = run(
-        "dexctl",
-        &["echo", "hand/state", "--count", "1", "--json"],
-        &set.prefix,
-    );
-    assert!(st.success());
-    let hand: Value = serde_json::from_str(out.lines().next().unwrap_or("")).expect("hand/state");
+    let hand = hand_state(&set.prefix);
     for f in 0..3 {
         let mcp = hand["joint_rad"][f][1].as_f64().unwrap_or(f64::NAN);
         assert!(
@@ -224,13 +229,7 @@ fn the_guarded_moves_stop_each_finger_at_its_own_contact() {
     assert_eq!(stop1[0].2, "contact", "{stop1:?}");
     // Both stopped short of their targets (thumb MCP 60°, index MCP 80°),
     // each where its own pad met the post, which did not move.
-    let (st, out, _) = run(
-        "dexctl",
-        &["echo", "hand/state", "--count", "1", "--json"],
-        &set.prefix,
-    );
-    assert!(st.success());
-    let hand: Value = serde_json::from_str(out.lines().next().unwrap_or("")).expect("hand/state");
+    let hand = hand_state(&set.prefix);
     let mcp = |f: usize| {
         hand["joint_rad"][f][1]
             .as_f64()
@@ -338,18 +337,9 @@ fn a_grasp_that_closes_on_nothing_fails_naming_the_event_and_the_hand_holds() {
         "{error}"
     );
     // The hand holds where it was (two samples 300 ms apart agree) and the arm stands.
-    let sample = || -> Value {
-        let (st, out, _) = run(
-            "dexctl",
-            &["echo", "hand/state", "--count", "1", "--json"],
-            &set.prefix,
-        );
-        assert!(st.success());
-        serde_json::from_str(out.lines().next().unwrap_or("")).expect("hand/state")
-    };
-    let a = sample();
+    let a = hand_state(&set.prefix);
     std::thread::sleep(Duration::from_millis(300));
-    let b = sample();
+    let b = hand_state(&set.prefix);
     for f in 0..4 {
         for j in 0..4 {
             let (qa, qb) = (

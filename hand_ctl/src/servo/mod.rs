@@ -252,15 +252,20 @@ impl Servo {
     }
 
     fn refuse(&mut self, cmd: &HandCommand, why: &str) {
+        self.answer(cmd, Outcome::Failed, why);
+    }
+
+    /// Ends `cmd` in the cycle it arrived, with `outcome` and `note`.
+    fn answer(&mut self, cmd: &HandCommand, outcome: Outcome, note: &str) {
         self.post(RequestStatus {
             request_id: cmd.request_id,
             kind: cmd.kind,
-            outcome: Outcome::Failed.as_u8(),
+            outcome: outcome.as_u8(),
             finger_outcome: [0; 4],
             _pad: [0; 2],
             accepted_cycle: self.cycle,
             ended_cycle: self.cycle.max(1),
-            message: FixedText::new(why),
+            message: FixedText::new(note),
         });
     }
 
@@ -328,16 +333,7 @@ impl Servo {
             } else {
                 "planned motions resumed"
             };
-            self.post(RequestStatus {
-                request_id: cmd.request_id,
-                kind: cmd.kind,
-                outcome: Outcome::Reached.as_u8(),
-                finger_outcome: [0; 4],
-                _pad: [0; 2],
-                accepted_cycle: self.cycle,
-                ended_cycle: self.cycle.max(1),
-                message: FixedText::new(note),
-            });
+            self.answer(cmd, Outcome::Reached, note);
             return;
         }
         // Whoever asks for a new motion wants the hand to move: a pause
