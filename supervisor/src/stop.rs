@@ -24,7 +24,11 @@ pub fn stop(prefix: &str, clear: bool) -> anyhow::Result<()> {
     let mut publisher = EStopPublisher::new(&ipc)?;
     publisher.send(!clear, origin)?;
     let want = !clear;
-    let end = Instant::now() + Duration::from_secs(2);
+    let start = Instant::now();
+    let end = start + Duration::from_secs(2);
+    // Who is present is learnt from heartbeats: hear every process at least
+    // three beats long before deciding that all present have confirmed.
+    let discover = Duration::from_millis(3 * shm_layout::health::HEARTBEAT_PERIOD_MS);
     let mut confirmed: Vec<&str> = Vec::new();
     let mut present: Vec<&str> = Vec::new();
     while Instant::now() < end {
@@ -39,7 +43,7 @@ pub fn stop(prefix: &str, clear: bool) -> anyhow::Result<()> {
             .copied()
             .filter(|a| board.get(a).is_some_and(|h| (h.estop != 0) == want))
             .collect();
-        if !present.is_empty() && confirmed.len() == present.len() {
+        if !present.is_empty() && confirmed.len() == present.len() && start.elapsed() >= discover {
             break;
         }
         std::thread::sleep(Duration::from_millis(20));
