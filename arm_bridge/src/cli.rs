@@ -77,20 +77,8 @@ fn parse_mask(s: &str) -> anyhow::Result<u16> {
 }
 
 fn request(args: &ArmArgs, id: u64) -> anyhow::Result<Option<ArmCommand>> {
-    let mut c = ArmCommand {
-        request_id: id,
-        sent_ns: monotonic_ns(),
-        kind: 0,
-        touch_sense: 0,
-        touch_tendon_mask: 0,
-        touch_area_taxels: 0,
-        _pad: 0,
-        touch_threshold_n: 0.0,
-        touch_speed_m_s: 0.0,
-        touch_floor_m: 0.0,
-        increment: [0.0; 6],
-        text: FixedText::empty(),
-    };
+    // (The kind is set below, per subcommand.)
+    let mut c = ArmCommand::new(id, ArmCommandKind::Abort);
     let (kind, text) = match &args.cmd {
         ArmCmd::Where => return Ok(None),
         ArmCmd::Move { location } => (ArmCommandKind::MoveTo, location.as_str()),

@@ -70,6 +70,26 @@ pub struct ArmCommand {
 }
 const _: () = assert!(core::mem::size_of::<ArmCommand>() == 24 + 24 + 48 + 96);
 
+impl ArmCommand {
+    /// A request of `kind` stamped now, with every other field zero and no text.
+    pub fn new(request_id: u64, kind: ArmCommandKind) -> Self {
+        Self {
+            request_id,
+            sent_ns: crate::monotonic_ns(),
+            kind: kind.as_u8(),
+            touch_sense: 0,
+            touch_tendon_mask: 0,
+            touch_area_taxels: 0,
+            _pad: 0,
+            touch_threshold_n: 0.0,
+            touch_speed_m_s: 0.0,
+            touch_floor_m: 0.0,
+            increment: [0.0; 6],
+            text: FixedText::empty(),
+        }
+    }
+}
+
 wire_enum! {
     /// How the last arm request ended.
     pub enum ArmOutcome {

@@ -313,21 +313,7 @@ impl Backend for DeviceBackend {
     }
 
     fn stop_arm(&mut self) {
-        let request_id = self.next_id();
-        let c = ArmCommand {
-            request_id,
-            sent_ns: shm_layout::monotonic_ns(),
-            kind: ArmCommandKind::Abort.as_u8(),
-            touch_sense: 0,
-            touch_tendon_mask: 0,
-            touch_area_taxels: 0,
-            _pad: 0,
-            touch_threshold_n: 0.0,
-            touch_speed_m_s: 0.0,
-            touch_floor_m: 0.0,
-            increment: [0.0; 6],
-            text: shm_layout::FixedText::empty(),
-        };
+        let c = ArmCommand::new(self.next_id(), ArmCommandKind::Abort);
         let _ = self.arm_cmd.send_copy(c);
     }
 

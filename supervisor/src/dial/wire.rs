@@ -8,9 +8,9 @@
 use std::collections::HashMap;
 use std::time::Duration;
 
+use shm_layout::FixedText;
 use shm_layout::arm::{ArmCommand, ArmCommandKind, TouchSense};
 use shm_layout::hand::{ContactKind, FingerJoints, HandCommand, HandCommandKind};
-use shm_layout::{FixedText, monotonic_ns};
 
 use super::instr::{Contact, Instr};
 
@@ -47,20 +47,9 @@ pub fn request(
         if t.truncated() {
             return Err(format!("{text:?} is longer than 92 bytes"));
         }
-        Ok(ArmCommand {
-            request_id: id,
-            sent_ns: monotonic_ns(),
-            kind: kind.as_u8(),
-            touch_sense: 0,
-            touch_tendon_mask: 0,
-            touch_area_taxels: 0,
-            _pad: 0,
-            touch_threshold_n: 0.0,
-            touch_speed_m_s: 0.0,
-            touch_floor_m: 0.0,
-            increment: [0.0; 6],
-            text: t,
-        })
+        let mut c = ArmCommand::new(id, kind);
+        c.text = t;
+        Ok(c)
     };
     Ok(match instr {
         Instr::Finger {

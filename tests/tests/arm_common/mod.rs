@@ -127,20 +127,9 @@ pub struct Client {
 }
 
 pub fn command(kind: ArmCommandKind, text: &str) -> ArmCommand {
-    ArmCommand {
-        request_id: 0,
-        sent_ns: monotonic_ns(),
-        kind: kind.as_u8(),
-        touch_sense: 0,
-        touch_tendon_mask: 0,
-        touch_area_taxels: 0,
-        _pad: 0,
-        touch_threshold_n: 0.0,
-        touch_speed_m_s: 0.0,
-        touch_floor_m: 0.0,
-        increment: [0.0; 6],
-        text: FixedText::new(text),
-    }
+    let mut c = ArmCommand::new(0, kind);
+    c.text = FixedText::new(text);
+    c
 }
 
 impl Client {
