@@ -196,3 +196,55 @@ impl Drop for PrefixGuard {
         remove_prefix_files(&self.0);
     }
 }
+
+/// A path in the project (`models/…`, `scripts/…`), resolved from where
+/// cargo put the binaries; panics naming it if it does not exist.
+pub fn project_path(rel: &str) -> PathBuf {
+    let p = bin_dir().join("../..").join(rel);
+    p.canonicalize()
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// `dexctl up --world W` under a prefix of its own, healthy; stopped (SIGINT
+/// to `dexctl up`, which stops the set) when dropped.
+pub struct EmulatedSet {
+    /// The set's iceoryx2 prefix.
+    pub prefix: String,
+    /// The `dexctl up` process.
+    pub up: Proc,
+    _dir: tempfile::TempDir,
+    _guard: PrefixGuard,
+}
+
+impl EmulatedSet {
+    /// Starts the set on `world` (a path in the project) and waits until
+    /// every process is healthy (20 s at most).
+    pub fn up(tag: &str, world: &str) -> EmulatedSet {
+        let prefix = unique_prefix(tag);
+        let guard = PrefixGuard(prefix.clone());
+        let dir = tempfile::tempdir().expect("tmp");
+        let world = project_path(world).display().to_string();
+        let up = Proc::spawn("dexctl", &["up", "--world", &world], &prefix, dir.path());
+        assert!(
+            wait_until(Duration::from_secs(20), || up
+                .stdout()
+                .contains("all 4 processes healthy")),
+            "the set on {world} was not healthy; stdout:\n{}\nstderr:\n{}",
+            up.stdout(),
+            up.stderr()
+        );
+        EmulatedSet {
+            prefix,
+            up,
+            _dir: dir,
+            _guard: guard,
+        }
+    }
+}
+
+impl Drop for EmulatedSet {
+    fn drop(&mut self) {
+        self.up.signal(nix::sys::signal::Signal::SIGINT);
+        let _ = self.up.wait_exit(Duration::from_secs(10));
+    }
+}

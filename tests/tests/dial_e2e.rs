@@ -4,50 +4,28 @@
 //! the task judged by the world's outcome report that `dexctl run` prints at
 //! the end (hw_emu's `emu/world`), not by the script's own outcomes.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
-use dex_tests::{PrefixGuard, Proc, bin_dir, run, unique_prefix, wait_until};
-use nix::sys::signal::Signal;
+use dex_tests::{EmulatedSet, project_path, run};
 use serde_json::Value;
 
 fn project(rel: &str) -> String {
-    let p: PathBuf = bin_dir().join("../..").join(rel);
-    p.canonicalize()
-        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-        .display()
-        .to_string()
+    project_path(rel).display().to_string()
 }
 
-/// A set up on `world`, stopped (SIGINT) when dropped.
-struct Set {
-    prefix: String,
-    up: Proc,
-    _dir: tempfile::TempDir,
-    _guard: PrefixGuard,
+/// A set up on a world of `models/worlds/`, stopped (SIGINT) when dropped.
+struct Set(EmulatedSet);
+
+impl std::ops::Deref for Set {
+    type Target = EmulatedSet;
+    fn deref(&self) -> &EmulatedSet {
+        &self.0
+    }
 }
 
 impl Set {
     fn up(world: &str) -> Set {
-        let prefix = unique_prefix("e2e");
-        let guard = PrefixGuard(prefix.clone());
-        let dir = tempfile::tempdir().expect("tmp");
-        let world = project(&format!("models/worlds/{world}"));
-        let up = Proc::spawn("dexctl", &["up", "--world", &world], &prefix, dir.path());
-        assert!(
-            wait_until(Duration::from_secs(20), || up
-                .stdout()
-                .contains("all 4 processes healthy")),
-            "the set on {world} was not healthy; stdout:\n{}\nstderr:\n{}",
-            up.stdout(),
-            up.stderr()
-        );
-        Set {
-            prefix,
-            up,
-            _dir: dir,
-            _guard: guard,
-        }
+        Set(EmulatedSet::up("e2e", &format!("models/worlds/{world}")))
     }
 
     /// Runs `scripts/NAME`; returns the run's JSON document.
@@ -65,13 +43,6 @@ impl Set {
             self.up.stderr()
         );
         doc
-    }
-}
-
-impl Drop for Set {
-    fn drop(&mut self) {
-        self.up.signal(Signal::SIGINT);
-        let _ = self.up.wait_exit(Duration::from_secs(10));
     }
 }
 

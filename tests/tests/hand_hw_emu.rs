@@ -18,11 +18,10 @@ use std::path::PathBuf;
 use std::process::ExitStatus;
 use std::time::Duration;
 
-use dex_tests::{PrefixGuard, Proc, bin_dir, run, unique_prefix, wait_until};
+use dex_tests::{EmulatedSet, project_path, run, wait_until};
 use hand_ctl::poses::PoseLibrary;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use nix::sys::signal::Signal;
 use serde_json::Value;
 use shm_layout::emu::{EmuControl, EmuControlKind, ObjectState, WorldState};
 use shm_layout::hand::HandState;
@@ -36,9 +35,7 @@ const POST_RADIUS_M: f64 = 0.008;
 const MAX_SINK_M: f64 = 0.001;
 
 fn project(rel: &str) -> PathBuf {
-    let p: PathBuf = bin_dir().join("../..").join(rel);
-    p.canonicalize()
-        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    project_path(rel)
 }
 
 fn deg(rad: f64) -> f64 {
@@ -49,30 +46,18 @@ fn deg(rad: f64) -> f64 {
 /// stopped (SIGINT to `dexctl up`) when dropped.
 struct Set {
     prefix: String,
-    up: Proc,
     state: Subscriber<Ipc2, HandState, ()>,
     world: Subscriber<Ipc2, WorldState, ()>,
     control: Publisher<Ipc2, EmuControl, ()>,
     _ipc: Ipc,
-    _dir: tempfile::TempDir,
-    _guard: PrefixGuard,
+    /// Last: the set stops after this test's ports are closed.
+    set: EmulatedSet,
 }
 
 impl Set {
     fn up() -> Set {
-        let prefix = unique_prefix("hwemu");
-        let guard = PrefixGuard(prefix.clone());
-        let dir = tempfile::tempdir().expect("tmp");
-        let world = project("models/worlds/guarded.toml").display().to_string();
-        let up = Proc::spawn("dexctl", &["up", "--world", &world], &prefix, dir.path());
-        assert!(
-            wait_until(Duration::from_secs(20), || up
-                .stdout()
-                .contains("all 4 processes healthy")),
-            "the set on {world} was not healthy; stdout:\n{}\nstderr:\n{}",
-            up.stdout(),
-            up.stderr()
-        );
+        let set = EmulatedSet::up("hwemu", "models/worlds/guarded.toml");
+        let prefix = set.prefix.clone();
         let ipc = Ipc::open("hand_hw_emu_test", &prefix).expect("ipc");
         let state = ipc
             .subscriber::<HandState>(&services::HAND_STATE)
@@ -85,13 +70,11 @@ impl Set {
             .expect("emu/control");
         let set = Set {
             prefix,
-            up,
             state,
             world: world_sub,
             control,
             _ipc: ipc,
-            _dir: dir,
-            _guard: guard,
+            set,
         };
         // The servo is cycling and the world stepping before a test starts.
         let s = set.hand_state();
@@ -102,7 +85,7 @@ impl Set {
 
     /// The set's stderr, for failure messages.
     fn log(&self) -> String {
-        self.up.stderr()
+        self.set.up.stderr()
     }
 
     /// `dexctl hand --json ARGS…`: exit status, the outcome document, stderr.
@@ -189,13 +172,6 @@ impl Set {
                 value: rad,
             })
             .expect("publish emu/control");
-    }
-}
-
-impl Drop for Set {
-    fn drop(&mut self) {
-        self.up.signal(Signal::SIGINT);
-        let _ = self.up.wait_exit(Duration::from_secs(10));
     }
 }
 
