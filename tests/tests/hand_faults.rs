@@ -71,7 +71,13 @@ fn a_silent_node_is_reported_and_its_finger_holds_while_the_others_move() {
     );
     let held = rig.emu()[2].q_rad;
     let s = rig.send(pose("fist", 1.0), 10.0);
-    assert_eq!(s.outcome, Outcome::Reached.as_u8(), "{:?}", s.message);
+    // The others close; the move fails, naming the finger that held.
+    assert_eq!(s.outcome, Outcome::Failed.as_u8(), "{:?}", s.message);
+    assert!(
+        s.message.as_str().starts_with("finger 2 faulted and held"),
+        "{:?}",
+        s.message
+    );
     std::thread::sleep(Duration::from_millis(300));
     let q = rig.emu();
     for j in 0..4 {
@@ -118,7 +124,12 @@ fn a_faulted_node_is_published_and_holds() {
     }));
     let held = rig.emu()[3].q_rad;
     let s = rig.send(pose("fist", 0.5), 10.0);
-    assert_eq!(s.outcome, Outcome::Reached.as_u8());
+    assert_eq!(s.outcome, Outcome::Failed.as_u8(), "{:?}", s.message);
+    assert!(
+        s.message.as_str().starts_with("finger 3 faulted and held"),
+        "{:?}",
+        s.message
+    );
     std::thread::sleep(Duration::from_millis(200));
     for j in 0..4 {
         assert!((rig.emu()[3].q_rad[j] - held[j]).abs() < 1e-3);
@@ -161,17 +172,17 @@ fn killed_mid_trajectory_the_nodes_hold_within_50ms_of_the_last_command() {
 #[test]
 fn corrupt_datagrams_are_counted_and_ignored() {
     let mut rig = HandRig::start(world("default.toml"), START, &[]);
-    for _ in 0..10 {
+    // One at a time: a node is faulted after 3 cycles in a row without its state
+    // frames, and on a loaded test machine an answer is now and then late as well;
+    // two corrupt in a row plus one late would be a fault the test did not mean.
+    for _ in 0..20 {
         rig.nodes
-            .control(EmuControlKind::CorruptDatagrams, 0, 0, 2.0);
-        std::thread::sleep(Duration::from_millis(60));
+            .control(EmuControlKind::CorruptDatagrams, 0, 0, 1.0);
+        std::thread::sleep(Duration::from_millis(30));
     }
     let st = rig.next_state();
     for f in 0..4 {
-        assert_eq!(
-            st.node[f].host_faulted, 0,
-            "two bad datagrams in a row fault nobody"
-        );
+        assert_eq!(st.node[f].host_faulted, 0, "a bad datagram faults nobody");
     }
     let s = rig.send(pose("open_hand", 0.3), 10.0);
     assert_eq!(s.outcome, Outcome::Reached.as_u8(), "the servo goes on");

@@ -97,9 +97,21 @@ fn a_cartesian_fingertip_trajectory_stays_within_1mm_of_the_straight_line() {
         "the measured fingertip left the line by {:.3} mm",
         worst * 1e3
     );
-    assert!(wait_until(Duration::from_secs(2), || (r
-        .fingertip_in_palm(1, &rig.emu()[1].q_rad)
-        - b)
-        .norm()
-        < 1e-3));
+    let settled = wait_until(Duration::from_secs(2), || {
+        (r.fingertip_in_palm(1, &rig.emu()[1].q_rad) - b).norm() < 1e-3
+    });
+    let e = rig.emu()[1];
+    let st = rig.next_state();
+    assert!(
+        settled,
+        "the fingertip is {:.3} mm from its target 2 s after the move; joints {:?} rad, node target {:?}, \
+         hand_ctl desired {:?} (tip {:.3} mm off), node state {} faults {:#04x}",
+        (r.fingertip_in_palm(1, &e.q_rad) - b).norm() * 1e3,
+        e.q_rad,
+        e.target_rad,
+        st.desired_rad[1],
+        (r.fingertip_in_palm(1, &st.desired_rad[1]) - b).norm() * 1e3,
+        e.state,
+        e.fault_bits
+    );
 }

@@ -151,6 +151,25 @@ pub(crate) fn msg(args: core::fmt::Arguments<'_>) -> Msg {
     m
 }
 
+/// "finger 2 faulted and held; the others: NOTE".
+fn faulted_note(faulted: u8, note: &str) -> Msg {
+    let mut m = Msg::new();
+    let n = faulted.count_ones();
+    let _ = m.push_str(if n == 1 { "finger " } else { "fingers " });
+    let mut first = true;
+    for f in 0..4u8 {
+        if faulted & (1 << f) != 0 {
+            if !first {
+                let _ = m.push_str(", ");
+            }
+            let _ = m.push(char::from(b'0' + f));
+            first = false;
+        }
+    }
+    let _ = m.write_fmt(format_args!(" faulted and held; the others: {note}"));
+    m
+}
+
 impl Servo {
     /// A servo for `robot` with pose library `poses`, starting at `measured`.
     pub fn new(
@@ -435,7 +454,22 @@ impl Servo {
                     t.motion += 1;
                 }
                 self.motion_cycle = t.motion;
-                let end = t.prim.step(self, inputs, &mut t.status);
+                let mut end = t.prim.step(self, inputs, &mut t.status);
+                // A finger that faulted during the motion held where it was while the
+                // others went on; the motion did not do what was asked, so it fails and
+                // says which finger held.
+                let faulted = t.fingers & self.frozen;
+                if faulted != 0
+                    && let Some((outcome, note)) = &end
+                    && matches!(outcome, Outcome::Reached | Outcome::Contact)
+                {
+                    for f in 0..4 {
+                        if faulted & (1 << f) != 0 {
+                            t.status.finger_outcome[f] = Outcome::Failed.as_u8();
+                        }
+                    }
+                    end = Some((Outcome::Failed, faulted_note(faulted, note)));
+                }
                 self.tasks[i] = Some(t);
                 if let Some((outcome, note)) = end {
                     self.finish(i, outcome, &note);

@@ -306,9 +306,15 @@ fn a_faulted_finger_holds_while_the_others_go_on() {
     p.faulted[2] = true;
     let held = p.q[2];
     let done = run_until_done(&mut s, &mut p, 11, 400);
-    assert_eq!(done.outcome, Outcome::Reached.as_u8());
-    assert_eq!(s.desired()[2], held);
+    // The others went on to the end; the move fails and names the finger that held.
     assert!((p.q[1][1] - 1.0).abs() < 0.01);
+    assert!((p.q[3][1] - 1.0).abs() < 0.01);
+    assert_eq!(s.desired()[2], held);
+    assert_eq!(done.outcome, Outcome::Failed.as_u8());
+    assert_eq!(done.finger_outcome[2], Outcome::Failed.as_u8());
+    let m = done.message.as_str();
+    assert!(m.starts_with("finger 2 faulted and held"), "{m:?}");
+    assert!(m.contains("trajectory ended"), "{m:?}");
 }
 
 #[test]

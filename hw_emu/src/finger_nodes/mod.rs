@@ -204,6 +204,19 @@ impl Rng {
     }
 }
 
+/// Frames handled back to back before the watchdog is judged anyway.
+const BACKLOG_WATCHDOG: u64 = 64;
+
+/// The guard of `m` if it is free now (a poisoned lock is still usable:
+/// the data are plain values).
+fn try_lock<T>(m: &Mutex<T>) -> Option<std::sync::MutexGuard<'_, T>> {
+    match m.try_lock() {
+        Ok(g) => Some(g),
+        Err(std::sync::TryLockError::Poisoned(p)) => Some(p.into_inner()),
+        Err(std::sync::TryLockError::WouldBlock) => None,
+    }
+}
+
 /// Runs the four finger nodes on `bus` over `world` until `stop` is set.
 pub fn serve<W: HandWorld + ?Sized>(
     mut bus: Box<dyn CanBus>,
@@ -230,6 +243,8 @@ pub fn serve<W: HandWorld + ?Sized>(
     let mut tau = [[0.0; 4]; 4];
     let mut syncs = 0u64;
     let mut out: Vec<CanFrame> = Vec::with_capacity(16);
+    let mut injected = Injected::default();
+    let mut backlog = 0u64;
     {
         let mut w = world.lock().map_err(|_| FingerNodeError::WorldPoisoned)?;
         for (f, n) in nodes.iter().enumerate() {
@@ -242,17 +257,21 @@ pub fn serve<W: HandWorld + ?Sized>(
                 handle.apply(&s);
             }
         }
-        let (drop_p, silent, pushes, corrupt, faults) = {
-            let mut i = handle.0.injected.lock().unwrap_or_else(|p| p.into_inner());
-            let faults = core::mem::take(&mut i.fault_bits);
-            (
-                i.drop_fraction,
-                i.silent,
-                core::mem::take(&mut i.pushes),
-                core::mem::take(&mut i.corrupt),
-                faults,
-            )
-        };
+        // The handle's locks are shared with observers (tests, the control
+        // subscriber); the nodes never wait on them: an observer preempted while
+        // holding one must not stall the bus (a finger would miss its SYNCs).
+        // What is not taken now is taken next pass.
+        if let Some(mut i) = try_lock(&handle.0.injected) {
+            injected.drop_fraction = i.drop_fraction;
+            injected.silent = i.silent;
+            injected.fault_bits = core::mem::take(&mut i.fault_bits);
+            injected.pushes.append(&mut i.pushes);
+            injected.corrupt = core::mem::take(&mut i.corrupt);
+        }
+        let (drop_p, silent) = (injected.drop_fraction, injected.silent);
+        let corrupt = core::mem::take(&mut injected.corrupt);
+        let faults = core::mem::take(&mut injected.fault_bits);
+        let pushes = core::mem::take(&mut injected.pushes);
         if corrupt > 0 {
             bus.corrupt_next(corrupt);
         }
@@ -273,7 +292,14 @@ pub fn serve<W: HandWorld + ?Sized>(
         }
         let now = shm_layout::monotonic_ns();
         let mut dropped = 0u64;
-        if let Some(frame) = bus.recv_timeout(Duration::from_millis(2))? {
+        let received = bus.recv_timeout(Duration::from_millis(2))?;
+        // Frames queued while this thread was not running (a loaded machine) are
+        // commands the host did send in time: the watchdog is judged once the queue
+        // is drained (a pass that waited and got nothing), or every
+        // `BACKLOG_WATCHDOG` frames so a busy bus cannot keep it from running.
+        backlog = if received.is_some() { backlog + 1 } else { 0 };
+        let judge_watchdog = received.is_none() || backlog.is_multiple_of(BACKLOG_WATCHDOG);
+        if let Some(frame) = received {
             let Ok(msg) = protocol::decode(&frame) else {
                 continue;
             };
@@ -325,7 +351,9 @@ pub fn serve<W: HandWorld + ?Sized>(
         }
         let now = shm_layout::monotonic_ns();
         for (f, n) in nodes.iter_mut().enumerate() {
-            n.watchdog(now);
+            if judge_watchdog {
+                n.watchdog(now);
+            }
             if let Some(s) = n.status_due(now)
                 && !silent[f]
             {
@@ -338,7 +366,9 @@ pub fn serve<W: HandWorld + ?Sized>(
                 .frames_dropped
                 .fetch_add(dropped, Ordering::Relaxed);
         }
-        let mut r = handle.0.reports.lock().unwrap_or_else(|p| p.into_inner());
+        let Some(mut r) = try_lock(&handle.0.reports) else {
+            continue;
+        };
         for (f, n) in nodes.iter().enumerate() {
             r[f] = NodeReport {
                 state: n.state(),
