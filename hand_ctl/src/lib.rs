@@ -55,7 +55,8 @@ pub struct Args {
     /// How long before each period to stop sleeping and poll the bus, µs
     /// (default: 1000 or a quarter of the period, whichever is less). A
     /// timed wake-up is late by up to hundreds of µs on a busy machine; the
-    /// poll costs this much CPU per period.
+    /// poll costs this much CPU per period. Without SCHED_FIFO the default
+    /// is 0: a preemptible spin buys nothing and takes CPU from the others.
     #[arg(long)]
     pub spin_us: Option<u64>,
     /// Robot model (URDF).
@@ -161,6 +162,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         guard
     });
+    // Spinning buys an exact start only to a thread the scheduler does not
+    // preempt; at normal priority it would only take the CPU from the
+    // processes the loop talks to (on a small machine, the emulated nodes).
+    if args.spin_us.is_none() && !_realtime.as_ref().is_some_and(rt::RealTime::fifo) {
+        lp.set_spin_ns(0);
+    }
     let mut n = 0u64;
     while !terminate_requested() && (args.cycles == 0 || n < args.cycles) {
         lp.cycle()?;

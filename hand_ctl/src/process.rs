@@ -324,6 +324,11 @@ impl<B: CanBus> ServoLoop<B> {
         self.stats = LoopStats::new(self.period_ns);
     }
 
+    /// How long before each period the loop stops sleeping and polls (ns).
+    pub fn set_spin_ns(&mut self, ns: u64) {
+        self.cfg.spin_ns = ns;
+    }
+
     /// The bus.
     pub fn bus(&self) -> &B {
         &self.bus

@@ -13,6 +13,14 @@ use std::io::Write as _;
 #[derive(Debug)]
 pub struct RealTime {
     _pm_qos: Option<File>,
+    fifo: bool,
+}
+
+impl RealTime {
+    /// Whether the thread got SCHED_FIFO.
+    pub fn fifo(&self) -> bool {
+        self.fifo
+    }
 }
 
 /// Locks the process's memory, raises the calling thread to SCHED_FIFO at
@@ -28,7 +36,8 @@ pub fn make_realtime(priority: i32) -> (RealTime, Option<String>) {
         sched_priority: priority,
     };
     // SAFETY: `param` is a valid sched_param; 0 means the calling thread.
-    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+    let fifo = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0;
+    if !fifo {
         refused.push(format!(
             "SCHED_FIFO {priority}: {}",
             std::io::Error::last_os_error()
@@ -54,5 +63,11 @@ pub fn make_realtime(priority: i32) -> (RealTime, Option<String>) {
             refused.join("; ")
         )
     });
-    (RealTime { _pm_qos: pm_qos }, warning)
+    (
+        RealTime {
+            _pm_qos: pm_qos,
+            fifo,
+        },
+        warning,
+    )
 }

@@ -204,6 +204,10 @@ impl Rng {
     }
 }
 
+/// World steps taken at once after the world was busy (100 ms at 250 Hz);
+/// more are dropped rather than stall the nodes catching up.
+const MAX_WORLD_CATCH_UP: u32 = 25;
+
 /// Frames handled back to back before the watchdog is judged anyway.
 const BACKLOG_WATCHDOG: u64 = 64;
 
@@ -245,6 +249,7 @@ pub fn serve<W: HandWorld + ?Sized>(
     let mut out: Vec<CanFrame> = Vec::with_capacity(16);
     let mut injected = Injected::default();
     let mut backlog = 0u64;
+    let mut world_due = 0u32;
     {
         let mut w = world.lock().map_err(|_| FingerNodeError::WorldPoisoned)?;
         for (f, n) in nodes.iter().enumerate() {
@@ -324,13 +329,29 @@ pub fn serve<W: HandWorld + ?Sized>(
                     for (f, n) in nodes.iter_mut().enumerate() {
                         n.step(&tau[f], dt);
                     }
-                    let mut w = world.lock().map_err(|_| FingerNodeError::WorldPoisoned)?;
-                    for (f, n) in nodes.iter().enumerate() {
-                        w.set_finger_joints(f, &n.joints.q);
+                    // The world is shared with the other device emulators and the
+                    // outcome report, which run at normal priority: one preempted
+                    // while holding it must not keep the nodes from the next SYNCs.
+                    // When it is taken, the world's time waits (contacts use the
+                    // torques of the last step) and catches up at the next SYNC.
+                    world_due += 1;
+                    let w = match world.try_lock() {
+                        Ok(w) => Some(w),
+                        Err(std::sync::TryLockError::WouldBlock) => None,
+                        Err(std::sync::TryLockError::Poisoned(_)) => {
+                            return Err(FingerNodeError::WorldPoisoned);
+                        }
+                    };
+                    if let Some(mut w) = w {
+                        for (f, n) in nodes.iter().enumerate() {
+                            w.set_finger_joints(f, &n.joints.q);
+                        }
+                        for _ in 0..world_due.min(MAX_WORLD_CATCH_UP) {
+                            w.step(dt);
+                        }
+                        world_due = 0;
+                        tau = w.joint_contact_torques();
                     }
-                    w.step(dt);
-                    tau = w.joint_contact_torques();
-                    drop(w);
                     for (f, n) in nodes.iter_mut().enumerate() {
                         let p = n.params;
                         n.joints.update_tendons(&p, &tau[f]);
