@@ -6,7 +6,15 @@
 //! cycle and the bus load the rate implies.
 //!
 //! `cargo bench -p hand_ctl --bench loop_rate` (add `-- --seconds 20` for
-//! longer runs, `--spin-us N` to change the poll before each period).
+//! longer runs, `--spin-us N` to change the poll before each period,
+//! `--no-cpu-time` to leave out the CPU-time measurement).
+//!
+//! Execution is reported twice: in wall time (what the loop's work spans,
+//! including any time the thread or its virtual CPU was not running) and in
+//! the thread's CPU time (the work itself: the kernel's thread clock stops
+//! while the host runs something else, as steal time). The CPU-time
+//! measurement costs four clock reads per cycle, which the wall figure
+//! includes.
 
 use std::net::UdpSocket;
 use std::sync::Arc;
@@ -107,7 +115,7 @@ fn platform_stalls(seconds: f64) {
     );
 }
 
-fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>) {
+fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>, cpu_time: bool) {
     let prefix = format!("bench{}x{}", std::process::id(), rate_hz as u32);
     let ipc = shm_layout::ipc::Ipc::open("hand_ctl", &prefix).expect("ipc");
     let ports = Ports::open(&ipc).expect("ports");
@@ -160,6 +168,7 @@ fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>) {
             if let Some(us) = spin_us {
                 c.spin_ns = us * 1000;
             }
+            c.cpu_time = cpu_time;
             c
         },
         Duration::from_secs(2),
@@ -178,8 +187,9 @@ fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>) {
     let t0 = Instant::now();
     let mut id = 1;
     let mut next_cmd = Instant::now();
+    let idle = std::env::var_os("BENCH_IDLE").is_some();
     while t0.elapsed().as_secs_f64() < seconds {
-        if Instant::now() >= next_cmd {
+        if !idle && Instant::now() >= next_cmd {
             let mut c = HandCommand::new(id, HandCommandKind::TrajectoryTip);
             c.finger_mask = 0xF;
             let target = if id % 2 == 1 { &tips } else { &home };
@@ -198,7 +208,7 @@ fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>) {
     let s = lp.stats();
     let us = |ns: u64| ns as f64 / 1000.0;
     println!(
-        "{:>7.1} Hz target | {:>7.2} Hz achieved | period error p50 {:>6.1} µs p99 {:>6.1} µs max {:>7.1} µs | exec p50 {:>5.1} µs p99 {:>5.1} µs max {:>6.1} µs | bus writes p50 {:>5.1} µs p99 {:>5.1} µs | exec+writes p50 {:>5.1} µs p99 {:>5.1} µs | SYNC→state round trip p50 {:>5.1} µs p99 {:>6.1} µs | bus load {:>5.1}% | {} cycles, {} overruns, {} IK misses, {} full IK solves",
+        "{:>7.1} Hz target | {:>7.2} Hz achieved | period error p50 {:>6.1} µs p99 {:>6.1} µs max {:>7.1} µs | exec p50 {:>5.1} µs p99 {:>5.1} µs max {:>6.1} µs | exec CPU time p50 {:>5.1} µs p99 {:>5.1} µs max {:>6.1} µs | housekeeping p99 {:>5.1} µs max {:>6.1} µs | bus writes p50 {:>5.1} µs p99 {:>5.1} µs | exec+writes p50 {:>5.1} µs p99 {:>5.1} µs | SYNC→state round trip p50 {:>5.1} µs p99 {:>6.1} µs | bus load {:>5.1}% | {} cycles, {} overruns, {} IK misses, {} full IK solves",
         rate_hz,
         cycles as f64 / elapsed,
         us(s.period_err_quantile_ns(0.5)),
@@ -207,6 +217,11 @@ fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>) {
         us(s.exec_quantile_ns(0.5)),
         us(s.exec_quantile_ns(0.99)),
         us(s.exec_max_ns()),
+        us(s.exec_cpu_quantile_ns(0.5)),
+        us(s.exec_cpu_quantile_ns(0.99)),
+        us(s.exec_cpu_max_ns()),
+        us(s.housekeeping_quantile_ns(0.99)),
+        us(s.housekeeping_max_ns()),
         us(s.write_quantile_ns(0.5)),
         us(s.write_quantile_ns(0.99)),
         us(s.busy_quantile_ns(0.5)),
@@ -249,6 +264,7 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .and_then(|s| s.parse().ok());
     platform_stalls((seconds / 5.0).clamp(0.1, 2.0));
-    run_at(250.0, seconds, spin_us);
-    run_at(max, seconds, spin_us);
+    let cpu_time = !args.iter().any(|a| a == "--no-cpu-time");
+    run_at(250.0, seconds, spin_us, cpu_time);
+    run_at(max, seconds, spin_us, cpu_time);
 }

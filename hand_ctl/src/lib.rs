@@ -162,11 +162,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         guard
     });
-    // Spinning buys an exact start only to a thread the scheduler does not
-    // preempt; at normal priority it would only take the CPU from the
+    // Spinning (before the period and for the answers) buys an exact start
+    // and a warm wake-up only to a thread the scheduler does not preempt; at normal priority it would only take the CPU from the
     // processes the loop talks to (on a small machine, the emulated nodes).
     if args.spin_us.is_none() && !_realtime.as_ref().is_some_and(rt::RealTime::fifo) {
-        lp.set_spin_ns(0);
+        lp.set_spin_ns(0, 0);
     }
     let mut n = 0u64;
     while !terminate_requested() && (args.cycles == 0 || n < args.cycles) {

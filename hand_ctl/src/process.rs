@@ -98,16 +98,26 @@ pub struct LoopConfig {
     /// polls it, ns: a timed wake-up can be late by hundreds of µs, a poll
     /// is not.
     pub spin_ns: u64,
+    /// How long after SYNC the loop polls for the state frames before it
+    /// sleeps on the bus for the rest of `gather_ns`, ns.
+    pub gather_spin_ns: u64,
+    /// Also measure each cycle's execution in the thread's CPU time (four
+    /// `clock_gettime(CLOCK_THREAD_CPUTIME_ID)` system calls per cycle; for
+    /// benchmarks, off by default).
+    pub cpu_time: bool,
 }
 
 impl LoopConfig {
-    /// `rate_hz` with the gather deadline at 40% of the period and the
-    /// poll 1 ms (at most a quarter of the period) before each period.
+    /// `rate_hz` with the gather deadline at 40% of the period, the poll
+    /// 1 ms (at most a quarter of the period) before each period and the
+    /// poll for the answers 400 µs (at most a tenth of the period).
     pub fn at(rate_hz: f64) -> Self {
         Self {
             rate_hz,
             gather_ns: (0.4e9 / rate_hz) as u64,
             spin_ns: ((0.25e9 / rate_hz) as u64).min(1_000_000),
+            gather_spin_ns: ((0.1e9 / rate_hz) as u64).min(400_000),
+            cpu_time: false,
         }
     }
 }
@@ -324,9 +334,27 @@ impl<B: CanBus> ServoLoop<B> {
         self.stats = LoopStats::new(self.period_ns);
     }
 
-    /// How long before each period the loop stops sleeping and polls (ns).
-    pub fn set_spin_ns(&mut self, ns: u64) {
-        self.cfg.spin_ns = ns;
+    /// The loop thread's CPU clock (ns) when `cpu_time` is set, else 0.
+    fn thread_cpu_ns(&self) -> u64 {
+        if !self.cfg.cpu_time {
+            return 0;
+        }
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: `ts` is a valid timespec to write; the clock id is a constant.
+        if unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) } != 0 {
+            return 0;
+        }
+        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+    }
+
+    /// How long before each period the loop stops sleeping and polls, and
+    /// how long after SYNC it polls for the answers (ns).
+    pub fn set_spin_ns(&mut self, before_period: u64, after_sync: u64) {
+        self.cfg.spin_ns = before_period;
+        self.cfg.gather_spin_ns = after_sync;
     }
 
     /// The bus.
@@ -393,8 +421,18 @@ impl<B: CanBus> ServoLoop<B> {
             .send(&protocol::encode(&Message::Sync { counter: self.sync }).frame)?;
         self.sync = self.sync.wrapping_add(1);
         let sync_sent = monotonic_ns();
+        // The nodes answer within ~100 µs: poll for that long rather than
+        // sleep, so the thread is on its CPU with its caches warm when the
+        // last frame comes; then sleep out the rest of the deadline.
+        let spin_until = (sync_sent + self.cfg.gather_spin_ns).min(start + self.cfg.gather_ns);
+        while self.m.got != [7; 4] && monotonic_ns() < spin_until {
+            if let Some(f) = self.bus.recv_timeout(Duration::ZERO)? {
+                self.m.take(&f);
+            }
+        }
         self.pump_until(start + self.cfg.gather_ns, true)?;
         let gathered = monotonic_ns();
+        let cpu_gathered = self.thread_cpu_ns();
         self.m.account();
 
         let estop = self.ports.estop.poll();
@@ -443,9 +481,11 @@ impl<B: CanBus> ServoLoop<B> {
             };
             let _ = out.push(protocol::encode(&m).frame);
         }
+        let cpu_computed = self.thread_cpu_ns();
         let computed = monotonic_ns();
         self.bus.send_batch(&out)?;
         let written = monotonic_ns();
+        let cpu_written = self.thread_cpu_ns();
 
         self.publish(estop);
         // Execution is the loop's own work; the time inside the bus (the
@@ -458,8 +498,19 @@ impl<B: CanBus> ServoLoop<B> {
             .saturating_sub(write)
             .saturating_sub(gathered.saturating_sub(sync_sent));
         self.stats.record(start, err, exec);
+        if self.cfg.cpu_time {
+            // The stretch from the cycle's start to the SYNC write is a few
+            // stores; it is left out rather than cost a fifth system call.
+            let cpu = self.thread_cpu_ns();
+            self.stats.record_exec_cpu(
+                cpu_computed.saturating_sub(cpu_gathered) + cpu.saturating_sub(cpu_written),
+            );
+        }
         self.stats
             .record_bus(gathered.saturating_sub(sync_sent), write);
+        self.housekeeping(estop);
+        self.stats
+            .record_housekeeping(monotonic_ns().saturating_sub(end));
         Ok(())
     }
 
@@ -478,12 +529,19 @@ impl<B: CanBus> ServoLoop<B> {
         s.node = self.m.node;
         s.active = self.servo.active();
         s.last_done = *self.servo.last_done();
-        if self.servo.cycle() % 25 == 1 {
-            s.timing = self.stats.refresh();
-        }
         s.estop = u8::from(estop);
         let _ = self.ports.state.send_copy(*s);
+    }
 
+    /// What the cycle owes the rest of the system but no finger waits for,
+    /// done after `hand/state` is out: the loop figures (walking the
+    /// histograms, a few times a second; the next `hand/state` carries
+    /// them) and the heartbeat (10 Hz).
+    fn housekeeping(&mut self, estop: bool) {
+        if self.servo.cycle() % 25 == 1 {
+            self.state.timing = self.stats.refresh();
+        }
+        let s = &self.state;
         let faulted = self.m.faulted();
         let n_faulted = faulted.iter().filter(|x| **x).count();
         self.fault_text.clear();

@@ -13,6 +13,8 @@ pub struct LoopStats {
     round_trip: Histogram<u64>,
     write: Histogram<u64>,
     busy: Histogram<u64>,
+    exec_cpu: Histogram<u64>,
+    housekeeping: Histogram<u64>,
     period_ns: u64,
     overruns: u64,
     last_exec: u64,
@@ -38,6 +40,8 @@ impl LoopStats {
             round_trip: h(),
             write: h(),
             busy: h(),
+            exec_cpu: h(),
+            housekeeping: h(),
             period_ns,
             overruns: 0,
             last_exec: 0,
@@ -97,6 +101,45 @@ impl LoopStats {
     }
 
     /// Counts an overrun of the schedule (a cycle started a period late).
+    /// One cycle's execution in the loop thread's own CPU time (ns): the
+    /// same stretches as the execution, on `CLOCK_THREAD_CPUTIME_ID`, which
+    /// does not run while the thread is preempted or its virtual CPU is not
+    /// scheduled by the host (steal time). Recorded only with
+    /// `LoopConfig::cpu_time`.
+    pub fn record_exec_cpu(&mut self, ns: u64) {
+        let _ = self.exec_cpu.record(ns.clamp(1, MAX_NS));
+    }
+
+    /// The time after `hand/state` is published spent on the heartbeat and
+    /// the published figures (ns).
+    pub fn record_housekeeping(&mut self, ns: u64) {
+        let _ = self.housekeeping.record(ns.clamp(1, MAX_NS));
+    }
+
+    /// Housekeeping time percentile (ns).
+    pub fn housekeeping_quantile_ns(&self, q: f64) -> u64 {
+        self.housekeeping.value_at_quantile(q)
+    }
+
+    /// Largest housekeeping time (ns).
+    pub fn housekeeping_max_ns(&self) -> u64 {
+        self.housekeeping.max()
+    }
+
+    /// Execution CPU time percentile (ns); 0 when not measured.
+    pub fn exec_cpu_quantile_ns(&self, q: f64) -> u64 {
+        if self.exec_cpu.is_empty() {
+            0
+        } else {
+            self.exec_cpu.value_at_quantile(q)
+        }
+    }
+
+    /// Largest execution CPU time (ns).
+    pub fn exec_cpu_max_ns(&self) -> u64 {
+        self.exec_cpu.max()
+    }
+
     pub fn overrun(&mut self) {
         self.overruns += 1;
     }

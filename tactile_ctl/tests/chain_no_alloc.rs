@@ -1,8 +1,11 @@
 //! The chain and the decoder never allocate per scan: a counting global
 //! allocator watches one busy scan go through the decoder and every filter
-//! of the chain, after everything was set up.
+//! of the chain, after everything was set up. Only the test's own thread is
+//! counted: the harness's threads may allocate at any time (a loaded
+//! machine made that happen inside the window once).
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use tactile_ctl::calibration::Calibration;
@@ -13,16 +16,32 @@ struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    // `try_with`: the allocator also runs while thread-locals are torn down.
+    if COUNTING.try_with(Cell::get).unwrap_or(false) {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 // SAFETY: forwards to the system allocator, only counting calls.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         // SAFETY: same contract as ours.
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         // SAFETY: same contract as ours.
         unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
 
@@ -64,6 +83,7 @@ fn decoding_and_processing_a_scan_does_not_allocate() {
         chain.process(&[[30; PAD_TAXELS]; PADS], &mut out, &mut changes);
 
         let before = ALLOCATIONS.load(Ordering::SeqCst);
+        COUNTING.with(|c| c.set(true));
         let mut contacts = 0;
         for bytes in [&frame[..], &garbled[..]] {
             let mut input = bytes;
@@ -73,6 +93,7 @@ fn decoding_and_processing_a_scan_does_not_allocate() {
             assert!(chain.process(&pads, &mut out, &mut changes));
             contacts += usize::from(out[1].contact) + usize::from(out[1].n_lines > 0);
         }
+        COUNTING.with(|c| c.set(false));
         let after = ALLOCATIONS.load(Ordering::SeqCst);
         assert_eq!(after, before, "{filter:?}: allocations during a scan");
         assert_eq!(contacts, 4, "{filter:?}: the scans had content");
