@@ -1,15 +1,18 @@
 //! The hand_ctl process: opens the bus and shared memory, brings the finger
 //! nodes up, and runs the hard loop, one cycle per period:
 //!
-//! 1. wait for the period's start on the bus (handling STATUS frames);
-//! 2. SYNC, then gather the 12 state frames until the per-cycle deadline —
-//!    a missing frame is counted and the last value kept; a node missing
-//!    entirely 3 cycles in a row is faulted (and taken back after 25 full
-//!    cycles);
+//! 1. wait for the period's start on the bus (handling STATUS frames):
+//!    sleep, then poll the last stretch (`LoopConfig::spin_ns`);
+//! 2. SYNC, then gather the 12 state frames until the per-cycle deadline,
+//!    polling for the first `gather_spin_ns` — a missing frame is counted
+//!    and the last value kept; a node missing entirely 3 cycles in a row is
+//!    faulted (and taken back after 25 full cycles);
 //! 3. the e-stop latch, new requests, the newest tactile scan;
 //! 4. the active primitive and the safety rules ([`crate::servo`]);
 //! 5. CONTROL frames on mode changes (and at 10 Hz), the four POSITION_CMDs;
-//! 6. `hand/state`, the heartbeat.
+//! 6. `hand/state`;
+//! 7. housekeeping no finger waits for: the published loop figures and the
+//!    heartbeat.
 //!
 //! Everything is allocated before the first cycle; the only blocking call in
 //! the loop is the bus's `recv_timeout`.
