@@ -224,6 +224,12 @@ impl Measured {
         }
     }
 
+    /// Whether every node but those faulted for silence has answered this
+    /// cycle (a silent node is still waited for, asleep, until the deadline).
+    fn complete_but_faulted(&self) -> bool {
+        (0..4).all(|f| self.got[f] == 7 || self.node[f].host_faulted != 0)
+    }
+
     /// Accounts the cycle's frames per node.
     fn account(&mut self) {
         for f in 0..4 {
@@ -428,7 +434,7 @@ impl<B: CanBus> ServoLoop<B> {
         // sleep, so the thread is on its CPU with its caches warm when the
         // last frame comes; then sleep out the rest of the deadline.
         let spin_until = (sync_sent + self.cfg.gather_spin_ns).min(start + self.cfg.gather_ns);
-        while self.m.got != [7; 4] && monotonic_ns() < spin_until {
+        while !self.m.complete_but_faulted() && monotonic_ns() < spin_until {
             if let Some(f) = self.bus.recv_timeout(Duration::ZERO)? {
                 self.m.take(&f);
             }
