@@ -155,7 +155,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut lp = ServoLoop::start(bus, ports, cfg, Duration::from_secs(2), |q| {
         Servo::new(servo_cfg, robot, poses, q)
     })?;
-    let _realtime = (!args.no_realtime).then(|| {
+    let realtime = (!args.no_realtime).then(|| {
         let (guard, warning) = rt::make_realtime(args.rt_priority);
         if let Some(w) = warning {
             eprintln!("hand_ctl: warning: {w}");
@@ -163,9 +163,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         guard
     });
     // Spinning (before the period and for the answers) buys an exact start
-    // and a warm wake-up only to a thread the scheduler does not preempt; at normal priority it would only take the CPU from the
-    // processes the loop talks to (on a small machine, the emulated nodes).
-    if args.spin_us.is_none() && !_realtime.as_ref().is_some_and(rt::RealTime::fifo) {
+    // and a warm wake-up only to a thread the scheduler does not preempt; at
+    // normal priority it would only take the CPU from the processes the loop
+    // talks to (on a small machine, the emulated nodes). `realtime` lives to
+    // the end of the run: its PM QoS request lasts while it does.
+    if args.spin_us.is_none() && !realtime.as_ref().is_some_and(rt::RealTime::fifo) {
         lp.set_spin_ns(0, 0);
     }
     let mut n = 0u64;

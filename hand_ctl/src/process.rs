@@ -391,6 +391,15 @@ impl<B: CanBus> ServoLoop<B> {
         }
     }
 
+    /// Takes a frame if one is waiting, without blocking (the polls before
+    /// the period and for the answers).
+    fn poll_once(&mut self) -> Result<(), BusError> {
+        if let Some(f) = self.bus.recv_timeout(Duration::ZERO)? {
+            self.m.take(&f);
+        }
+        Ok(())
+    }
+
     /// Just before a cycle, touches what the cycle will use that has no
     /// effect but to bring it into the caches: on a shared VM a few hundred
     /// µs of idle leave the shared-memory ports cold and the first touch
@@ -409,9 +418,7 @@ impl<B: CanBus> ServoLoop<B> {
         self.pump_until(self.next_ns.saturating_sub(self.cfg.spin_ns), false)?;
         let mut warmed = false;
         while monotonic_ns() < self.next_ns {
-            if let Some(f) = self.bus.recv_timeout(Duration::ZERO)? {
-                self.m.take(&f);
-            }
+            self.poll_once()?;
             if !warmed && monotonic_ns() + WARM_NS >= self.next_ns {
                 self.warm_up();
                 warmed = true;
@@ -435,9 +442,7 @@ impl<B: CanBus> ServoLoop<B> {
         // last frame comes; then sleep out the rest of the deadline.
         let spin_until = (sync_sent + self.cfg.gather_spin_ns).min(start + self.cfg.gather_ns);
         while !self.m.complete_but_faulted() && monotonic_ns() < spin_until {
-            if let Some(f) = self.bus.recv_timeout(Duration::ZERO)? {
-                self.m.take(&f);
-            }
+            self.poll_once()?;
         }
         self.pump_until(start + self.cfg.gather_ns, true)?;
         let gathered = monotonic_ns();
