@@ -3,6 +3,13 @@
 //! to report that id ended and prints the outcome (`--json` for a JSON
 //! object). The exit status is non-zero when the request failed or no
 //! answer came in time.
+//!
+//! The outcome is looked up by request id in `arm/state`'s ring of recent
+//! outcomes, so an ABORT that ends the request (and itself) at once hides
+//! neither. A restart of arm_bridge while the request is pending (its epoch
+//! changes) fails the command at once, naming the restart. When the command
+//! gives up (`--timeout-s`, Ctrl-C, SIGTERM) it sends ABORT and says so,
+//! unless `--detach` asks to leave the request running.
 
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -21,9 +28,14 @@ pub struct ArmArgs {
     /// Print the outcome as JSON.
     #[arg(long, global = true)]
     pub json: bool,
-    /// Longest wait for the request to end, s.
+    /// Longest wait for the request to end, s; the request is then
+    /// cancelled (ABORT) unless --detach.
     #[arg(long, global = true, default_value_t = 120.0)]
     pub timeout_s: f64,
+    /// On the timeout (or Ctrl-C), leave the request running instead of
+    /// cancelling it with ABORT.
+    #[arg(long, global = true)]
+    pub detach: bool,
 }
 
 /// `dexctl arm` subcommands.
@@ -203,17 +215,38 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
         }
     };
     let publisher = ipc.publisher::<ArmCommand>(&services::ARM_COMMAND)?;
+    // The bridge's instance: a new one while the request is pending lost it.
+    let epoch = first_state(&states, prefix)?.epoch;
+    // Ctrl-C or SIGTERM ends the wait in order: the request is cancelled
+    // (or left running with --detach) and the user told which.
+    shm_layout::process::install_termination_handler();
     // Give the bridge's subscriber a moment to see the new publisher.
     std::thread::sleep(Duration::from_millis(50));
     publisher
         .send_copy(cmd)
         .map_err(|e| anyhow::anyhow!("send arm/command: {e:?}"))?;
+    let kind = ArmCommandKind::try_from(cmd.kind).map_or("?", |k| k.name());
+    let what = format!("request {id} ({kind})");
+    let mut last_state = Instant::now();
     loop {
         while let Ok(Some(s)) = states.receive() {
-            let outcome = ArmOutcome::try_from(s.outcome).unwrap_or(ArmOutcome::None);
-            if s.last_request_id != id || outcome == ArmOutcome::Running {
-                continue;
+            last_state = Instant::now();
+            if s.epoch != epoch {
+                bail!(
+                    "arm_bridge restarted (epoch {epoch:#x} -> {:#x}) while {what} was pending: the request is lost",
+                    s.epoch
+                );
             }
+            let Some(done) = s.recent.find(id) else {
+                continue;
+            };
+            // The state as of this request's outcome.
+            let mut s = *s;
+            s.last_request_id = done.request_id;
+            s.outcome = done.outcome;
+            s.message = done.message;
+            s.touch_height_m = done.touch_height_m;
+            let outcome = ArmOutcome::try_from(s.outcome).unwrap_or(ArmOutcome::None);
             if args.json {
                 println!("{}", state_json(&s));
             } else {
@@ -227,12 +260,84 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
                 _ => ExitCode::FAILURE,
             });
         }
-        if Instant::now() > deadline {
+        if last_state.elapsed() > SILENT {
             bail!(
-                "no outcome for request {id} within {:.0} s: is arm_bridge running with prefix {prefix:?}?",
-                args.timeout_s
+                "arm/state silent for {:.1} s while {what} was pending: arm_bridge stopped (nothing left to cancel)",
+                last_state.elapsed().as_secs_f64()
             );
+        }
+        let signalled = shm_layout::process::terminate_requested();
+        if signalled || Instant::now() > deadline {
+            let why = if signalled {
+                "interrupted (SIGINT/SIGTERM)".to_string()
+            } else {
+                format!("has no outcome after {:.1} s", args.timeout_s)
+            };
+            let fate = if cmd.kind == ArmCommandKind::Abort.as_u8() {
+                "nothing to cancel".to_string()
+            } else if args.detach {
+                "left running (--detach)".to_string()
+            } else {
+                cancel(&publisher, &states, epoch)
+            };
+            bail!("{what} {why}: {fate}");
         }
         std::thread::sleep(Duration::from_millis(5));
     }
+}
+
+/// A state older than this while a request is pending: arm_bridge is gone.
+pub const SILENT: Duration = Duration::from_secs(2);
+
+/// How long a cancelling ABORT is waited for (leaving path mode takes up to 0.5 s).
+const CANCEL_WAIT: Duration = Duration::from_secs(2);
+
+/// The first `arm/state`, within 2 s.
+fn first_state(
+    states: &iceoryx2::port::subscriber::Subscriber<shm_layout::ipc::Ipc2, ArmState, ()>,
+    prefix: &str,
+) -> anyhow::Result<ArmState> {
+    let t0 = Instant::now();
+    loop {
+        if let Ok(Some(s)) = states.receive() {
+            return Ok(*s);
+        }
+        if t0.elapsed() > Duration::from_secs(2) {
+            bail!("no arm/state in 2 s: is arm_bridge running with prefix {prefix:?}?");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Cancels what the client started with an ABORT, confirmed in `arm/state`
+/// within [`CANCEL_WAIT`]. Returns what happened, for the user.
+fn cancel(
+    publisher: &iceoryx2::port::publisher::Publisher<shm_layout::ipc::Ipc2, ArmCommand, ()>,
+    states: &iceoryx2::port::subscriber::Subscriber<shm_layout::ipc::Ipc2, ArmState, ()>,
+    epoch: u64,
+) -> String {
+    let id = (monotonic_ns() << 8) ^ u64::from(std::process::id()) | 1;
+    if let Err(e) = publisher.send_copy(ArmCommand::new(id, ArmCommandKind::Abort)) {
+        return format!("cancelling it failed: send ABORT on arm/command: {e:?}");
+    }
+    let t0 = Instant::now();
+    while t0.elapsed() < CANCEL_WAIT {
+        while let Ok(Some(s)) = states.receive() {
+            if s.epoch != epoch {
+                return format!("arm_bridge restarted (epoch {:#x}) meanwhile", s.epoch);
+            }
+            if let Some(d) = s.recent.find(id) {
+                return if d.outcome == ArmOutcome::Done.as_u8() {
+                    format!("cancelled it: ABORT sent, the arm stopped ({})", d.message)
+                } else {
+                    format!("cancelling it failed: ABORT: {}", d.message)
+                };
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    format!(
+        "sent ABORT to cancel it, but arm_bridge did not confirm it within {:.1} s",
+        CANCEL_WAIT.as_secs_f64()
+    )
 }

@@ -1,8 +1,10 @@
 //! The bridge process: `arm/command` requests become VAL-II dialogue or
 //! real-time path corrections; `arm/state` is published at a steady rate
 //! with the wrist pose and joints (from `WHERE` polling when idle, from the
-//! status packets in path mode), motion and link health, and the last
-//! request with its outcome.
+//! status packets in path mode), motion and link health, the bridge's start
+//! epoch, and the outcome of every request that ends, in a ring of recent
+//! outcomes (an `ABORT` ends the program it stops and itself at once: both
+//! are there).
 //!
 //! One loop, never blocked for more than a few milliseconds: commands queue
 //! and run one at a time; `ABORT` and the e-stop preempt at once (ABORT
@@ -15,7 +17,9 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState, TouchSense};
+use shm_layout::arm::{
+    ArmCommand, ArmCommandKind, ArmOutcome, ArmOutcomes, ArmRequestOutcome, ArmState, TouchSense,
+};
 use shm_layout::hand::HandState;
 use shm_layout::health::ProcessState;
 use shm_layout::ipc::{Ipc, Ipc2};
@@ -90,11 +94,18 @@ struct Bridge {
     hand_ns: u64,
     tactile_ns: u64,
     faults: u64,
+    /// Kinds of the requests taken lately (newest last), for their outcomes.
+    kinds: VecDeque<(u64, u8)>,
 }
+
+/// Requests whose kind is remembered for their outcome: the queue, the
+/// running one and some to spare.
+const KINDS_KEPT: usize = QUEUE_LIMIT * 2;
 
 fn empty_state() -> ArmState {
     ArmState {
         time_ns: 0,
+        epoch: shm_layout::process::start_epoch(),
         wrist_m: [f64::NAN; 3],
         wrist_oat_rad: [f64::NAN; 3],
         joint_rad: [f64::NAN; 6],
@@ -109,6 +120,7 @@ fn empty_state() -> ArmState {
         speed_percent: f64::NAN,
         message: FixedText::empty(),
         program: FixedText::empty(),
+        recent: ArmOutcomes::new(ArmRequestOutcome::none()),
     }
 }
 
@@ -120,6 +132,25 @@ impl Bridge {
         self.state.last_request_id = id;
         self.state.outcome = outcome.as_u8();
         self.state.message.set(message);
+        if matches!(outcome, ArmOutcome::Running | ArmOutcome::None) {
+            return;
+        }
+        let kind = self
+            .kinds
+            .iter()
+            .rev()
+            .find(|(k, _)| *k == id)
+            .map_or(ArmCommandKind::StreamIncrement.as_u8(), |(_, kind)| *kind);
+        let mut done = ArmRequestOutcome::none();
+        done.request_id = id;
+        done.kind = kind;
+        done.outcome = outcome.as_u8();
+        done.ended_ns = monotonic_ns();
+        if outcome == ArmOutcome::Touched {
+            done.touch_height_m = self.state.touch_height_m;
+        }
+        done.message.set(message);
+        self.state.recent.push(done);
     }
 
     fn apply_where(&mut self, w: &WhereReply) {
@@ -180,6 +211,14 @@ impl Bridge {
     }
 
     fn command(&mut self, c: ArmCommand) {
+        // (Increments stream at the path rate and end only when refused:
+        // their kind is known without remembering it.)
+        if c.kind != ArmCommandKind::StreamIncrement.as_u8() {
+            if self.kinds.len() >= KINDS_KEPT {
+                self.kinds.pop_front();
+            }
+            self.kinds.push_back((c.request_id, c.kind));
+        }
         let Ok(kind) = ArmCommandKind::try_from(c.kind) else {
             self.finish(c.request_id, ArmOutcome::Failed, "unknown arm command kind");
             return;
@@ -696,6 +735,7 @@ pub fn run(cfg: BridgeConfig, prefix: &str) -> anyhow::Result<()> {
         hand_ns: 0,
         tactile_ns: 0,
         faults: 0,
+        kinds: VecDeque::with_capacity(KINDS_KEPT),
         cfg,
     };
     let mut next_pub = Instant::now();

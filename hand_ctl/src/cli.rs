@@ -2,6 +2,12 @@
 //! and wait for its outcome. Angles are centidegrees and thresholds
 //! centinewtons, as in DIAL (DIAL.md §7); masks are 16-bit joint masks
 //! (`0x0666`). Exits non-zero when the primitive failed or was preempted.
+//!
+//! The outcome is looked up by request id in `hand/state`'s ring of recent
+//! outcomes. A restart of hand_ctl while the request is pending (its epoch
+//! changes) fails the command at once, naming the restart. When the command
+//! gives up (`--timeout-s`, Ctrl-C, SIGTERM) it cancels the primitive — the
+//! hand holds — and says so, unless `--detach` asks to leave it running.
 
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -22,9 +28,14 @@ pub struct HandArgs {
     /// Print the outcome as JSON (before or after the primitive).
     #[arg(long, global = true)]
     pub json: bool,
-    /// Give up waiting for the outcome after this long, s.
+    /// Give up waiting for the outcome after this long, s; the primitive is
+    /// then cancelled (the hand holds) unless --detach.
     #[arg(long, global = true, default_value_t = 30.0)]
     pub timeout_s: f64,
+    /// On the timeout (or Ctrl-C), leave the primitive running instead of
+    /// cancelling it.
+    #[arg(long, global = true)]
+    pub detach: bool,
 }
 
 /// One primitive.
@@ -225,33 +236,78 @@ pub fn succeeded(s: &RequestStatus) -> bool {
     )
 }
 
+/// What a client does with a request it stops waiting for (on its timeout,
+/// or on SIGINT/SIGTERM).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OnGiveUp {
+    /// Cancel it: the hand holds its measured position.
+    Cancel,
+    /// Leave it running (`--detach`).
+    Detach,
+}
+
+/// A state older than this while a request is pending: hand_ctl is gone.
+pub const SILENT: Duration = Duration::from_secs(2);
+
+/// How long a cancelling `hold` is waited for.
+const CANCEL_WAIT: Duration = Duration::from_secs(1);
+
+fn new_request_id() -> u64 {
+    (shm_layout::monotonic_ns() << 8) ^ (u64::from(std::process::id()) << 40) | 1
+}
+
 /// Sends `cmd` (id set here) to the hand_ctl of `prefix` and waits for how
-/// it ends. Requests without an end of their own (LIMP without a duration)
-/// return once accepted, with outcome `running`.
+/// it ends; on the timeout the request is cancelled (the hand holds). See
+/// [`send_and_wait_with`].
 pub fn send_and_wait(
+    prefix: &str,
+    cmd: HandCommand,
+    timeout: Duration,
+) -> anyhow::Result<RequestStatus> {
+    send_and_wait_with(prefix, cmd, timeout, OnGiveUp::Cancel)
+}
+
+/// Sends `cmd` (id set here) to the hand_ctl of `prefix` and waits for how
+/// it ends: its id in the ring of recent outcomes of `hand/state`. Requests
+/// without an end of their own (LIMP without a duration) return once
+/// accepted, with outcome `running`.
+///
+/// Fails at once, naming the restart, when hand_ctl's epoch changes while
+/// the request is pending (the request is lost), and when `hand/state` is
+/// silent for [`SILENT`]. On the timeout, or SIGINT/SIGTERM once a handler
+/// is installed ([`shm_layout::process::install_termination_handler`]), it
+/// cancels the request with a `hold` unless `on_give_up` is
+/// [`OnGiveUp::Detach`], and says which in the error.
+pub fn send_and_wait_with(
     prefix: &str,
     mut cmd: HandCommand,
     timeout: Duration,
+    on_give_up: OnGiveUp,
 ) -> anyhow::Result<RequestStatus> {
     let ipc = Ipc::open("dexctl", prefix)?;
     let publisher = ipc.publisher::<HandCommand>(&services::HAND_COMMAND)?;
     let subscriber = ipc.subscriber::<HandState>(&services::HAND_STATE)?;
     let t0 = Instant::now();
-    let mut seen_state = false;
-    while !seen_state {
-        if let Ok(Some(_)) = subscriber.receive() {
-            seen_state = true;
+    let epoch = loop {
+        if let Ok(Some(s)) = subscriber.receive() {
+            break s.epoch;
         } else if t0.elapsed() > Duration::from_secs(3) {
             bail!("no hand/state on prefix {prefix:?}: is hand_ctl running (dexctl up)?");
         } else {
             std::thread::sleep(Duration::from_millis(5));
         }
-    }
-    cmd.request_id = (shm_layout::monotonic_ns() << 8) ^ (u64::from(std::process::id()) << 40) | 1;
+    };
+    cmd.request_id = new_request_id();
     let kind = HandCommandKind::try_from(cmd.kind).ok();
+    let what = format!(
+        "request {:#x} ({})",
+        cmd.request_id,
+        kind.map(|k| k.name()).unwrap_or("?")
+    );
     let open_ended = kind == Some(HandCommandKind::Limp) && cmd.duration_s <= 0.0;
     let mut accepted = false;
     let mut last_send: Option<Instant> = None;
+    let mut last_state = Instant::now();
     let deadline = t0 + timeout;
     loop {
         if !accepted && last_send.is_none_or(|t| t.elapsed() > Duration::from_millis(200)) {
@@ -262,8 +318,15 @@ pub fn send_and_wait(
             last_send = Some(Instant::now());
         }
         while let Ok(Some(s)) = subscriber.receive() {
-            if s.last_done.request_id == cmd.request_id {
-                return Ok(s.last_done);
+            last_state = Instant::now();
+            if s.epoch != epoch {
+                bail!(
+                    "hand_ctl restarted (epoch {epoch:#x} -> {:#x}) while {what} was pending: the request is lost",
+                    s.epoch
+                );
+            }
+            if let Some(done) = s.recent.find(cmd.request_id) {
+                return Ok(*done);
             }
             if s.active.request_id == cmd.request_id {
                 accepted = true;
@@ -272,25 +335,88 @@ pub fn send_and_wait(
                 }
             }
         }
-        if Instant::now() > deadline {
+        if last_state.elapsed() > SILENT {
             bail!(
-                "request {:#x} ({}) has not ended after {:.1} s",
-                cmd.request_id,
-                kind.map(|k| k.name()).unwrap_or("?"),
-                timeout.as_secs_f64()
+                "hand/state silent for {:.1} s while {what} was pending: hand_ctl stopped (nothing left to cancel)",
+                last_state.elapsed().as_secs_f64()
             );
+        }
+        let signalled = shm_layout::process::terminate_requested();
+        if signalled || Instant::now() > deadline {
+            let why = if signalled {
+                "interrupted (SIGINT/SIGTERM)".to_string()
+            } else {
+                format!("has not ended after {:.1} s", timeout.as_secs_f64())
+            };
+            let fate = match on_give_up {
+                OnGiveUp::Detach => "left running (--detach)".to_string(),
+                OnGiveUp::Cancel => cancel(&publisher, &subscriber, epoch),
+            };
+            bail!("{what} {why}: {fate}");
         }
         std::thread::sleep(Duration::from_millis(2));
     }
 }
 
+/// Cancels what a client started: a `hold` (the hand holds its measured
+/// position, which preempts the request), confirmed in `hand/state` within
+/// [`CANCEL_WAIT`]. Returns what happened, for the user.
+fn cancel(
+    publisher: &iceoryx2::port::publisher::Publisher<shm_layout::ipc::Ipc2, HandCommand, ()>,
+    subscriber: &iceoryx2::port::subscriber::Subscriber<shm_layout::ipc::Ipc2, HandState, ()>,
+    epoch: u64,
+) -> String {
+    let mut hold = HandCommand::new(new_request_id(), HandCommandKind::Hold);
+    let t0 = Instant::now();
+    let mut last_send: Option<Instant> = None;
+    while t0.elapsed() < CANCEL_WAIT {
+        if last_send.is_none_or(|t| t.elapsed() > Duration::from_millis(200)) {
+            hold.sent_ns = shm_layout::monotonic_ns();
+            if let Err(e) = publisher.send_copy(hold) {
+                return format!("cancelling it failed: publish hold on hand/command: {e:?}");
+            }
+            last_send = Some(Instant::now());
+        }
+        while let Ok(Some(s)) = subscriber.receive() {
+            if s.epoch != epoch {
+                return format!("hand_ctl restarted (epoch {:#x}) meanwhile", s.epoch);
+            }
+            if let Some(d) = s.recent.find(hold.request_id) {
+                return if d.outcome == Outcome::Reached.as_u8() {
+                    "cancelled it: the hand holds its position".to_string()
+                } else {
+                    format!(
+                        "cancelling it failed: hold {}: {}",
+                        outcome_name(d.outcome),
+                        d.message
+                    )
+                };
+            }
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    format!(
+        "sent a hold to cancel it, but hand_ctl did not confirm it within {:.1} s",
+        CANCEL_WAIT.as_secs_f64()
+    )
+}
+
 /// `dexctl hand …`.
 pub fn run(args: &HandArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     let cmd = build(&args.command)?;
-    let status = send_and_wait(
+    // Ctrl-C or SIGTERM ends the wait in order: the primitive is cancelled
+    // (or left running with --detach) and the user told which.
+    shm_layout::process::install_termination_handler();
+    let on_give_up = if args.detach {
+        OnGiveUp::Detach
+    } else {
+        OnGiveUp::Cancel
+    };
+    let status = send_and_wait_with(
         prefix,
         cmd,
         Duration::from_secs_f64(args.timeout_s.max(0.1)),
+        on_give_up,
     )?;
     if args.json {
         println!("{}", status_json(&status));

@@ -10,7 +10,7 @@
 //! 3. the e-stop latch, new requests, the newest tactile scan;
 //! 4. the active primitive and the safety rules ([`crate::servo`]);
 //! 5. CONTROL frames on mode changes (and at 10 Hz), the four POSITION_CMDs;
-//! 6. `hand/state`;
+//! 6. `hand/state`, with the ring of recent outcomes and the start epoch;
 //! 7. housekeeping no finger waits for: the published loop figures and the
 //!    heartbeat.
 //!
@@ -162,6 +162,7 @@ fn empty_state() -> HandState {
     HandState {
         cycle: 0,
         time_ns: 0,
+        epoch: shm_layout::process::start_epoch(),
         joint_rad: [[0.0; 4]; 4],
         desired_rad: [[0.0; 4]; 4],
         flexor_n: [[0.0; 4]; 4],
@@ -170,6 +171,7 @@ fn empty_state() -> HandState {
         node: [NodeStatus::default(); 4],
         active: shm_layout::hand::RequestStatus::none(),
         last_done: shm_layout::hand::RequestStatus::none(),
+        recent: shm_layout::hand::HandOutcomes::new(shm_layout::hand::RequestStatus::none()),
         timing: Default::default(),
         estop: 0,
         _pad: [0; 7],
@@ -543,6 +545,17 @@ impl<B: CanBus> ServoLoop<B> {
         s.node = self.m.node;
         s.active = self.servo.active();
         s.last_done = *self.servo.last_done();
+        // Every ended request passes through the servo's `last_done` for at
+        // least one cycle; each goes into the ring once, where the next
+        // outcomes do not hide it from a reader.
+        let d = s.last_done;
+        if d.request_id != 0
+            && s.recent.newest().is_none_or(|n| {
+                (n.request_id, n.ended_cycle, n.outcome) != (d.request_id, d.ended_cycle, d.outcome)
+            })
+        {
+            s.recent.push(d);
+        }
         s.estop = u8::from(estop);
         let _ = self.ports.state.send_copy(*s);
     }

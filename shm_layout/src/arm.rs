@@ -1,8 +1,15 @@
 //! `arm/state` and `arm/command`: the arm bridge's published state and the
 //! requests it turns into VAL-II dialogue or real-time path corrections.
+//!
+//! Every request ends with an [`ArmRequestOutcome`] in [`ArmState::recent`],
+//! a ring of the last [`ARM_RECENT`] outcomes: an `ABORT` ends the program
+//! it stops and itself at once, and each client finds its own id there.
+//! [`ArmState::epoch`] names the arm_bridge instance: a reader that sees it
+//! change knows that a request pending before was lost in a restart.
 
 use iceoryx2::prelude::ZeroCopySend;
 
+use crate::ring::{OutcomeRing, RingEntry};
 use crate::{ARM_JOINTS, FixedText, wire_enum};
 
 wire_enum! {
@@ -106,14 +113,66 @@ wire_enum! {
     }
 }
 
+/// How one arm request ended: an entry of [`ArmState::recent`].
+#[repr(C)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+pub struct ArmRequestOutcome {
+    /// The request's id (0: an empty slot).
+    pub request_id: u64,
+    /// [`ArmCommandKind`] byte.
+    pub kind: u8,
+    /// [`ArmOutcome`] byte (never `running`: only ended requests are here).
+    pub outcome: u8,
+    #[cfg_attr(feature = "serde", serde(skip))]
+    pub _pad: [u8; 6],
+    /// Monotonic time at which it ended, ns.
+    pub ended_ns: u64,
+    /// Wrist height where a move until touch stopped, m (NaN otherwise).
+    pub touch_height_m: f64,
+    /// Error text or output of the request.
+    pub message: FixedText<92>,
+}
+const _: () = assert!(core::mem::size_of::<ArmRequestOutcome>() == 128);
+
+impl ArmRequestOutcome {
+    /// An empty slot.
+    pub const fn none() -> Self {
+        Self {
+            request_id: 0,
+            kind: 0,
+            outcome: 0,
+            _pad: [0; 6],
+            ended_ns: 0,
+            touch_height_m: f64::NAN,
+            message: FixedText::empty(),
+        }
+    }
+}
+
+impl RingEntry for ArmRequestOutcome {
+    fn request_id(&self) -> u64 {
+        self.request_id
+    }
+}
+
+/// Outcomes kept in [`ArmState::recent`].
+pub const ARM_RECENT: usize = 8;
+
+/// The ring of recent outcomes in `arm/state`.
+pub type ArmOutcomes = OutcomeRing<ArmRequestOutcome, ARM_RECENT>;
+
 /// `arm/state`: published by arm_bridge at a steady rate.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dex.ArmState.v1")]
+#[type_name("dex.ArmState.v2")]
 pub struct ArmState {
     /// Monotonic time of the reading, ns.
     pub time_ns: u64,
+    /// The arm_bridge instance ([`crate::process::start_epoch`]): changes
+    /// when arm_bridge restarts, and with it every pending request is lost.
+    pub epoch: u64,
     /// Wrist (flange) position in the base frame, m.
     pub wrist_m: [f64; 3],
     /// Wrist orientation as VAL O, A, T Euler angles, rad.
@@ -128,7 +187,8 @@ pub struct ArmState {
     pub link_ok: u8,
     /// 1 in real-time path mode.
     pub alter_mode: u8,
-    /// [`ArmOutcome`] byte of `last_request_id`.
+    /// [`ArmOutcome`] byte of `last_request_id` (the newest outcome; look
+    /// a request up in `recent`, which the next outcome does not overwrite).
     pub outcome: u8,
     #[cfg_attr(feature = "serde", serde(skip))]
     pub _pad: [u8; 3],
@@ -142,5 +202,9 @@ pub struct ArmState {
     pub message: FixedText<92>,
     /// Name of the running program.
     pub program: FixedText<28>,
+    /// The last [`ARM_RECENT`] requests that ended, with their outcomes.
+    pub recent: ArmOutcomes,
 }
-const _: () = assert!(core::mem::size_of::<ArmState>() == 8 + 96 + 8 + 24 + 96 + 32);
+const _: () = assert!(
+    core::mem::size_of::<ArmState>() == 8 + 8 + 96 + 8 + 24 + 96 + 32 + 8 + ARM_RECENT * 128
+);

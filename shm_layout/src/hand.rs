@@ -2,12 +2,16 @@
 //! primitive requests it accepts.
 //!
 //! Every request carries a `request_id` (non-zero, unique per sender); the
-//! servo echoes it in [`HandState::active`] when it accepts the request and in
-//! [`HandState::last_done`] with the outcome when it ends, so no command is
-//! lost silently.
+//! servo echoes it in [`HandState::active`] when it accepts the request and,
+//! with the outcome, in [`HandState::recent`] (a ring of the last
+//! [`HAND_RECENT`] outcomes) when it ends, so no command is lost silently and
+//! none is missed by a reader when several end close together.
+//! [`HandState::epoch`] names the hand_ctl instance: a reader that sees it
+//! change knows that a request pending before was lost in a restart.
 
 use iceoryx2::prelude::ZeroCopySend;
 
+use crate::ring::{OutcomeRing, RingEntry};
 use crate::{FINGERS, FixedText, JOINTS_PER_FINGER, wire_enum};
 
 /// Per-finger, per-joint values: `[finger][joint]`.
@@ -161,6 +165,18 @@ pub struct RequestStatus {
 }
 const _: () = assert!(core::mem::size_of::<RequestStatus>() == 128);
 
+impl RingEntry for RequestStatus {
+    fn request_id(&self) -> u64 {
+        self.request_id
+    }
+}
+
+/// Outcomes kept in [`HandState::recent`].
+pub const HAND_RECENT: usize = 8;
+
+/// The ring of recent outcomes in `hand/state`.
+pub type HandOutcomes = OutcomeRing<RequestStatus, HAND_RECENT>;
+
 impl RequestStatus {
     /// No request.
     pub const fn none() -> Self {
@@ -222,12 +238,15 @@ const _: () = assert!(core::mem::size_of::<LoopTiming>() == 48);
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dex.HandState.v1")]
+#[type_name("dex.HandState.v2")]
 pub struct HandState {
     /// Servo cycle counter (the SYNC counter is its low 16 bits).
     pub cycle: u64,
     /// Monotonic time at publication, ns.
     pub time_ns: u64,
+    /// The hand_ctl instance ([`crate::process::start_epoch`]): changes when
+    /// hand_ctl restarts, and with it every pending request is lost.
+    pub epoch: u64,
     /// Measured joint angles (GET JOINTS), rad.
     pub joint_rad: FingerJoints,
     /// Desired joint angles the servo is commanding, rad.
@@ -242,8 +261,12 @@ pub struct HandState {
     pub node: [NodeStatus; FINGERS],
     /// The request being run.
     pub active: RequestStatus,
-    /// The last request that ended, with its outcome.
+    /// The last request that ended, with its outcome (the newest of
+    /// `recent`; look a request up in `recent`, which the next outcome does
+    /// not overwrite).
     pub last_done: RequestStatus,
+    /// The last [`HAND_RECENT`] requests that ended, with their outcomes.
+    pub recent: HandOutcomes,
     /// Loop timing.
     pub timing: LoopTiming,
     /// 1 while the emergency stop is latched (the hand holds).
@@ -251,4 +274,4 @@ pub struct HandState {
     #[cfg_attr(feature = "serde", serde(skip))]
     pub _pad: [u8; 7],
 }
-const _: () = assert!(core::mem::size_of::<HandState>() == 1000);
+const _: () = assert!(core::mem::size_of::<HandState>() == 1000 + 8 + 8 + HAND_RECENT * 128);

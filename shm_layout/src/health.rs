@@ -28,7 +28,7 @@ pub const HEARTBEAT_PERIOD_MS: u64 = 100;
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dex.Health.v1")]
+#[type_name("dex.Health.v2")]
 pub struct Health {
     /// [`crate::LAYOUT_VERSION`] of the publishing binary.
     pub layout_version: u32,
@@ -52,10 +52,13 @@ pub struct Health {
     pub loop_rate_hz: f64,
     /// Main loop iterations since start.
     pub loop_count: u64,
+    /// This process instance ([`crate::process::start_epoch`]): a new value
+    /// means the process restarted and what it was doing is lost.
+    pub epoch: u64,
     /// The current fault, or empty.
     pub fault_text: FixedText<92>,
 }
-const _: () = assert!(core::mem::size_of::<Health>() == 176);
+const _: () = assert!(core::mem::size_of::<Health>() == 184);
 
 /// `system/estop`: the emergency-stop latch. Receivers keep the sample with
 /// the highest `seq`; `dexctl up` republishes the current latch so that a

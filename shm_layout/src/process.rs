@@ -1,7 +1,9 @@
 //! What every process of the set does the same way: heartbeats on
-//! `system/health`, watching the emergency-stop latch on `system/estop`, and
-//! noticing SIGINT/SIGTERM so that it can shut down in order.
+//! `system/health` (with the process's start instance, its epoch), watching
+//! the emergency-stop latch on `system/estop`, and noticing SIGINT/SIGTERM so
+//! that it can shut down in order.
 
+use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use iceoryx2::port::publisher::Publisher;
@@ -34,6 +36,21 @@ pub fn terminate_requested() -> bool {
     TERMINATE.load(Ordering::SeqCst)
 }
 
+/// This process instance's epoch: a non-zero number chosen once, at the
+/// first call, from the wall clock (ns) and the process id, so a restarted
+/// process publishes another. It is in every heartbeat and in the state a
+/// process publishes (`hand/state`, `arm/state`); a client that sees it
+/// change while a request is pending knows the request was lost.
+pub fn start_epoch() -> u64 {
+    static EPOCH: OnceLock<u64> = OnceLock::new();
+    *EPOCH.get_or_init(|| {
+        let wall_ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
+        (wall_ns ^ (u64::from(std::process::id()) << 44)).max(1)
+    })
+}
+
 /// Publishes this process's heartbeat on `system/health`, at most once per
 /// [`HEARTBEAT_PERIOD_MS`] however often [`Heartbeat::beat`] is called.
 #[derive(Debug)]
@@ -59,6 +76,7 @@ impl Heartbeat {
             faults: 0,
             loop_rate_hz: 0.0,
             loop_count: 0,
+            epoch: start_epoch(),
             fault_text: FixedText::empty(),
         };
         Ok(Self {

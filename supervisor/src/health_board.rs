@@ -73,6 +73,8 @@ pub struct Row {
     pub restarts: Option<u32>,
     pub estop: bool,
     pub note: String,
+    /// The process instance's start epoch (changes on every restart).
+    pub epoch: Option<u64>,
 }
 
 /// A row from a heartbeat. A heartbeat older than `stale_ms` shows as `stale`.
@@ -95,6 +97,7 @@ pub fn row_of(h: &Health, stale_ms: u64) -> Row {
         restarts: None,
         estop: h.estop != 0,
         note: h.fault_text.as_str().to_string(),
+        epoch: Some(h.epoch),
     }
 }
 

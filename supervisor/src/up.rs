@@ -315,6 +315,7 @@ fn rows(slots: &[Slot], board: &HealthBoard) -> Vec<Row> {
                     restarts: None,
                     estop: false,
                     note: String::new(),
+                    epoch: None,
                 },
             };
             row.restarts = Some(s.restarts);

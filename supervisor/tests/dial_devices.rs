@@ -1,9 +1,9 @@
 //! The device backend over real shared memory, against stand-ins for
 //! hand_ctl and arm_bridge that speak the services as the processes do
-//! (`hand/command` → `hand/state` `last_done`, `arm/command` → `arm/state`
-//! `last_request_id`/`outcome`): a script runs to the end, a failing grasp
-//! stops it with the hand told to hold and the arm to abort, and a dead or
-//! missing hand_ctl is reported at once.
+//! (`hand/command` → the ring `recent` of `hand/state`, `arm/command` → the
+//! ring `recent` of `arm/state`): a script runs to the end, a failing grasp
+//! stops it with the hand told to hold and the arm to abort, and a dead,
+//! restarted or missing hand_ctl is reported at once.
 
 #![allow(clippy::unwrap_used)] // test helpers too: a failed unwrap is a failed test with a location
 
@@ -15,9 +15,12 @@ use std::time::{Duration, Instant};
 
 use dial_common::{library, script};
 use shm_layout::FixedText;
-use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState};
+use shm_layout::arm::{
+    ArmCommand, ArmCommandKind, ArmOutcome, ArmOutcomes, ArmRequestOutcome, ArmState,
+};
 use shm_layout::hand::{
-    HandCommand, HandCommandKind, HandState, LoopTiming, NodeStatus, Outcome, RequestStatus,
+    HandCommand, HandCommandKind, HandOutcomes, HandState, LoopTiming, NodeStatus, Outcome,
+    RequestStatus,
 };
 use shm_layout::ipc::{Ipc, retire_prefix};
 use shm_layout::services;
@@ -39,6 +42,7 @@ fn hand_state(cycle: u64) -> HandState {
     HandState {
         cycle,
         time_ns: shm_layout::monotonic_ns(),
+        epoch: 1,
         joint_rad: [[0.0; 4]; 4],
         desired_rad: [[0.0; 4]; 4],
         flexor_n: [[0.0; 4]; 4],
@@ -47,6 +51,7 @@ fn hand_state(cycle: u64) -> HandState {
         node: [NodeStatus::default(); 4],
         active: RequestStatus::none(),
         last_done: RequestStatus::none(),
+        recent: HandOutcomes::new(RequestStatus::none()),
         timing: LoopTiming::default(),
         estop: 0,
         _pad: [0; 7],
@@ -56,6 +61,7 @@ fn hand_state(cycle: u64) -> HandState {
 fn arm_state() -> ArmState {
     ArmState {
         time_ns: shm_layout::monotonic_ns(),
+        epoch: 1,
         wrist_m: [0.45, -0.15, 0.6],
         wrist_oat_rad: [0.0; 3],
         joint_rad: [0.0; 6],
@@ -70,6 +76,7 @@ fn arm_state() -> ArmState {
         speed_percent: 100.0,
         message: FixedText::empty(),
         program: FixedText::empty(),
+        recent: ArmOutcomes::new(ArmRequestOutcome::none()),
     }
 }
 
@@ -79,6 +86,9 @@ struct Fakes {
     hand: bool,
     grasp_fails: bool,
     hand_dies_after: Option<Duration>,
+    /// After this long the stand-in "restarts": a new epoch, and the
+    /// requests it was running are gone.
+    hand_restarts_after: Option<Duration>,
 }
 
 #[derive(Default)]
@@ -88,7 +98,7 @@ struct Seen {
 }
 
 /// A stand-in hand_ctl: each request ends after its duration (a grasp after
-/// 50 ms) and is shown in `last_done`, at 4 ms cycles.
+/// 50 ms) and goes into the ring `recent` (and `last_done`), at 4 ms cycles.
 fn fake_hand(prefix: &str, f: Fakes, stop: &AtomicBool, seen: &Mutex<Seen>) {
     let ipc = Ipc::open("hand_ctl", prefix).unwrap();
     let cmds = ipc
@@ -97,14 +107,18 @@ fn fake_hand(prefix: &str, f: Fakes, stop: &AtomicBool, seen: &Mutex<Seen>) {
     let states = ipc.publisher::<HandState>(&services::HAND_STATE).unwrap();
     let t0 = Instant::now();
     let mut running: Vec<(HandCommand, Instant)> = Vec::new();
-    let mut ended: Vec<RequestStatus> = Vec::new();
-    let mut shown = RequestStatus::none();
-    let mut shown_for = 0u32;
+    let mut s = hand_state(0);
     let mut cycle = 0;
     while !stop.load(Ordering::Relaxed) {
         if f.hand_dies_after.is_some_and(|d| t0.elapsed() > d) {
             return;
         }
+        if f.hand_restarts_after.is_some_and(|d| t0.elapsed() > d) && s.epoch == 1 {
+            running.clear();
+            s = hand_state(0);
+            s.epoch = 2;
+        }
+        let mut ended: Vec<RequestStatus> = Vec::new();
         while let Ok(Some(c)) = cmds.receive() {
             seen.lock().unwrap().hand.push(*c);
             let d = if c.kind == HandCommandKind::Grasp.as_u8() {
@@ -136,16 +150,12 @@ fn fake_hand(prefix: &str, f: Fakes, stop: &AtomicBool, seen: &Mutex<Seen>) {
             ended.push(s);
             false
         });
-        // Like hand_ctl, every ended request is shown; this one keeps an
-        // outcome up for 25 cycles unless another is waiting, so a loaded
-        // test machine does not lose it from the 8-sample buffer.
-        shown_for += 1;
-        if !ended.is_empty() && (shown_for >= 25 || shown.request_id == 0 || ended.len() > 1) {
-            shown = ended.remove(0);
-            shown_for = 0;
+        for d in ended.drain(..) {
+            s.last_done = d;
+            s.recent.push(d);
         }
-        let mut s = hand_state(cycle);
-        s.last_done = shown;
+        s.cycle = cycle;
+        s.time_ns = shm_layout::monotonic_ns();
         let _ = states.send_copy(s);
         cycle += 1;
         std::thread::sleep(Duration::from_millis(4));
@@ -160,7 +170,7 @@ fn fake_arm(prefix: &str, stop: &AtomicBool, seen: &Mutex<Seen>) {
         .unwrap();
     let states = ipc.publisher::<ArmState>(&services::ARM_STATE).unwrap();
     let mut state = arm_state();
-    let mut busy: Option<(u64, Instant, bool)> = None;
+    let mut busy: Option<(u64, u8, Instant, bool)> = None;
     while !stop.load(Ordering::Relaxed) {
         while let Ok(Some(c)) = cmds.receive() {
             seen.lock().unwrap().arm.push(*c);
@@ -168,6 +178,7 @@ fn fake_arm(prefix: &str, stop: &AtomicBool, seen: &Mutex<Seen>) {
                 let touch = c.kind == ArmCommandKind::MoveUntilTouch.as_u8();
                 busy = Some((
                     c.request_id,
+                    c.kind,
                     Instant::now() + Duration::from_millis(60),
                     touch,
                 ));
@@ -175,7 +186,7 @@ fn fake_arm(prefix: &str, stop: &AtomicBool, seen: &Mutex<Seen>) {
                 state.outcome = ArmOutcome::Running.as_u8();
             }
         }
-        if let Some((_, end, touch)) = busy
+        if let Some((id, kind, end, touch)) = busy
             && Instant::now() >= end
         {
             state.outcome = if touch {
@@ -184,6 +195,11 @@ fn fake_arm(prefix: &str, stop: &AtomicBool, seen: &Mutex<Seen>) {
                 ArmOutcome::Done
             }
             .as_u8();
+            let mut d = ArmRequestOutcome::none();
+            d.request_id = id;
+            d.kind = kind;
+            d.outcome = state.outcome;
+            state.recent.push(d);
             busy = None;
         }
         let _ = states.send_copy(state);
@@ -228,6 +244,7 @@ const FAKES: Fakes = Fakes {
     hand: true,
     grasp_fails: false,
     hand_dies_after: None,
+    hand_restarts_after: None,
 };
 
 #[test]
@@ -319,6 +336,30 @@ fn a_hand_ctl_that_dies_mid_run_fails_the_run_naming_it() {
     let e = result.unwrap().unwrap_err();
     assert!(e.contains("event `"), "{e}");
     assert!(e.contains("hand_ctl stopped publishing hand/state"), "{e}");
+}
+
+#[test]
+fn a_hand_ctl_that_restarts_mid_run_fails_the_pending_request_at_once_naming_the_restart() {
+    let t0 = Instant::now();
+    let (result, _) = run_on_fakes(
+        "curl_extend.dial",
+        Fakes {
+            hand_restarts_after: Some(Duration::from_millis(250)),
+            ..FAKES
+        },
+    );
+    let e = result.unwrap().unwrap_err();
+    assert!(e.contains("event `"), "{e}");
+    assert!(
+        e.contains("hand_ctl restarted (epoch 0x1 -> 0x2) while request"),
+        "{e}"
+    );
+    assert!(e.contains("the request is lost"), "{e}");
+    assert!(
+        t0.elapsed() < Duration::from_secs(5),
+        "the lost request failed only after {:?}",
+        t0.elapsed()
+    );
 }
 
 #[test]

@@ -33,9 +33,7 @@ fn abort_mid_move_stops_the_arm() {
     std::thread::sleep(Duration::from_millis(300));
     let abort = c.send(command(ArmCommandKind::Abort, ""));
     let s = c
-        .wait_state(Duration::from_secs(5), |s| {
-            s.last_request_id == abort && s.outcome != ArmOutcome::Running.as_u8()
-        })
+        .wait_outcome(abort, Duration::from_secs(5))
         .expect("the ABORT request ends");
     assert_eq!(outcome(&s), ArmOutcome::Done, "{}", s.message);
     // The arm is still, short of the target.
@@ -56,8 +54,13 @@ fn abort_mid_move_stops_the_arm() {
         (reached - target).norm() > 0.01,
         "the move had already ended"
     );
-    // The aborted move failed with the controller's `*Aborted*`.
-    let _ = id;
+    // The aborted move failed with the controller's `*Aborted*`: its
+    // outcome is in the ring beside the ABORT's, not overwritten by it.
+    let s = c
+        .wait_outcome(id, Duration::from_secs(1))
+        .expect("the aborted move's outcome is kept beside the ABORT's");
+    assert_eq!(outcome(&s), ArmOutcome::Failed, "{}", s.message);
+    assert!(s.message.as_str().contains("Aborted"), "{}", s.message);
     // A raw "ABORT" monitor line preempts the same way instead of queueing.
     let q2 = emu.q();
     c.send(command(ArmCommandKind::MoveTo, "block_place"));
@@ -67,9 +70,7 @@ fn abort_mid_move_stops_the_arm() {
     );
     let raw = c.send(command(ArmCommandKind::Monitor, "abort"));
     let s = c
-        .wait_state(Duration::from_secs(5), |s| {
-            s.last_request_id == raw && s.outcome != ArmOutcome::Running.as_u8()
-        })
+        .wait_outcome(raw, Duration::from_secs(5))
         .expect("the raw ABORT request ends");
     assert_eq!(outcome(&s), ArmOutcome::Done, "{}", s.message);
     let q3 = emu.q();

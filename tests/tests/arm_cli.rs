@@ -14,6 +14,7 @@ fn args(cmd: ArmCmd) -> ArmArgs {
         cmd,
         json: false,
         timeout_s: 60.0,
+        detach: false,
     }
 }
 

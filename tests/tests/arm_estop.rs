@@ -63,9 +63,8 @@ fn a_latched_estop_aborts_the_arm_and_refuses_requests_until_cleared() {
     let mut keep = Vec::new();
     set_estop(&c.ipc, &mut keep, true);
     let s = c
-        .wait_state(Duration::from_secs(5), |s| {
-            s.last_request_id == mv && s.outcome == ArmOutcome::Failed.as_u8()
-        })
+        .wait_outcome(mv, Duration::from_secs(5))
+        .filter(|s| s.outcome == ArmOutcome::Failed.as_u8())
         .unwrap_or_else(|| {
             panic!(
                 "the move was not aborted: {:?}\n{}",

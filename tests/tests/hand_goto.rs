@@ -85,6 +85,7 @@ fn dexctl_hand_exits_non_zero_on_failure_and_the_candump_log_has_every_frame() {
         },
         json: true,
         timeout_s: 10.0,
+        detach: false,
     };
     assert_eq!(
         hand_ctl::cli::run(&ok, &rig.prefix).expect("goto"),
@@ -97,6 +98,7 @@ fn dexctl_hand_exits_non_zero_on_failure_and_the_candump_log_has_every_frame() {
         },
         json: false,
         timeout_s: 10.0,
+        detach: false,
     };
     assert_eq!(
         hand_ctl::cli::run(&bad, &rig.prefix).expect("pose"),

@@ -1,13 +1,16 @@
 //! The backend of `dexctl run` on a running set: occurrences become
 //! requests on `hand/command` (hand_ctl) and `arm/command` (arm_bridge)
-//! with ids of their own, and complete when `hand/state` (`last_done`) or
-//! `arm/state` (`last_request_id`/`outcome`) reports how they ended.
+//! with ids of their own, and complete when the ring of recent outcomes of
+//! `hand/state` or `arm/state` (`recent`) reports how they ended.
 //! Sensors for predicates come from `hand/state`, `arm/state` and
 //! `tactile/scan`.
 //!
 //! A device that stops publishing is a failure, not a wait: a state older
 //! than [`STALE`] fails the occurrence that needs it, and opening the
-//! backend fails at once when hand_ctl or arm_bridge does not answer.
+//! backend fails at once when hand_ctl or arm_bridge does not answer. A
+//! device process that restarts (its state's `epoch` changes) has lost the
+//! requests it was running: each pending one fails at once, naming the
+//! restart.
 //!
 //! On the devices, planned motions are run by hand_ctl over their ticks'
 //! real duration (TRAJECTORY MOVE with `duration_s`); they do not pause
@@ -52,6 +55,8 @@ struct Pending {
     end: f64,
     /// The fingers a hand request drives (bit f for finger f).
     fingers: u8,
+    /// The device process's epoch when the request was sent.
+    epoch: u64,
 }
 
 /// The devices of a running set, reached over shared memory.
@@ -130,27 +135,51 @@ impl DeviceBackend {
     /// Takes every state sample waiting, remembering each ended request.
     fn drain(&mut self) {
         while let Ok(Some(s)) = self.hand_state.receive() {
-            let d = &s.last_done;
-            if d.request_id != 0 {
-                self.hand_done
-                    .entry(d.request_id)
-                    .or_insert_with(|| (d.outcome, d.message.as_str().to_string()));
+            for d in s.recent.iter() {
+                if self.pending_wire(d.request_id) {
+                    self.hand_done
+                        .entry(d.request_id)
+                        .or_insert_with(|| (d.outcome, d.message.as_str().to_string()));
+                }
             }
             self.hand = Some((*s, Instant::now()));
         }
         while let Ok(Some(s)) = self.arm_state.receive() {
-            let outcome = ArmOutcome::try_from(s.outcome).unwrap_or(ArmOutcome::None);
-            if s.last_request_id != 0 && !matches!(outcome, ArmOutcome::Running | ArmOutcome::None)
-            {
-                self.arm_done
-                    .entry(s.last_request_id)
-                    .or_insert_with(|| (outcome, s.message.as_str().to_string()));
+            for d in s.recent.iter() {
+                let outcome = ArmOutcome::try_from(d.outcome).unwrap_or(ArmOutcome::None);
+                if self.pending_wire(d.request_id)
+                    && !matches!(outcome, ArmOutcome::Running | ArmOutcome::None)
+                {
+                    self.arm_done
+                        .entry(d.request_id)
+                        .or_insert_with(|| (outcome, d.message.as_str().to_string()));
+                }
             }
             self.arm = Some((*s, Instant::now()));
         }
         while let Ok(Some(s)) = self.tactile.receive() {
             self.scan = Some(*s);
         }
+    }
+
+    /// Whether `wire_id` is a request of ours still waited for.
+    fn pending_wire(&self, wire_id: u64) -> bool {
+        wire_id != 0 && self.pending.values().any(|p| p.wire_id == wire_id)
+    }
+
+    /// The pending request `p` was lost if its device process restarted.
+    fn restarted(&self, p: &Pending) -> Option<String> {
+        let (process, now) = match p.device {
+            Device::Hand => ("hand_ctl", self.hand.as_ref()?.0.epoch),
+            Device::Arm => ("arm_bridge", self.arm.as_ref()?.0.epoch),
+            Device::Local => return None,
+        };
+        (now != p.epoch).then(|| {
+            format!(
+                "{process} restarted (epoch {:#x} -> {now:#x}) while request {:#x} was pending: the request is lost",
+                p.epoch, p.wire_id
+            )
+        })
     }
 
     /// A new request id, never 0.
@@ -192,6 +221,7 @@ impl Backend for DeviceBackend {
             Length::TicksOrLess | Length::Indeterminate
         );
         let mut fingers = 0u8;
+        let mut epoch = 0;
         let device = match wire::request(wire_id, req.instr, duration, &self.saved)? {
             Wire::Hand(mut c) => {
                 fingers = hand_fingers(&c);
@@ -199,6 +229,7 @@ impl Backend for DeviceBackend {
                 if s.estop != 0 {
                     return Err("the emergency stop is latched".into());
                 }
+                epoch = s.epoch;
                 c.sent_ns = shm_layout::monotonic_ns();
                 self.hand_cmd
                     .send_copy(c)
@@ -206,7 +237,7 @@ impl Backend for DeviceBackend {
                 Device::Hand
             }
             Wire::Arm(mut c) => {
-                self.fresh_arm()?;
+                epoch = self.fresh_arm()?.epoch;
                 c.sent_ns = shm_layout::monotonic_ns();
                 self.arm_cmd
                     .send_copy(c)
@@ -230,6 +261,7 @@ impl Backend for DeviceBackend {
                 full_length,
                 end: req.logical_end(),
                 fingers,
+                epoch,
             },
         );
         Ok(())
@@ -241,6 +273,7 @@ impl Backend for DeviceBackend {
             return Status::Failed(format!("request {id} was never started"));
         };
         let ended = now.logical >= p.end;
+        let lost = self.restarted(p);
         let status = match p.device {
             Device::Local if ended => Status::Done(Outcome::Reached),
             Device::Local => Status::Running,
@@ -256,10 +289,13 @@ impl Backend for DeviceBackend {
                     }
                     _ => Status::Failed(format!("hand_ctl: {msg}")),
                 },
-                None => match self.fresh_hand() {
-                    Err(e) => Status::Failed(e),
-                    Ok(s) if s.estop != 0 => Status::Failed("the emergency stop is latched".into()),
-                    Ok(_) => Status::Running,
+                None => match (self.fresh_hand(), lost) {
+                    (Err(e), _) => Status::Failed(e),
+                    (Ok(_), Some(why)) => Status::Failed(why),
+                    (Ok(s), None) if s.estop != 0 => {
+                        Status::Failed("the emergency stop is latched".into())
+                    }
+                    (Ok(_), None) => Status::Running,
                 },
             },
             Device::Arm => match self.arm_done.get(&p.wire_id) {
@@ -269,9 +305,10 @@ impl Backend for DeviceBackend {
                 Some((ArmOutcome::Done, _)) => Status::Running,
                 Some((ArmOutcome::Touched, _)) => Status::Done(Outcome::Contact),
                 Some((_, msg)) => Status::Failed(format!("arm_bridge: {msg}")),
-                None => match self.fresh_arm() {
-                    Err(e) => Status::Failed(e),
-                    Ok(_) => Status::Running,
+                None => match (self.fresh_arm(), lost) {
+                    (Err(e), _) => Status::Failed(e),
+                    (Ok(_), Some(why)) => Status::Failed(why),
+                    (Ok(_), None) => Status::Running,
                 },
             },
         };

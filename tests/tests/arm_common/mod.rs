@@ -191,13 +191,34 @@ impl Client {
         c.request_id
     }
 
-    /// Sends a request and waits for its end (an outcome other than running).
+    /// Waits for request `id` to end: its outcome in the ring `recent` of
+    /// `arm/state`. Returns the state with `last_request_id`, `outcome`,
+    /// `message` and `touch_height_m` as of that outcome.
+    pub fn wait_outcome(&mut self, id: u64, timeout: Duration) -> Option<ArmState> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            while let Ok(Some(s)) = self.states.receive() {
+                self.last = Some(*s);
+                if let Some(d) = s.recent.find(id) {
+                    let mut s = *s;
+                    s.last_request_id = d.request_id;
+                    s.outcome = d.outcome;
+                    s.message = d.message;
+                    s.touch_height_m = d.touch_height_m;
+                    return Some(s);
+                }
+            }
+            if Instant::now() > deadline {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Sends a request and waits for its end (see [`Client::wait_outcome`]).
     pub fn request(&mut self, c: ArmCommand, timeout: Duration) -> ArmState {
         let id = self.send(c);
-        self.wait_state(timeout, |s| {
-            s.last_request_id == id && s.outcome != ArmOutcome::Running.as_u8()
-        })
-        .unwrap_or_else(|| {
+        self.wait_outcome(id, timeout).unwrap_or_else(|| {
             panic!(
                 "no outcome for request {id} in {timeout:?}: {:?}",
                 self.last

@@ -94,6 +94,8 @@ pub struct HandRig {
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<Result<(), finger_nodes::FingerNodeError>>>,
     pub candump: PathBuf,
+    /// hand_ctl's arguments, for [`HandRig::restart_hand`].
+    args: Vec<String>,
     _guard: PrefixGuard,
 }
 
@@ -162,6 +164,7 @@ impl HandRig {
             stop,
             thread: Some(thread),
             candump,
+            args,
             _guard: guard,
         };
         assert!(
@@ -172,6 +175,22 @@ impl HandRig {
             rig.stderr()
         );
         rig
+    }
+
+    /// Kills hand_ctl (SIGKILL, as a crash would) and starts it again with
+    /// the same arguments on the same bus.
+    pub fn restart_hand(&mut self) {
+        if let Some(mut h) = self.hand.take() {
+            h.signal(nix::sys::signal::Signal::SIGKILL);
+            let _ = h.wait_exit(Duration::from_secs(3));
+        }
+        let argv: Vec<&str> = self.args.iter().map(String::as_str).collect();
+        self.hand = Some(Proc::spawn(
+            "hand_ctl",
+            &argv,
+            &self.prefix,
+            self.dir.path(),
+        ));
     }
 
     /// hand_ctl's stderr so far.
