@@ -3,6 +3,18 @@
 //! seeing each other), quiet logging, and service opening that checks the
 //! layout version.
 //!
+//! Who can reach a set: every iceoryx2 file of a prefix (in `/dev/shm` and
+//! `/tmp/iceoryx2`) is readable and writable only by the user running the
+//! set. iceoryx2 0.10 creates them so, except its per-prefix management
+//! segment (`…global_mgmt`, created 0666 on purpose, with no option to
+//! change it): [`Ipc::open`] refuses a prefix any of whose files belongs to
+//! another user, and closes the management segment to group and others
+//! (0600) before and after creating its node.
+//!
+//! A process that ends with no other process of its prefix alive retires
+//! the prefix at exit (see [`retire_prefix`]), so standalone runs leave no
+//! files behind.
+//!
 //! Every service is created with the attribute `dex.layout = LAYOUT_VERSION`.
 //! A process that opens a service created by a binary of another layout
 //! version is refused with an error naming both versions.
@@ -54,6 +66,16 @@ pub enum IpcError {
         ours: u32,
         /// The system prefix.
         prefix: String,
+    },
+    /// A file of the prefix belongs to another user, or cannot be closed to others.
+    #[error(
+        "shared memory of prefix {prefix:?} is not private: {detail}; remove the file (as its owner or root) or use another prefix"
+    )]
+    NotPrivate {
+        /// The system prefix.
+        prefix: String,
+        /// Which file and what is wrong.
+        detail: String,
     },
     /// Anything else iceoryx2 reported.
     #[error("shared memory: {what} {name:?}: {detail}")]
@@ -139,6 +161,66 @@ pub fn prefix_files(prefix: &str) -> Vec<PathBuf> {
     found
 }
 
+/// Checks that every file of system `prefix` belongs to this user and
+/// closes each to group and others (mode `& 0o700`). iceoryx2 creates all
+/// but the management segment so already; this is for that one.
+pub fn secure_prefix_files(prefix: &str) -> Result<(), IpcError> {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    let me = unsafe { libc::geteuid() };
+    for path in prefix_files(prefix) {
+        let Ok(meta) = std::fs::symlink_metadata(&path) else {
+            continue; // removed meanwhile
+        };
+        if meta.uid() != me {
+            return Err(IpcError::NotPrivate {
+                prefix: prefix.to_string(),
+                detail: format!(
+                    "{} belongs to uid {}, not to this user (uid {me})",
+                    path.display(),
+                    meta.uid()
+                ),
+            });
+        }
+        let mode = meta.mode() & 0o7777;
+        if mode & 0o077 != 0 && !meta.file_type().is_symlink() {
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode & 0o700))
+                .map_err(|e| IpcError::NotPrivate {
+                    prefix: prefix.to_string(),
+                    detail: format!("cannot set {} to mode 0600: {e}", path.display()),
+                })?;
+        }
+    }
+    Ok(())
+}
+
+static EXIT_PREFIXES: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+
+extern "C" fn retire_at_exit() {
+    let prefixes = match EXIT_PREFIXES.lock() {
+        Ok(p) => p.clone(),
+        Err(_) => return,
+    };
+    for p in prefixes {
+        // Refused (and harmless) while any process of the prefix is alive.
+        let _ = std::panic::catch_unwind(|| retire_prefix(&p));
+    }
+}
+
+/// Retires `prefix` when this process exits, if it is the last of its prefix.
+fn retire_on_exit(prefix: &str) {
+    let Ok(mut list) = EXIT_PREFIXES.lock() else {
+        return;
+    };
+    if list.is_empty() {
+        // SAFETY: registers a plain `extern "C"` function without arguments.
+        unsafe { libc::atexit(retire_at_exit) };
+    }
+    if !list.iter().any(|p| p == prefix) {
+        list.push(prefix.to_string());
+    }
+}
+
 /// One process's connection to the shared memory of a system.
 #[derive(Debug)]
 pub struct Ipc {
@@ -155,12 +237,15 @@ impl Ipc {
         quiet_logging();
         let config = config_for(prefix)?;
         let node_name = NodeName::new(name).map_err(|e| ice("name node", name, e))?;
+        secure_prefix_files(prefix)?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc2>()
             .map_err(|e| ice("create node", name, e))?;
+        secure_prefix_files(prefix)?;
+        retire_on_exit(prefix);
         Ok(Self {
             node,
             config,

@@ -1,6 +1,12 @@
 //! What every process of the set does the same way: heartbeats on
 //! `system/health`, watching the emergency-stop latch on `system/estop`, and
 //! noticing SIGINT/SIGTERM so that it can shut down in order.
+//!
+//! The latch outlives every process: [`EStopPublisher`] persists each change
+//! in the run directory ([`crate::rundir`]) and every [`EStopWatch`] starts
+//! from the persisted latch, then holds it until a newer change (a
+//! deliberate clear) arrives on `system/estop`, whether or not anyone
+//! republishes it.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -117,16 +123,27 @@ pub struct EStopWatch {
     subscriber: Subscriber<Ipc2, EStop, ()>,
     seq: u64,
     latched: bool,
+    prefix: String,
 }
 
 impl EStopWatch {
-    /// Subscribes to `system/estop` (its history tells the current latch).
+    /// Subscribes to `system/estop` (its history tells the current latch),
+    /// starting from the latch persisted in the run directory of the prefix:
+    /// a process (re)started after a stop is stopped, even when nobody
+    /// republishes the latch.
     pub fn new(ipc: &Ipc) -> Result<Self, IpcError> {
         let subscriber = ipc.subscriber::<EStop>(&services::SYSTEM_ESTOP)?;
+        let (seq, latched) = match crate::rundir::load_latch(ipc.prefix()) {
+            // Never ahead of the clock that numbers new changes (the file
+            // may come from before a reboot), so a clear made now wins.
+            Some(l) => (l.seq.min(monotonic_ns() / 1000), l.latched),
+            None => (0, false),
+        };
         let mut w = Self {
             subscriber,
-            seq: 0,
-            latched: false,
+            seq,
+            latched,
+            prefix: ipc.prefix().to_string(),
         };
         w.poll();
         Ok(w)
@@ -142,6 +159,11 @@ impl EStopWatch {
             }
         }
         self.latched
+    }
+
+    /// The system prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
     }
 
     /// The latch as of the last poll.
@@ -195,6 +217,7 @@ impl EStopPublisher {
         };
         self.last = Some(sample);
         self.resend()?;
+        persist(self.watch.prefix(), &sample);
         Ok(sample)
     }
 
@@ -211,6 +234,22 @@ impl EStopPublisher {
                 name: services::SYSTEM_ESTOP.name.to_string(),
                 detail: format!("{e:?}"),
             })
+    }
+}
+
+/// Persists latch change `sample` of `prefix` in its run directory. A
+/// failure is reported on stderr (the change is on `system/estop` anyway).
+pub fn persist(prefix: &str, sample: &EStop) {
+    let latch = crate::rundir::PersistedLatch {
+        latched: sample.latched != 0,
+        seq: sample.seq,
+        origin: sample.origin.as_str().to_string(),
+    };
+    if let Err(e) = crate::rundir::store_latch(prefix, &latch) {
+        eprintln!(
+            "could not persist the emergency-stop latch in {}: {e}",
+            crate::rundir::run_dir(prefix).display()
+        );
     }
 }
 

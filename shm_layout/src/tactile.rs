@@ -68,11 +68,14 @@ const _: () = assert!(core::mem::size_of::<PadFeatures>() == 1124);
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dex.TactileScan.v1")]
+#[type_name("dex.TactileScan.v2")]
 pub struct TactileScan {
     /// The board's scan sequence number.
     pub seq: u32,
-    /// Frames dropped by the link decoder since start (bad CRC, bad COBS, truncated).
+    /// Frames lost since start: damaged frames the link decoder dropped (bad
+    /// CRC, bad COBS, truncated, out-of-range values) and whole scans
+    /// missing from the sequence; between two scans the larger of the two
+    /// counts (a damaged scan is both).
     pub frames_dropped: u32,
     /// The board's clock at the scan, µs.
     pub board_time_us: u64,
@@ -82,8 +85,14 @@ pub struct TactileScan {
     pub publish_ns: u64,
     /// Pads by finger.
     pub pads: [PadFeatures; FINGERS],
+    /// 1 while scans arrive from the board; 0 while the link is down (the
+    /// device is gone or the board silent): then every pad reads no contact
+    /// and the images are empty, published at once and repeated while down.
+    pub link_up: u8,
+    #[cfg_attr(feature = "serde", serde(skip))]
+    pub _pad2: [u8; 7],
 }
-const _: () = assert!(core::mem::size_of::<TactileScan>() == 32 + 4 * 1124);
+const _: () = assert!(core::mem::size_of::<TactileScan>() == 32 + 4 * 1124 + 8);
 
 /// Event id on `tactile/contact` for finger `f`'s pad: onset is `2f`,
 /// offset is `2f + 1`.

@@ -3,6 +3,7 @@
 //! The DIAL engine and the teleoperation mapper will live here too.
 
 pub mod child;
+pub mod clean;
 pub mod dial;
 pub mod echo;
 pub mod health_board;

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use supervisor::{echo, manifest, plan, status, stop, up, world_cmd};
+use supervisor::{clean, echo, manifest, plan, status, stop, up, world_cmd};
 
 /// Controller of a dextrous hand on a PUMA 560: start the process set,
 /// inspect it, stop it.
@@ -64,6 +64,9 @@ enum Command {
         #[arg(long)]
         clear: bool,
     },
+    /// Remove what a crashed set left (iceoryx2 files, pids, PTY links) when
+    /// no process of the prefix is alive; a latched e-stop is kept.
+    Clean,
     /// Send one primitive to the hand and wait for its outcome.
     Hand(hand_ctl::cli::HandArgs),
     /// Show the four tactile pads live (or their features as JSON).
@@ -133,6 +136,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 )),
                 Command::World { json } => ok(world_cmd::world(&prefix, json)),
                 Command::Stop { clear } => ok(stop::stop(&prefix, clear)),
+                Command::Clean => ok(clean::clean(&prefix)),
                 Command::Up { .. } | Command::Check(_) => unreachable!("handled above"),
             };
             // A tool that finds no set running must not leave the prefix's

@@ -68,13 +68,13 @@ pub struct SupervisorCfg {
     /// Time for the whole set to report healthy at start-up, s.
     pub startup_timeout_s: Spanned<f64>,
     /// Restarts of one process allowed within `restart_window_s` before the set stops.
-    pub max_restarts: u32,
+    pub max_restarts: Spanned<u32>,
     /// Window for `max_restarts`, s.
-    pub restart_window_s: u64,
+    pub restart_window_s: Spanned<u64>,
     /// First restart delay, doubled at each further restart, ms.
-    pub backoff_initial_ms: u64,
+    pub backoff_initial_ms: Spanned<u64>,
     /// Longest restart delay, ms.
-    pub backoff_max_ms: u64,
+    pub backoff_max_ms: Spanned<u64>,
     /// Directory for the emulator's serial links (default `/tmp/dex-<prefix>`).
     pub link_dir: Option<String>,
 }
@@ -84,10 +84,10 @@ impl Default for SupervisorCfg {
         Self {
             heartbeat_timeout_ms: Spanned::new(0..0, 1000),
             startup_timeout_s: Spanned::new(0..0, 10.0),
-            max_restarts: 5,
-            restart_window_s: 60,
-            backoff_initial_ms: 250,
-            backoff_max_ms: 8000,
+            max_restarts: Spanned::new(0..0, 5),
+            restart_window_s: Spanned::new(0..0, 60),
+            backoff_initial_ms: Spanned::new(0..0, 250),
+            backoff_max_ms: Spanned::new(0..0, 8000),
             link_dir: None,
         }
     }
@@ -109,7 +109,7 @@ pub struct HwEmuCfg {
     /// The emulator's side of the hand bus (default: loopback to hand_ctl).
     pub hand_bus: Option<Spanned<String>>,
     /// Serial line rate of the emulated PUMA controller, baud.
-    pub arm_baud: u32,
+    pub arm_baud: Spanned<u32>,
     /// Extra command-line arguments.
     pub args: Vec<String>,
 }
@@ -123,7 +123,7 @@ impl Default for HwEmuCfg {
             model: "models/dexhand_puma560.urdf".into(),
             val2_dir: "models/val2".into(),
             hand_bus: None,
-            arm_baud: 9600,
+            arm_baud: Spanned::new(0..0, 9600),
             args: Vec::new(),
         }
     }
@@ -314,7 +314,82 @@ const DEVICES: &[&str] = &["hand", "tactile", "arm"];
 const FILTERS: &[&str] = &["median", "mean", "none"];
 const BAUDS: &[u32] = &[300, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200];
 
+/// Checks the addresses and ports of a CAN URI whose scheme is known:
+/// ports 1 to 65535, IP addresses that parse, an interface name for
+/// socketcan. `Ok` for an unknown scheme (refused elsewhere, listing the
+/// schemes).
+fn check_can_uri(uri: &str) -> Result<(), String> {
+    fn addr(what: &str, a: &str, uri: &str) -> Result<(), String> {
+        let Some((host, port)) = a.rsplit_once(':') else {
+            return Err(format!(
+                "expected {what} as IP:PORT in the CAN URI, found {a:?} in {uri:?}"
+            ));
+        };
+        let host_ok = host.parse::<std::net::IpAddr>().is_ok()
+            || (!host.is_empty()
+                && host.len() <= 253
+                && host
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '.'));
+        if !host_ok {
+            return Err(format!(
+                "expected {what}'s host to be an IP address or host name, found {host:?} in {uri:?}"
+            ));
+        }
+        match port.parse::<u32>() {
+            Ok(p) if (1..=65535).contains(&p) => Ok(()),
+            _ => Err(format!(
+                "expected {what}'s port to be 1 to 65535, found {port:?} in {uri:?}"
+            )),
+        }
+    }
+    if let Some(rest) = uri.strip_prefix("cannelloni:") {
+        let Some((local, remote)) = rest.split_once('@') else {
+            return Err(format!(
+                "expected cannelloni:LOCAL_IP:PORT@REMOTE_IP:PORT, found {uri:?}"
+            ));
+        };
+        addr("the local address", local, uri)?;
+        addr("the remote address", remote, uri)
+    } else if let Some(rest) = uri
+        .strip_prefix("cannelloni-tcp-listen:")
+        .or_else(|| uri.strip_prefix("cannelloni-tcp:"))
+    {
+        addr("the address", rest, uri)
+    } else if let Some(iface) = uri.strip_prefix("socketcan:") {
+        let ok = !iface.is_empty()
+            && iface.len() < 16
+            && iface
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.');
+        if ok {
+            Ok(())
+        } else {
+            Err(format!(
+                "expected socketcan:IFACE with an interface name of 1 to 15 letters, digits, '_', '-' or '.', found {uri:?}"
+            ))
+        }
+    } else {
+        Ok(())
+    }
+}
+
 impl Loaded {
+    fn range<T: PartialOrd + fmt::Display + Copy>(
+        &self,
+        key: &str,
+        v: &Spanned<T>,
+        min: T,
+        max: T,
+        unit: &str,
+    ) -> Result<(), ManifestError> {
+        let x = *v.get_ref();
+        if x < min || x > max {
+            return Err(self.at(key, v, format!("expected {min} to {max} {unit}, found {x}")));
+        }
+        Ok(())
+    }
+
     fn at<T>(&self, key: &str, v: &Spanned<T>, message: String) -> ManifestError {
         let span = v.span();
         ManifestError {
@@ -349,13 +424,53 @@ impl Loaded {
             ));
         }
         let st = &m.supervisor.startup_timeout_s;
-        if !(st.get_ref().is_finite() && *st.get_ref() > 0.0) {
+        if !(st.get_ref().is_finite() && *st.get_ref() > 0.0 && *st.get_ref() <= 3600.0) {
             return Err(self.at(
                 "supervisor.startup_timeout_s",
                 st,
                 format!(
-                    "expected a positive number of seconds, found {}",
+                    "expected a number of seconds above 0 and at most 3600, found {}",
                     st.get_ref()
+                ),
+            ));
+        }
+        let sup = &m.supervisor;
+        self.range(
+            "supervisor.max_restarts",
+            &sup.max_restarts,
+            0,
+            1000,
+            "restarts",
+        )?;
+        self.range(
+            "supervisor.restart_window_s",
+            &sup.restart_window_s,
+            1,
+            86_400,
+            "s",
+        )?;
+        self.range(
+            "supervisor.backoff_initial_ms",
+            &sup.backoff_initial_ms,
+            1,
+            600_000,
+            "ms",
+        )?;
+        self.range(
+            "supervisor.backoff_max_ms",
+            &sup.backoff_max_ms,
+            *sup.backoff_initial_ms.get_ref(),
+            600_000,
+            "ms (not below supervisor.backoff_initial_ms)",
+        )?;
+        let ab = &m.hw_emu.arm_baud;
+        if !BAUDS.contains(ab.get_ref()) {
+            return Err(self.at(
+                "hw_emu.arm_baud",
+                ab,
+                format!(
+                    "expected a standard baud rate {BAUDS:?}, found {}",
+                    ab.get_ref()
                 ),
             ));
         }
@@ -372,6 +487,11 @@ impl Loaded {
             ("hand_ctl.bus", &m.hand_ctl.bus),
             ("hw_emu.hand_bus", &m.hw_emu.hand_bus),
         ] {
+            if let Some(uri) = uri
+                && let Err(why) = check_can_uri(uri.get_ref())
+            {
+                return Err(self.at(key, uri, why));
+            }
             if let Some(uri) = uri
                 && !CAN_SCHEMES.iter().any(|s| uri.get_ref().starts_with(s))
             {
@@ -554,6 +674,101 @@ mod tests {
             "{e}"
         );
         assert!(e.contains("expected a servo rate of 1 to 1000 Hz"), "{e}");
+    }
+
+    #[test]
+    fn ports_0_and_70000_are_refused_at_their_line_and_column() {
+        for port in ["0", "70000", "-1", "x"] {
+            let e = err(&format!(
+                "[hand_ctl]\nbus = \"cannelloni:127.0.0.1:{port}@127.0.0.1:20001\"\n"
+            ));
+            assert!(e.starts_with("set.toml:2:7: key `hand_ctl.bus`"), "{e}");
+            assert!(
+                e.contains(&format!(
+                    "expected the local address's port to be 1 to 65535, found \"{port}\""
+                )),
+                "{e}"
+            );
+        }
+        let e = err("[hw_emu]\nhand_bus = \"cannelloni:127.0.0.1:20000@127.0.0.1:70000\"\n");
+        assert!(e.starts_with("set.toml:2:12: key `hw_emu.hand_bus`"), "{e}");
+        assert!(e.contains("remote address's port"), "{e}");
+        let e = err("[hand_ctl]\nbus = \"cannelloni-tcp:127.0.0.1:0\"\n");
+        assert!(e.contains("port to be 1 to 65535"), "{e}");
+        let e = err("[hand_ctl]\nbus = \"socketcan:\"\n");
+        assert!(e.contains("interface name"), "{e}");
+        parse(
+            "[hand_ctl]\nbus = \"cannelloni:127.0.0.1:1@127.0.0.1:65535\"\n[hw_emu]\nhand_bus = \"cannelloni:127.0.0.1:65535@127.0.0.1:1\"\n",
+            "set.toml",
+            Path::new("/lab"),
+        )
+        .expect("ports 1 and 65535 are fine");
+    }
+
+    #[test]
+    fn out_of_range_numbers_and_nan_are_refused_at_their_line_and_column() {
+        for (src, key, col) in [
+            (
+                "[supervisor]\nstartup_timeout_s = nan\n",
+                "supervisor.startup_timeout_s",
+                21,
+            ),
+            (
+                "[supervisor]\nstartup_timeout_s = inf\n",
+                "supervisor.startup_timeout_s",
+                21,
+            ),
+            (
+                "[supervisor]\nstartup_timeout_s = 1e300\n",
+                "supervisor.startup_timeout_s",
+                21,
+            ),
+            (
+                "[supervisor]\nstartup_timeout_s = -1.0\n",
+                "supervisor.startup_timeout_s",
+                21,
+            ),
+            (
+                "[supervisor]\nmax_restarts = 100000\n",
+                "supervisor.max_restarts",
+                16,
+            ),
+            (
+                "[supervisor]\nrestart_window_s = 0\n",
+                "supervisor.restart_window_s",
+                20,
+            ),
+            (
+                "[supervisor]\nbackoff_initial_ms = 0\n",
+                "supervisor.backoff_initial_ms",
+                22,
+            ),
+            (
+                "[supervisor]\nbackoff_max_ms = 10\n",
+                "supervisor.backoff_max_ms",
+                18,
+            ),
+            (
+                "[supervisor]\nheartbeat_timeout_ms = 0\n",
+                "supervisor.heartbeat_timeout_ms",
+                24,
+            ),
+            ("[hw_emu]\narm_baud = 70000\n", "hw_emu.arm_baud", 12),
+            ("[tactile_ctl]\nrate_hz = 0\n", "tactile_ctl.rate_hz", 11),
+            ("[hand_ctl]\nrate_hz = 0\n", "hand_ctl.rate_hz", 11),
+        ] {
+            let e = err(src);
+            assert!(
+                e.starts_with(&format!("set.toml:2:{col}: key `{key}`")),
+                "{src:?}: {e}"
+            );
+        }
+        // Not a number at all: refused by type, also at its place.
+        let e = err("[tactile_ctl]\nrate_hz = nan\n");
+        assert!(
+            e.starts_with("set.toml:2:11: key `tactile_ctl.rate_hz`"),
+            "{e}"
+        );
     }
 
     #[test]

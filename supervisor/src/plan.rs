@@ -121,7 +121,7 @@ pub fn plan(loaded: &Loaded, prefix: &str) -> anyhow::Result<Plan> {
                 "--arm-link".into(),
                 s(&arm_port),
                 "--arm-baud".into(),
-                m.hw_emu.arm_baud.to_string(),
+                m.hw_emu.arm_baud.get_ref().to_string(),
                 "--val2-dir".into(),
                 s(&loaded.path(&m.hw_emu.val2_dir)),
             ]);

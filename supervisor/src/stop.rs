@@ -1,6 +1,14 @@
 //! `dexctl stop [--clear]`: latches (or clears) the emergency stop, and
 //! waits until the processes that own devices confirm it in their
 //! heartbeats.
+//!
+//! When the prefix's shared memory is unusable (damaged, or not ours), a
+//! latch cannot be published: `dexctl stop` then persists the latch in the
+//! run directory (so anything restarted comes up stopped) and sends SIGTERM
+//! to the processes recorded in its pids file — `dexctl up` first, which
+//! latches over its own, still working, ports and stops the children in
+//! order; then any child still running (each holds/aborts as it shuts
+//! down).
 
 use std::time::{Duration, Instant};
 
@@ -13,15 +21,106 @@ use crate::health_board::HealthBoard;
 const ACTORS: &[&str] = &["hand_ctl", "arm_bridge"];
 
 /// Latches (`clear == false`) or clears the stop; prints who confirmed.
+/// Falls back to signals for a latch when shared memory fails.
 pub fn stop(prefix: &str, clear: bool) -> anyhow::Result<()> {
-    let ipc = Ipc::open("dexctl_stop", prefix)?;
-    let mut board = HealthBoard::new(&ipc)?;
+    let opened = Ipc::open("dexctl_stop", prefix)
+        .map_err(anyhow::Error::from)
+        .and_then(|ipc| {
+            let board = HealthBoard::new(&ipc)?;
+            let publisher = EStopPublisher::new(&ipc)?;
+            Ok((ipc, board, publisher))
+        });
+    match opened {
+        Ok((_ipc, board, publisher)) => publish(prefix, clear, publisher, board),
+        Err(e) if !clear => stop_by_signals(prefix, &e),
+        Err(e) => Err(e.context("cannot clear the emergency stop")),
+    }
+}
+
+/// Latches by signals: shared memory of `prefix` failed with `why`.
+fn stop_by_signals(prefix: &str, why: &anyhow::Error) -> anyhow::Result<()> {
+    use shm_layout::rundir;
+    eprintln!(
+        "dexctl: shared memory of prefix {prefix:?} is unusable ({why:#}); stopping the set by signals"
+    );
+    let latch = rundir::PersistedLatch {
+        latched: true,
+        seq: shm_layout::monotonic_ns() / 1000 + 1,
+        origin: "dexctl stop (signals)".into(),
+    };
+    let persisted = rundir::store_latch(prefix, &latch);
+    let recorded = rundir::load_pids(prefix);
+    let alive = |p: &rundir::SetPid| rundir::is_set_process(p);
+    let targets: Vec<_> = recorded.iter().filter(|p| alive(p)).cloned().collect();
+    if targets.is_empty() {
+        anyhow::bail!(
+            "{why:#}; the latch is persisted in {} ({}), but no process of the set is recorded as running there to signal",
+            rundir::run_dir(prefix).display(),
+            match &persisted {
+                Ok(()) => "restarts come up stopped".to_string(),
+                Err(e) => format!("could not write it: {e}"),
+            }
+        );
+    }
+    let term = |p: &rundir::SetPid| {
+        let _ = nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(p.pid as i32),
+            nix::sys::signal::Signal::SIGTERM,
+        );
+    };
+    // `dexctl up` first: it stops its children in order.
+    let (up, children): (Vec<_>, Vec<_>) = targets.iter().partition(|p| p.name == "dexctl");
+    up.iter().for_each(|p| term(p));
+    let all_gone = |within: Duration| {
+        let end = Instant::now() + within;
+        loop {
+            if !targets.iter().any(alive) {
+                return true;
+            }
+            if Instant::now() >= end {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+    if up.is_empty() || !all_gone(Duration::from_secs(15)) {
+        children.iter().filter(|p| alive(p)).for_each(|p| term(p));
+        all_gone(Duration::from_secs(5));
+    }
+    let left: Vec<_> = targets.iter().filter(|p| alive(p)).collect();
+    let names = |v: &[&rundir::SetPid]| {
+        v.iter()
+            .map(|p| format!("{} (pid {})", p.name, p.pid))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    if !left.is_empty() {
+        anyhow::bail!(
+            "sent SIGTERM to the set of prefix {prefix:?}, but {} still run",
+            names(&left)
+        );
+    }
+    if let Err(e) = persisted {
+        eprintln!("dexctl: could not persist the latch: {e}");
+    }
+    println!(
+        "emergency stop latched by signals (shared memory unusable): stopped {}; run `dexctl clean` before starting the set again",
+        names(&targets.iter().collect::<Vec<_>>())
+    );
+    Ok(())
+}
+
+fn publish(
+    prefix: &str,
+    clear: bool,
+    mut publisher: EStopPublisher,
+    mut board: HealthBoard,
+) -> anyhow::Result<()> {
     let origin = if clear {
         "dexctl stop --clear"
     } else {
         "dexctl stop"
     };
-    let mut publisher = EStopPublisher::new(&ipc)?;
     publisher.send(!clear, origin)?;
     let want = !clear;
     let start = Instant::now();

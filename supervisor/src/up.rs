@@ -5,6 +5,12 @@
 //! error naming the process and its last stderr lines. Ctrl-C or SIGTERM
 //! latches the emergency stop, stops the children in reverse order and
 //! leaves no shared-memory files of the prefix behind.
+//!
+//! The run directory of the prefix (`shm_layout::rundir`) holds what must
+//! outlive `dexctl up`: the e-stop latch, persisted on every change and
+//! restored at start (so a set restarted after a crash of `dexctl up` comes
+//! up stopped if it was stopped), and the pids of the set, which `dexctl
+//! stop` signals when shared memory is unusable and `dexctl clean` checks.
 
 use std::time::{Duration, Instant};
 
@@ -80,6 +86,20 @@ impl EStopRelay {
     fn tick(&mut self) -> bool {
         let seq_before = self.watch.seq();
         let latched = self.watch.poll();
+        if self.watch.seq() != seq_before {
+            // Whoever changed it persisted it too; this covers a change by
+            // a publisher that could not write the run directory.
+            shm_layout::process::persist(
+                self.watch.prefix(),
+                &EStop {
+                    seq: self.watch.seq(),
+                    time_ns: shm_layout::monotonic_ns(),
+                    latched: u8::from(latched),
+                    _pad: [0; 7],
+                    origin: shm_layout::FixedText::new("dexctl up"),
+                },
+            );
+        }
         if self.watch.seq() != seq_before || self.last.is_none() {
             self.last = Some(EStop {
                 seq: self.watch.seq(),
@@ -130,8 +150,14 @@ pub fn up(loaded: &Loaded, plan: Plan) -> anyhow::Result<()> {
             "a set with prefix {prefix:?} is already up (another `dexctl up` is running); stop it first or use --prefix"
         );
     }
-    std::fs::create_dir_all(&plan.link_dir)
-        .with_context(|| format!("create the link directory {}", plan.link_dir.display()))?;
+    let run_dir = shm_layout::rundir::ensure_run_dir(&prefix)
+        .with_context(|| format!("create the run directory of prefix {prefix:?}"))?;
+    if plan.link_dir == run_dir {
+        shm_layout::rundir::ensure_private_dir(&plan.link_dir)
+    } else {
+        std::fs::create_dir_all(&plan.link_dir)
+    }
+    .with_context(|| format!("create the link directory {}", plan.link_dir.display()))?;
 
     let sup = &loaded.manifest.supervisor;
     let hb_timeout = Duration::from_millis(*sup.heartbeat_timeout_ms.get_ref());
@@ -152,6 +178,7 @@ pub fn up(loaded: &Loaded, plan: Plan) -> anyhow::Result<()> {
         let deadline = Instant::now() + startup_timeout;
         for spec in &plan.procs {
             let mut run = Running::start(spec, &prefix)?;
+            record_pids(&prefix, &slots, Some((spec.name, run.pid())));
             loop {
                 board.poll();
                 hb.beat_if_due(false)?;
@@ -192,15 +219,16 @@ pub fn up(loaded: &Loaded, plan: Plan) -> anyhow::Result<()> {
                 spec: spec.clone(),
                 phase: Phase::Up(run),
                 policy: RestartPolicy::new(
-                    sup.max_restarts,
-                    Duration::from_secs(sup.restart_window_s),
-                    Duration::from_millis(sup.backoff_initial_ms),
-                    Duration::from_millis(sup.backoff_max_ms),
+                    *sup.max_restarts.get_ref(),
+                    Duration::from_secs(*sup.restart_window_s.get_ref()),
+                    Duration::from_millis(*sup.backoff_initial_ms.get_ref()),
+                    Duration::from_millis(*sup.backoff_max_ms.get_ref()),
                 ),
                 restarts: 0,
                 last_tail: Vec::new(),
             });
         }
+        record_pids(&prefix, &slots, None);
         let elapsed = deadline.saturating_duration_since(Instant::now());
         println!(
             "dexctl: all {} processes healthy after {:.2} s",
@@ -221,6 +249,7 @@ pub fn up(loaded: &Loaded, plan: Plan) -> anyhow::Result<()> {
             hb.update(ProcessState::Healthy, &restart_summary(&slots));
             hb.beat_if_due(false)?;
             let now = epoch.elapsed();
+            let pids_before = pids_of(&slots);
             for slot in &mut slots {
                 watch(
                     slot,
@@ -231,6 +260,9 @@ pub fn up(loaded: &Loaded, plan: Plan) -> anyhow::Result<()> {
                     startup_timeout,
                     now,
                 )?;
+            }
+            if pids_of(&slots) != pids_before {
+                record_pids(&prefix, &slots, None);
             }
         }
     })();
@@ -256,7 +288,12 @@ pub fn up(loaded: &Loaded, plan: Plan) -> anyhow::Result<()> {
     drop(hb);
     drop(board);
     drop(ipc);
-    let _ = std::fs::remove_dir_all(&plan.link_dir);
+    // The run directory keeps a latch set on purpose (by `dexctl stop`, not
+    // by this shutdown); the PTY links and pids go.
+    if plan.link_dir != run_dir {
+        let _ = std::fs::remove_dir_all(&plan.link_dir);
+    }
+    let _ = shm_layout::rundir::clean_run_dir(&prefix);
     // Another terminal's `dexctl status` may hold a node for a moment: retry.
     let deadline = Instant::now() + Duration::from_secs(3);
     let outcome = loop {
@@ -273,6 +310,42 @@ pub fn up(loaded: &Loaded, plan: Plan) -> anyhow::Result<()> {
         Err(e) => eprintln!("dexctl: set stopped; {e}"),
     }
     result
+}
+
+fn pids_of(slots: &[Slot]) -> Vec<u32> {
+    slots
+        .iter()
+        .filter_map(|s| match &s.phase {
+            Phase::Starting(r) | Phase::Up(r) => Some(r.pid()),
+            Phase::Waiting(_) => None,
+        })
+        .collect()
+}
+
+/// Writes the pids file: this `dexctl up`, every running child and `extra`
+/// (a child being started). A failure is reported, not fatal.
+fn record_pids(prefix: &str, slots: &[Slot], extra: Option<(&str, u32)>) {
+    let mut pids = vec![shm_layout::rundir::SetPid {
+        name: "dexctl".into(),
+        pid: std::process::id(),
+    }];
+    for s in slots {
+        if let Phase::Starting(r) | Phase::Up(r) = &s.phase {
+            pids.push(shm_layout::rundir::SetPid {
+                name: s.spec.name.into(),
+                pid: r.pid(),
+            });
+        }
+    }
+    if let Some((name, pid)) = extra {
+        pids.push(shm_layout::rundir::SetPid {
+            name: name.into(),
+            pid,
+        });
+    }
+    if let Err(e) = shm_layout::rundir::store_pids(prefix, &pids) {
+        eprintln!("dexctl: could not record the pids of the set: {e}");
+    }
 }
 
 fn indent(lines: &[String]) -> String {

@@ -94,6 +94,7 @@ pub fn scan_json(scan: &TactileScan) -> serde_json::Value {
         "host_rx_ns": scan.host_rx_ns,
         "publish_ns": scan.publish_ns,
         "frames_dropped": scan.frames_dropped,
+        "link_up": scan.link_up != 0,
         "pads": pads,
     })
 }
@@ -230,6 +231,8 @@ mod tests {
             host_rx_ns: 1000,
             publish_ns: 21000,
             pads,
+            link_up: 1,
+            _pad2: [0; 7],
         }
     }
 

@@ -4,6 +4,13 @@
 //! and start the board, notice silence (restart the board) and loss
 //! (reopen the device), and report it all in the heartbeat.
 //!
+//! Losses are published, never hidden: a taxel value over 4095 makes its
+//! frame bad (counted), scans missing from the board's sequence are counted
+//! in `frames_dropped`, and while the link is down (device gone, or no scan
+//! for [`LINK_DOWN_SCANS`] scan periods) `tactile/scan` says so at once
+//! (`link_up == 0`, no contact, empty images; offsets notified for pads
+//! that were in contact), repeated every [`DOWN_REPEAT`].
+//!
 //! [`Controller`] holds everything allocated once; the loop feeds it bytes
 //! and it hands finished scans to a [`Sink`], so the same code runs against
 //! iceoryx2 in the process and against a recorder in tests.
@@ -45,6 +52,14 @@ enum Phase {
     Running,
 }
 
+/// Scan periods without a scan after which the link counts as down (but at
+/// least [`LINK_DOWN_MIN`]).
+pub const LINK_DOWN_SCANS: u32 = 5;
+/// Shortest silence taken for a lost link.
+pub const LINK_DOWN_MIN: Duration = Duration::from_millis(50);
+/// How often the loss is republished while the link stays down.
+pub const DOWN_REPEAT: Duration = Duration::from_millis(100);
+
 /// Scans to average into the baseline at `rate_hz` (a tenth of a second,
 /// 1 to 16 scans).
 pub fn tare_scans(rate_hz: u16) -> u32 {
@@ -67,6 +82,14 @@ pub struct Controller {
     board_fault: u8,
     board_overruns: u32,
     scans: u64,
+    /// Sequence number of the last scan (none since the link was opened).
+    last_seq: Option<u32>,
+    /// The decoder's drop count already in `lost`.
+    dropped_seen: u64,
+    /// Frames lost so far (see `TactileScan::frames_dropped`).
+    lost: u64,
+    /// When the loss was last published (`Some` while the link is down).
+    down_since_publish: Option<Instant>,
 }
 
 impl Controller {
@@ -84,6 +107,8 @@ impl Controller {
                 host_rx_ns: 0,
                 publish_ns: 0,
                 pads: [empty_features(); PADS],
+                link_up: 1,
+                _pad2: [0; 7],
             }),
             phase: Phase::Running,
             last_scan: None,
@@ -91,6 +116,10 @@ impl Controller {
             board_fault: fault::NONE,
             board_overruns: 0,
             scans: 0,
+            last_seq: None,
+            dropped_seen: 0,
+            lost: 0,
+            down_since_publish: None,
         }
     }
 
@@ -104,11 +133,12 @@ impl Controller {
         now: Instant,
     ) -> std::io::Result<()> {
         self.decoder.reset();
-        for f in 0..PADS {
-            if self.chain.in_contact(f) {
+        for (f, on) in self.chain.release_all().into_iter().enumerate() {
+            if on {
                 sink.contact(f, false);
             }
         }
+        self.last_seq = None;
         self.send(link, HostMsg::Tare)?;
         self.send(
             link,
@@ -193,11 +223,13 @@ impl Controller {
             return;
         }
         self.scans += 1;
+        self.count_losses(seq);
+        self.down_since_publish = None;
+        self.scan.link_up = 1;
         self.scan.seq = seq;
         self.scan.board_time_us = board_time_us;
         self.scan.host_rx_ns = rx_ns;
-        self.scan.frames_dropped =
-            u32::try_from(self.decoder.stats().dropped()).unwrap_or(u32::MAX);
+        self.scan.frames_dropped = u32::try_from(self.lost).unwrap_or(u32::MAX);
         sink.publish(&mut self.scan);
         for (f, c) in changes.iter().enumerate() {
             match c {
@@ -206,6 +238,63 @@ impl Controller {
                 None => {}
             }
         }
+    }
+
+    /// Adds the frames lost since the last scan: the larger of the scans
+    /// missing from the sequence and the frames the decoder dropped (each
+    /// damaged scan is both; a damaged status only the second). A jump
+    /// backwards or by half the sequence space is a board reset, not a loss.
+    fn count_losses(&mut self, seq: u32) {
+        let dropped = self.decoder.stats().dropped();
+        let damaged = dropped.saturating_sub(self.dropped_seen);
+        let gap = match self.last_seq {
+            Some(last) => {
+                let gap = seq.wrapping_sub(last).wrapping_sub(1);
+                if gap < u32::MAX / 2 {
+                    u64::from(gap)
+                } else {
+                    0
+                }
+            }
+            None => 0,
+        };
+        self.lost += gap.max(damaged);
+        self.dropped_seen = dropped;
+        self.last_seq = Some(seq);
+    }
+
+    /// Publishes the loss of the link at once (and again every
+    /// [`DOWN_REPEAT`] while it lasts): no contact, empty images,
+    /// `link_up == 0`; offsets for pads that were in contact.
+    pub fn on_link_down(&mut self, sink: &mut dyn Sink, now: Instant) {
+        if self
+            .down_since_publish
+            .is_some_and(|t| now.duration_since(t) < DOWN_REPEAT)
+        {
+            return;
+        }
+        for (f, on) in self.chain.release_all().into_iter().enumerate() {
+            if on {
+                sink.contact(f, false);
+            }
+        }
+        self.down_since_publish = Some(now);
+        self.scan.link_up = 0;
+        self.scan.pads = [empty_features(); PADS];
+        self.scan.host_rx_ns = monotonic_ns();
+        self.scan.frames_dropped = u32::try_from(self.lost).unwrap_or(u32::MAX);
+        sink.publish(&mut self.scan);
+    }
+
+    /// Whether the board has sent no scan for long enough to take the link
+    /// for lost (only once it has sent scans or been opened).
+    pub fn link_silent(&self, now: Instant) -> bool {
+        let period = Duration::from_secs_f64(1.0 / f64::from(self.rate_hz.max(1)));
+        let limit = (period * LINK_DOWN_SCANS).max(LINK_DOWN_MIN);
+        self.running()
+            && self
+                .last_scan
+                .is_some_and(|t| now.duration_since(t) > limit)
     }
 
     /// Time-driven work: an acknowledgement that never came (start the
@@ -319,6 +408,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         match link.as_mut() {
             None => {
                 state = ProcessState::Degraded;
+                ctl.on_link_down(&mut sink, now);
                 if now >= next_open {
                     next_open = now + Duration::from_millis(200);
                     match SerialLink::open(&args.port) {
@@ -329,7 +419,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         Err(e) => fault_text.push_str(&e.to_string()),
                     }
                 } else {
-                    std::thread::sleep(next_open - now);
+                    std::thread::sleep((next_open - now).min(DOWN_REPEAT));
                 }
                 if link.is_none() && fault_text.is_empty() {
                     fault_text.push_str("tactile link: waiting for the serial device");
@@ -339,6 +429,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 Ok(n) => {
                     let rx_ns = monotonic_ns();
                     ctl.on_bytes(&buf[..n], rx_ns, Instant::now(), &mut sink);
+                    if ctl.link_silent(Instant::now()) {
+                        ctl.on_link_down(&mut sink, Instant::now());
+                    }
                     match ctl.on_tick(l, Instant::now()) {
                         Ok(false) => {}
                         Ok(true) => {
@@ -346,11 +439,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                             fault_text
                                 .push_str("tactile link: no scans from the board for over 1 s");
                         }
-                        Err(_) => link = None,
+                        Err(_) => {
+                            link = None;
+                            ctl.on_link_down(&mut sink, Instant::now());
+                        }
                     }
                 }
                 Err(_) => {
                     link = None;
+                    ctl.on_link_down(&mut sink, Instant::now());
                     next_open = Instant::now() + Duration::from_millis(200);
                 }
             },

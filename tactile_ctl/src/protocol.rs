@@ -149,7 +149,8 @@ pub struct DecoderStats {
     pub bad_cobs: u64,
     /// Frames dropped because their CRC did not match.
     pub bad_crc: u64,
-    /// Frames with a good CRC whose content was no valid message.
+    /// Frames with a good CRC whose content was no valid message (taxel
+    /// values over [`MAX_COUNT`] included).
     pub bad_message: u64,
     /// Runs of bytes longer than any frame without a terminator, dropped.
     pub oversize: u64,
@@ -314,7 +315,7 @@ impl<T: DeserializeOwned> Decoder<T> {
 /// written as a tuple of 1024 values, which postcard lays out as the values
 /// in order, exactly as `[[u16; 256]; 4]` would be.
 mod pads_serde {
-    use super::{PAD_TAXELS, PADS, RawPads};
+    use super::{MAX_COUNT, PAD_TAXELS, PADS, RawPads};
     use serde::de::{Error, SeqAccess, Visitor};
     use serde::ser::SerializeTuple;
     use serde::{Deserializer, Serializer};
@@ -342,6 +343,13 @@ mod pads_serde {
                 *v = seq
                     .next_element()?
                     .ok_or_else(|| A::Error::invalid_length(i, &self))?;
+                // 12-bit A/D: a larger value is a broken frame (counted as
+                // `bad_message`), however good its CRC.
+                if *v > MAX_COUNT {
+                    return Err(A::Error::custom(format_args!(
+                        "taxel {i}: {v} is over the 12-bit maximum {MAX_COUNT}"
+                    )));
+                }
             }
             Ok(pads)
         }

@@ -184,6 +184,8 @@ pub fn remove_prefix_files(prefix: &str) -> Vec<PathBuf> {
     for f in &files {
         let _ = std::fs::remove_file(f);
     }
+    // The run directory (persisted e-stop latch, pids) of the test's prefix.
+    let _ = std::fs::remove_dir_all(shm_layout::rundir::run_dir(prefix));
     files
 }
 

@@ -73,6 +73,8 @@ impl PadPublisher {
                     host_rx_ns: shm_layout::monotonic_ns(),
                     publish_ns: shm_layout::monotonic_ns(),
                     pads: [pad(); 4],
+                    link_up: 1,
+                    _pad2: [0; 7],
                 };
                 {
                     let w = world.lock().expect("world");

@@ -6,6 +6,12 @@
 //! branches) are loaded and checked too — nothing moves before all of it
 //! passes.
 //!
+//! Bounded for any input: a resource conflict is reported once per
+//! occurrence (against the occurrence it overlaps that ends last), found by
+//! a sweep that keeps, per resource, only that occurrence (time
+//! O(occurrences × resources)); at most [`MAX_DIAGNOSTICS`] diagnostics are
+//! kept and the rest only counted.
+//!
 //! Recursion is bounded statically: the tree of scripts reachable through
 //! `@run` and `@if` may be at most [`MAX_DEPTH`] deep. Loads are memoized
 //! per (file, depth), so a script that branches into itself costs one load
@@ -15,9 +21,9 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use super::diag::{Diag, Diagnostics, ErrorKind, Source};
+use super::diag::{Diag, Diagnostics, ErrorKind, MAX_DIAGNOSTICS, Source};
 use super::directives::{self, Directive, ScriptRef};
-use super::instr::{self, describe};
+use super::instr::{self, Resources, describe};
 use super::lexer::Tok;
 use super::library::Library;
 use super::parse::{self, ExecLine, Item};
@@ -31,13 +37,16 @@ pub const MAX_DEPTH: usize = 16;
 pub fn load_file(path: &Path, lib: &Library) -> Result<Arc<Program>, Diagnostics> {
     let text = std::fs::read_to_string(path).map_err(|e| {
         let s = Source::new(path.display().to_string(), "");
-        Diagnostics(vec![Diag::new(
-            ErrorKind::MissingScript,
-            &s,
-            0..0,
-            format!("expected a readable script, found: {e}"),
-            "cannot read",
-        )])
+        Diagnostics(
+            vec![Diag::new(
+                ErrorKind::MissingScript,
+                &s,
+                0..0,
+                format!("expected a readable script, found: {e}"),
+                "cannot read",
+            )],
+            0,
+        )
     })?;
     let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
     load_str(&path.display().to_string(), &text, &dir, lib)
@@ -54,32 +63,71 @@ pub fn load_str(
         lib,
         next_id: 0,
         memo: HashMap::new(),
-        errors: Vec::new(),
+        errors: Errors::default(),
     };
     let program = loader.load(Source::new(name, text), dir, 0);
     if loader.errors.is_empty() {
         return Ok(program);
     }
+    let Errors {
+        list: mut errors,
+        dropped,
+    } = loader.errors;
     // Source order within each file; files in the order their first error was found.
     let mut files: Vec<String> = Vec::new();
-    for e in &loader.errors {
+    for e in &errors {
         if !files.contains(&e.source.name) {
             files.push(e.source.name.clone());
         }
     }
-    let mut errors = loader.errors;
     errors.sort_by_key(|e| {
         let file = files.iter().position(|f| *f == e.source.name).unwrap_or(0);
         (file, e.span.start)
     });
-    Err(Diagnostics(errors))
+    let omitted = errors.len().saturating_sub(MAX_DIAGNOSTICS) + dropped;
+    errors.truncate(MAX_DIAGNOSTICS);
+    Err(Diagnostics(errors, omitted))
+}
+
+/// The errors of a load: kept up to a multiple of [`MAX_DIAGNOSTICS`] (so
+/// that sorting still finds the first ones in source order), then counted.
+#[derive(Default)]
+struct Errors {
+    list: Vec<Diag>,
+    dropped: usize,
+}
+
+impl Errors {
+    const KEEP: usize = 8 * MAX_DIAGNOSTICS;
+
+    fn push(&mut self, d: Diag) {
+        if self.list.len() < Self::KEEP {
+            self.list.push(d);
+        } else {
+            self.dropped += 1;
+        }
+    }
+
+    fn extend(&mut self, ds: impl IntoIterator<Item = Diag>) {
+        for d in ds {
+            self.push(d);
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.list.len() + self.dropped
+    }
+
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
 }
 
 struct Loader<'a> {
     lib: &'a Library,
     next_id: usize,
     memo: HashMap<(PathBuf, usize), Option<Arc<Program>>>,
-    errors: Vec<Diag>,
+    errors: Errors,
 }
 
 impl Loader<'_> {
@@ -295,47 +343,59 @@ impl Loader<'_> {
         }
     }
 
-    /// Sweeps the occurrences (sorted by start) for overlapping pairs that
-    /// drive a common resource.
+    /// Sweeps the occurrences (sorted by start) for overlaps on a common
+    /// resource. Per resource bit, the occurrence seen so far that ends
+    /// last is kept; an occurrence that starts before it ends conflicts, and
+    /// is reported once (against the first such occurrence found).
     fn conflicts(&mut self, source: &Arc<Source>, occs: &[(Occ, usize, usize)], events: &[Event]) {
-        let mut active: Vec<usize> = Vec::new();
+        let bits = Resources::BITS as usize;
+        let mut last: Vec<Option<usize>> = vec![None; bits];
         for (i, (o, at, len)) in occs.iter().enumerate() {
-            active.retain(|&j| occs[j].0.end() >= o.start);
-            for &j in &active {
-                let (p, pat, plen) = &occs[j];
-                let (a, b) = (&events[p.event], &events[o.event]);
-                let common = a.drives & b.drives;
-                if common == 0 {
+            let b = &events[o.event];
+            let mut reported = false;
+            for (bit, slot) in last.iter_mut().enumerate() {
+                if b.drives & (1 << bit) == 0 {
                     continue;
                 }
-                let both = o.start.max(p.start)..=o.end().min(p.end());
-                self.errors.push(
-                    Diag::new(
-                        ErrorKind::ResourceConflict,
-                        source,
-                        *at..at + len,
-                        format!(
-                            "expected one event at a time on the {}, found `{}` (ticks {}-{}) \
-                             overlapping `{}` (ticks {}-{}) in ticks {}-{}",
-                            describe(common),
-                            b.name,
-                            o.start,
-                            o.end(),
-                            a.name,
-                            p.start,
-                            p.end(),
-                            both.start(),
-                            both.end()
+                if let Some(j) = *slot
+                    && !reported
+                    && occs[j].0.end() >= o.start
+                {
+                    let (p, pat, plen) = &occs[j];
+                    let a = &events[p.event];
+                    let common = a.drives & b.drives;
+                    let both = o.start.max(p.start)..=o.end().min(p.end());
+                    self.errors.push(
+                        Diag::new(
+                            ErrorKind::ResourceConflict,
+                            source,
+                            *at..at + len,
+                            format!(
+                                "expected one event at a time on the {}, found `{}` (ticks {}-{}) \
+                                 overlapping `{}` (ticks {}-{}) in ticks {}-{}",
+                                describe(common),
+                                b.name,
+                                o.start,
+                                o.end(),
+                                a.name,
+                                p.start,
+                                p.end(),
+                                both.start(),
+                                both.end()
+                            ),
+                            format!("`{}` drives the {}", b.name, describe(b.drives)),
+                        )
+                        .with_other(
+                            *pat..pat + plen,
+                            format!("`{}` drives the {}", a.name, describe(a.drives)),
                         ),
-                        format!("`{}` drives the {}", b.name, describe(b.drives)),
-                    )
-                    .with_other(
-                        *pat..pat + plen,
-                        format!("`{}` drives the {}", a.name, describe(a.drives)),
-                    ),
-                );
+                    );
+                    reported = true;
+                }
+                if slot.is_none_or(|j| occs[j].0.end() < o.end()) {
+                    *slot = Some(i);
+                }
             }
-            active.push(i);
         }
     }
 

@@ -103,8 +103,8 @@ fn load(
                 eprintln!(
                     "dexctl: {}: {} error{}",
                     file.display(),
-                    diags.0.len(),
-                    if diags.0.len() == 1 { "" } else { "s" }
+                    diags.total(),
+                    if diags.total() == 1 { "" } else { "s" }
                 );
             }
             Ok(Err(ExitCode::FAILURE))
@@ -129,7 +129,7 @@ pub fn diags_json(diags: &Diagnostics) -> serde_json::Value {
             })
         })
         .collect();
-    serde_json::json!({ "ok": false, "errors": list })
+    serde_json::json!({ "ok": false, "errors": list, "omitted": diags.1 })
 }
 
 /// Runs `dexctl check`.

@@ -265,18 +265,47 @@ impl miette::Diagnostic for Diag {
     }
 }
 
-/// Every error found in a script (and the scripts it runs), in source order.
+/// At most this many diagnostics are reported for one load; the rest are
+/// counted ("… and N more"), so the output (and the checker's memory) stays
+/// bounded whatever the input.
+pub const MAX_DIAGNOSTICS: usize = 50;
+
+/// The errors found in a script (and the scripts it runs), in source order:
+/// the first [`MAX_DIAGNOSTICS`] (`.0`) and how many more there were (`.1`).
 #[derive(Debug, Clone)]
-pub struct Diagnostics(pub Vec<Diag>);
+pub struct Diagnostics(pub Vec<Diag>, pub usize);
 
 impl Diagnostics {
+    /// Every error found, reported or not.
+    pub fn total(&self) -> usize {
+        self.0.len() + self.1
+    }
+
+    /// The "… and N more" line, when errors were left out.
+    pub fn omitted_line(&self) -> Option<String> {
+        (self.1 > 0).then(|| {
+            format!(
+                "... and {} more error{} (only the first {} are shown)",
+                self.1,
+                if self.1 == 1 { "" } else { "s" },
+                self.0.len()
+            )
+        })
+    }
+
     /// All reports, one after the other.
     pub fn render(&self) -> String {
-        self.0
+        let mut out = self
+            .0
             .iter()
             .map(Diag::render)
             .collect::<Vec<_>>()
-            .join("\n")
+            .join("\n");
+        if let Some(more) = self.omitted_line() {
+            out.push_str(&more);
+            out.push('\n');
+        }
+        out
     }
 
     /// The first error of `kind`, if any.
@@ -293,8 +322,11 @@ impl fmt::Display for Diagnostics {
             }
             write!(f, "{d}")?;
         }
-        if self.0.len() > 1 {
-            write!(f, "\n({} errors)", self.0.len())?;
+        if let Some(more) = self.omitted_line() {
+            write!(f, "\n{more}")?;
+        }
+        if self.total() > 1 {
+            write!(f, "\n({} errors)", self.total())?;
         }
         Ok(())
     }

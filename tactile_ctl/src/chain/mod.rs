@@ -140,6 +140,16 @@ impl Chain {
         self.tare_left > 0
     }
 
+    /// Forgets every contact (the link was lost); returns which pads were
+    /// in contact, for the caller to report their offsets.
+    pub fn release_all(&mut self) -> [bool; PADS] {
+        core::array::from_fn(|f| {
+            let on = self.pads[f].contact.on();
+            self.pads[f].contact.reset();
+            on
+        })
+    }
+
     /// Whether pad `f` is in contact.
     pub fn in_contact(&self, f: usize) -> bool {
         self.pads.get(f).is_some_and(|p| p.contact.on())

@@ -208,3 +208,69 @@ fn reopening_releases_held_contacts() {
         .expect("reopen");
     assert_eq!(rec.contacts, vec![(2, true), (2, false)]);
 }
+
+#[test]
+fn scans_lost_to_a_sequence_gap_are_counted_as_dropped() {
+    let (mut ctl, _link, mut rec, mut board) = running();
+    let now = Instant::now();
+    let s = board.scan(false);
+    ctl.on_bytes(&s, 1, now, &mut rec);
+    // Three whole scans never arrive (their bytes, terminators included, lost).
+    board.seq += 3;
+    let s = board.scan(false);
+    ctl.on_bytes(&s, 2, now, &mut rec);
+    let last = rec.last.as_ref().expect("a scan");
+    assert_eq!(
+        ctl.link_stats().dropped(),
+        0,
+        "the decoder saw nothing wrong"
+    );
+    assert_eq!(last.frames_dropped, 3);
+    // A damaged scan is one loss, not two (a decoder drop and a gap).
+    let mut bad = board.scan(false);
+    let at = bad.len() / 2;
+    bad[at] ^= 0x41;
+    ctl.on_bytes(&bad, 3, now, &mut rec);
+    let s = board.scan(false);
+    ctl.on_bytes(&s, 4, now, &mut rec);
+    assert_eq!(rec.last.as_ref().expect("a scan").frames_dropped, 4);
+}
+
+#[test]
+fn a_silent_board_is_published_at_once_as_link_down_without_contact() {
+    let (mut ctl, _link, mut rec, mut board) = running();
+    let t = Instant::now();
+    let s = board.scan(true);
+    ctl.on_bytes(&s, 1, t, &mut rec);
+    assert_eq!(rec.contacts, vec![(2, true)]);
+    assert_eq!(rec.last.as_ref().expect("scan").pads[2].contact, 1);
+    assert!(!ctl.link_silent(t + Duration::from_millis(20)));
+    // 5 periods of 10 ms without a scan: the link is down.
+    let later = t + Duration::from_millis(60);
+    assert!(ctl.link_silent(later));
+    let published = rec.seqs.len();
+    ctl.on_link_down(&mut rec, later);
+    assert_eq!(
+        rec.seqs.len(),
+        published + 1,
+        "the loss is published at once"
+    );
+    let last = rec.last.as_ref().expect("scan");
+    assert_eq!(last.link_up, 0);
+    assert!(
+        last.pads
+            .iter()
+            .all(|p| p.contact == 0 && p.area_taxels == 0)
+    );
+    assert_eq!(rec.contacts, vec![(2, true), (2, false)]);
+    // Repeated while down, not at every call.
+    ctl.on_link_down(&mut rec, later + Duration::from_millis(10));
+    assert_eq!(rec.seqs.len(), published + 1);
+    ctl.on_link_down(&mut rec, later + Duration::from_millis(150));
+    assert_eq!(rec.seqs.len(), published + 2);
+    // Scans again: link up, and a contact is an onset again.
+    let s = board.scan(true);
+    ctl.on_bytes(&s, 2, later + Duration::from_millis(200), &mut rec);
+    assert_eq!(rec.last.as_ref().expect("scan").link_up, 1);
+    assert_eq!(rec.contacts.last(), Some(&(2, true)));
+}

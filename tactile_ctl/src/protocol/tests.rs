@@ -73,7 +73,7 @@ fn every_message_round_trips() {
         overruns: u32::MAX,
         fault: fault::OVERRUN,
     };
-    let mut full = [[u16::MAX; PAD_TAXELS]; PADS];
+    let mut full = [[MAX_COUNT; PAD_TAXELS]; PADS];
     full[3][255] = 0;
     let big = BoardMsg::Scan {
         seq: u32::MAX,
@@ -192,4 +192,36 @@ proptest! {
         }
         prop_assert_eq!(seqs(&got), (0..6).collect::<Vec<u32>>());
     }
+}
+
+#[test]
+fn a_taxel_over_4095_with_a_good_crc_is_a_bad_frame() {
+    let BoardMsg::Scan {
+        board_time_us,
+        mut pads,
+        ..
+    } = scan(5)
+    else {
+        unreachable!("scan() builds a scan")
+    };
+    pads[3][200] = 4096;
+    let bad = frame_of(&BoardMsg::Scan {
+        seq: 5,
+        board_time_us,
+        pads,
+    });
+    let good = frame_of(&scan(6));
+    let mut dec = Decoder::<BoardMsg>::new();
+    let got = decode_all(&mut dec, &[bad, good].concat());
+    assert_eq!(seqs(&got), vec![6]);
+    assert_eq!(dec.stats().bad_message, 1);
+    assert_eq!(dec.stats().bad_crc, 0);
+    // The largest 12-bit value is fine.
+    pads[3][200] = MAX_COUNT;
+    let ok = frame_of(&BoardMsg::Scan {
+        seq: 7,
+        board_time_us,
+        pads,
+    });
+    assert_eq!(seqs(&decode_all(&mut dec, &ok)), vec![7]);
 }

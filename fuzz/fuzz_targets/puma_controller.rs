@@ -1,0 +1,8 @@
+//! Fuzz target `puma_controller`: arbitrary bytes into `dex_fuzz::checks::puma_controller`
+//! (see its documentation for what is checked).
+
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| dex_fuzz::checks::puma_controller(data));

@@ -1,0 +1,84 @@
+//! Who can reach a set: every iceoryx2 file of a running set's prefix, and
+//! its run directory, is readable and writable by the set's user only; and
+//! when the prefix's shared memory is damaged (its management segment
+//! overwritten, as a stranger could when it was world-writable), `dexctl
+//! stop` still stops the set (by signals), after which `dexctl clean`
+//! removes what is left.
+
+use std::io::Write;
+use std::os::unix::fs::MetadataExt;
+use std::time::Duration;
+
+use dex_tests::{EmulatedSet, run, wait_until};
+use shm_layout::rundir;
+
+#[test]
+fn every_file_of_a_running_set_is_private_to_its_user() {
+    let set = EmulatedSet::up("privshm", "models/worlds/default.toml");
+    let files = shm_layout::ipc::prefix_files(&set.prefix);
+    assert!(
+        files
+            .iter()
+            .any(|f| f.to_string_lossy().ends_with("global_mgmt")),
+        "{files:?}"
+    );
+    for f in &files {
+        let mode = std::fs::symlink_metadata(f).expect("stat").mode() & 0o777;
+        assert_eq!(mode & 0o077, 0, "{} is mode {mode:o}", f.display());
+    }
+    let dir = rundir::run_dir(&set.prefix);
+    let mode = std::fs::metadata(&dir).expect("run dir").mode() & 0o777;
+    assert_eq!(mode, 0o700, "{} is mode {mode:o}", dir.display());
+    for name in [rundir::PIDS_FILE] {
+        let mode = std::fs::metadata(dir.join(name)).expect("pids").mode() & 0o777;
+        assert_eq!(mode, 0o600, "{name} is mode {mode:o}");
+    }
+}
+
+#[test]
+fn dexctl_stop_stops_a_set_whose_shared_memory_is_damaged_and_clean_removes_the_rest() {
+    let mut set = EmulatedSet::up("damagedshm", "models/worlds/default.toml");
+    let prefix = set.prefix.clone();
+    let pids = rundir::load_pids(&prefix);
+    assert_eq!(pids.len(), 5, "{pids:?}");
+    let mgmt = shm_layout::ipc::prefix_files(&prefix)
+        .into_iter()
+        .find(|f| f.to_string_lossy().ends_with("global_mgmt"))
+        .expect("the management segment");
+    // 16 bytes over its head, as in the report.
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&mgmt)
+        .expect("open the segment");
+    f.write_all(&[0xA5; 16]).expect("overwrite");
+    drop(f);
+    let (st, out, err) = run("dexctl", &["status"], &prefix);
+    assert!(
+        !st.success(),
+        "status works on a damaged segment? {out}{err}"
+    );
+
+    let (st, out, err) = run("dexctl", &["stop"], &prefix);
+    assert!(st.success(), "dexctl stop failed:\n{out}\n{err}");
+    assert!(out.contains("latched by signals"), "{out}{err}");
+    assert!(
+        set.up.wait_exit(Duration::from_secs(20)).is_some(),
+        "dexctl up still runs; stderr:\n{}",
+        set.up.stderr()
+    );
+    assert!(
+        wait_until(Duration::from_secs(10), || !pids
+            .iter()
+            .any(rundir::is_set_process)),
+        "{pids:?}"
+    );
+    // The latch is persisted for whatever starts next.
+    assert!(rundir::load_latch(&prefix).is_some_and(|l| l.latched));
+
+    let (st, out, err) = run("dexctl", &["clean"], &prefix);
+    assert!(st.success(), "clean: {out}{err}");
+    assert!(out.contains("removed"), "{out}");
+    let left = shm_layout::ipc::prefix_files(&prefix);
+    assert!(left.is_empty(), "left behind: {left:?}");
+    assert!(out.contains("kept"), "the latched stop is kept: {out}");
+}
