@@ -1,5 +1,5 @@
 //! The fuzz targets' checks (`fuzz/src/checks.rs`) on stable: each over the
-//! committed corpus (`fuzz/corpus/<target>/`) and as a bounded proptest of
+//! committed seeds (`fuzz/seeds/<target>/`) and as a bounded proptest of
 //! arbitrary bytes. `cargo fuzz run` does the same with libFuzzer on
 //! nightly, for millions of inputs (see fuzz/README.md).
 
@@ -10,7 +10,7 @@ mod checks;
 use proptest::prelude::*;
 
 fn corpus(target: &str, check: fn(&[u8])) {
-    let dir = dex_tests::project_path(&format!("fuzz/corpus/{target}"));
+    let dir = dex_tests::project_path(&format!("fuzz/seeds/{target}"));
     let mut n = 0;
     for entry in std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
         let path = entry.expect("corpus entry").path();
