@@ -21,6 +21,7 @@ pub mod health;
 pub mod ipc;
 pub mod process;
 pub mod ring;
+pub mod rundir;
 pub mod services;
 pub mod tactile;
 pub mod text;
