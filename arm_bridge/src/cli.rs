@@ -3,12 +3,18 @@
 //! to report that id ended and prints the outcome (`--json` for a JSON
 //! object). The exit status is non-zero when the request failed or no
 //! answer came in time.
+//!
+//! Input is checked before anything is sent: lines and names for the
+//! controller must be printable ASCII (a CR or LF would smuggle in a second
+//! command), move-until-touch values finite and within their ranges. `cmd`
+//! prints the command's whole output (from `arm/reply`), not the start of
+//! it that `arm/state`'s message holds.
 
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState, TouchSense};
+use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmReply, ArmState, TouchSense};
 use shm_layout::ipc::Ipc;
 use shm_layout::{FixedText, monotonic_ns, services};
 
@@ -49,7 +55,7 @@ pub enum ArmCmd {
     /// Move down until touch (tendon force by default, or tactile).
     Touch {
         /// Tendon mask (e.g. 0x0666) and threshold in N.
-        #[arg(long, num_args = 2, value_names = ["MASK", "THRESHOLD_N"], conflicts_with = "tactile")]
+        #[arg(long, num_args = 2, value_names = ["MASK", "THRESHOLD_N"], conflicts_with = "tactile", allow_negative_numbers = true)]
         force: Option<Vec<String>>,
         /// Stop on a tactile pad contact instead.
         #[arg(long)]
@@ -58,10 +64,10 @@ pub enum ArmCmd {
         #[arg(long, default_value_t = 1)]
         area: u16,
         /// Descent speed, mm/s.
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
         speed_mm_s: f64,
         /// Lowest wrist height, mm (default: 100 mm below the start).
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         floor_mm: Option<f64>,
     },
     /// ABORT the running program or motion.
@@ -106,9 +112,29 @@ fn request(args: &ArmArgs, id: u64) -> anyhow::Result<Option<ArmCommand>> {
             }
             c.touch_speed_m_s = speed_mm_s / 1000.0;
             c.touch_floor_m = floor_mm.map_or(0.0, |z| z / 1000.0);
+            if let Err(e) = crate::touch::TouchSpec::from_command(&c) {
+                let flag = if e.starts_with("touch threshold") {
+                    "--force MASK THRESHOLD_N"
+                } else if e.starts_with("touch speed") {
+                    "--speed-mm-s"
+                } else if e.starts_with("touch floor") {
+                    "--floor-mm"
+                } else if e.starts_with("touch area") {
+                    "--area"
+                } else {
+                    "arm touch"
+                };
+                bail!("{flag}: {e}; nothing was sent");
+            }
             (ArmCommandKind::MoveUntilTouch, "")
         }
     };
+    let what = match kind {
+        ArmCommandKind::MoveTo => "location",
+        ArmCommandKind::Execute => "program",
+        _ => "monitor line",
+    };
+    crate::protocol::check_line_text(what, text).map_err(|e| anyhow::anyhow!(e))?;
     if text.len() > FixedText::<92>::CAPACITY {
         bail!(
             "{text:?} is longer than the {} bytes a request carries",
@@ -142,7 +168,36 @@ fn state_json(s: &ArmState) -> serde_json::Value {
         "alter_mode": s.alter_mode != 0,
         "touch_height_mm": num(s.touch_height_m * 1000.0),
         "speed_percent": num(s.speed_percent),
+        "message_cut": s.message.truncated(),
     })
+}
+
+/// The full output of raw command `id` from `arm/reply`, if it came: the
+/// bridge publishes it just before the outcome, so it is waiting already.
+fn collect_reply(
+    replies: &iceoryx2::port::subscriber::Subscriber<shm_layout::ipc::Ipc2, ArmReply, ()>,
+    id: u64,
+) -> Option<String> {
+    let mut parts: Vec<Option<String>> = Vec::new();
+    let deadline = Instant::now() + Duration::from_millis(300);
+    loop {
+        while let Ok(Some(r)) = replies.receive() {
+            if r.request_id != id || r.parts == 0 {
+                continue;
+            }
+            parts.resize(usize::from(r.parts), None);
+            if let Some(p) = parts.get_mut(usize::from(r.part)) {
+                *p = Some(r.text.as_str().to_string());
+            }
+        }
+        if !parts.is_empty() && parts.iter().all(Option::is_some) {
+            return Some(parts.into_iter().flatten().collect());
+        }
+        if Instant::now() > deadline {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }
 
 fn print_where(s: &ArmState) {
@@ -168,6 +223,37 @@ fn print_where(s: &ArmState) {
             ""
         }
     );
+}
+
+/// Prints a request's outcome: for `cmd`, the controller's whole output.
+fn print_outcome(args: &ArmArgs, s: &ArmState, outcome: ArmOutcome, output: Option<&str>) {
+    if args.json {
+        let mut j = state_json(s);
+        if let Some(o) = output {
+            j["output"] = serde_json::json!(o.lines().collect::<Vec<_>>());
+        }
+        println!("{j}");
+        return;
+    }
+    match output {
+        Some(o) => {
+            println!("arm: {}", outcome.name());
+            for l in o.lines() {
+                println!("{l}");
+            }
+        }
+        None => {
+            let cut = if s.message.truncated() {
+                " […cut]"
+            } else {
+                ""
+            };
+            println!("arm: {}: {}{cut}", outcome.name(), s.message.as_str());
+        }
+    }
+    if outcome == ArmOutcome::Touched {
+        println!("touch height: {:.1} mm", s.touch_height_m * 1000.0);
+    }
 }
 
 /// Runs `dexctl arm …` against system `prefix`.
@@ -202,6 +288,8 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
             std::thread::sleep(Duration::from_millis(20));
         }
     };
+    // Subscribed before the request goes out: a raw command's output.
+    let replies = ipc.subscriber::<ArmReply>(&services::ARM_REPLY)?;
     let publisher = ipc.publisher::<ArmCommand>(&services::ARM_COMMAND)?;
     // Give the bridge's subscriber a moment to see the new publisher.
     std::thread::sleep(Duration::from_millis(50));
@@ -214,14 +302,10 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
             if s.last_request_id != id || outcome == ArmOutcome::Running {
                 continue;
             }
-            if args.json {
-                println!("{}", state_json(&s));
-            } else {
-                println!("arm: {}: {}", outcome.name(), s.message.as_str());
-                if outcome == ArmOutcome::Touched {
-                    println!("touch height: {:.1} mm", s.touch_height_m * 1000.0);
-                }
-            }
+            let output = (matches!(args.cmd, ArmCmd::Cmd { .. }) && outcome == ArmOutcome::Done)
+                .then(|| collect_reply(&replies, id))
+                .flatten();
+            print_outcome(args, &s, outcome, output.as_deref());
             return Ok(match outcome {
                 ArmOutcome::Done | ArmOutcome::Touched => ExitCode::SUCCESS,
                 _ => ExitCode::FAILURE,

@@ -9,13 +9,26 @@
 //! interjected into a running program, or the path mode left). A link that
 //! fails is dropped and reopened every 0.5 s; while it is down, requests fail
 //! with "link down" rather than waiting.
+//!
+//! On every connection the bridge sends `ABORT` (after `0x04`, which leaves a
+//! path mode) before anything else, unless it knows the controller idle: it
+//! left it idle itself on the link before. So a bridge that was killed and
+//! restarted stops whatever its predecessor started, and a latched e-stop
+//! is enforced at once however it was latched while the bridge was gone.
+//!
+//! Text for the controller (raw lines, program and location names) must be
+//! printable ASCII, and move-until-touch fields sane: checked on receipt,
+//! refused with the reason.
 
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState, TouchSense};
+use shm_layout::arm::{
+    ARM_REPLY_MAX_PARTS, ARM_REPLY_PART_BYTES, ArmCommand, ArmCommandKind, ArmOutcome, ArmReply,
+    ArmState, TouchSense,
+};
 use shm_layout::hand::HandState;
 use shm_layout::health::ProcessState;
 use shm_layout::ipc::{Ipc, Ipc2};
@@ -24,8 +37,8 @@ use shm_layout::tactile::TactileScan;
 use shm_layout::{FixedText, monotonic_ns, services};
 
 use crate::alter::AlterSession;
-use crate::link::SerialLink;
-use crate::protocol::WhereReply;
+use crate::link::{Link, SerialLink};
+use crate::protocol::{LEAVE, WhereReply};
 use crate::touch::{DEFAULT_DEPTH_M, TouchSpec, TouchWatch};
 use crate::val2::{Val2, Val2Error};
 
@@ -58,6 +71,8 @@ enum Active {
     Monitor {
         id: u64,
         kind: ArmCommandKind,
+        /// The line sent.
+        line: String,
     },
     /// The bridge's own WHERE poll; `then` is a request's outcome, reported
     /// once the pose is fresh (so "done" always comes with the final pose).
@@ -90,6 +105,14 @@ struct Bridge {
     hand_ns: u64,
     tactile_ns: u64,
     faults: u64,
+    /// Whether the controller is known idle: the bridge left it so itself
+    /// on the last link (false at start: a predecessor may have left
+    /// anything running).
+    idle_known: bool,
+    /// ABORTs sent on connection.
+    connect_aborts: u64,
+    /// Full output of raw monitor commands, to go out on `arm/reply`.
+    replies: VecDeque<(u64, String)>,
 }
 
 fn empty_state() -> ArmState {
@@ -131,6 +154,8 @@ impl Bridge {
     }
 
     fn link_down(&mut self, why: &str) {
+        // Only a link lost while nothing ran leaves the controller known idle.
+        self.idle_known &= matches!(self.active, Active::Idle | Active::Where { .. });
         self.client = None;
         self.link_error = why.to_string();
         self.state.link_ok = 0;
@@ -161,6 +186,30 @@ impl Bridge {
             }
         };
         let mut v = Val2::new(link, self.cfg.baud);
+        if self.estop || !self.idle_known {
+            // Stop whatever runs before anything else: leave a path mode,
+            // abort a program or motion (on an idle controller both are no-ops).
+            let why = if self.estop {
+                "the e-stop is latched"
+            } else {
+                "the controller's state is unknown (not left idle by this bridge)"
+            };
+            // CR first ends whatever a predecessor left half typed (ABORT
+            // then stops it too, if it started something).
+            if let Err(e) = v
+                .link_mut()
+                .write_all(&[LEAVE, b'\r'])
+                .and_then(|()| v.link_mut().write_all(b"ABORT\r"))
+            {
+                self.link_error = format!("{}: send ABORT: {e}", self.cfg.port);
+                return;
+            }
+            self.connect_aborts += 1;
+            eprintln!(
+                "arm_bridge: connected to {}: sent ABORT because {why}",
+                self.cfg.port
+            );
+        }
         let r = v.sync(Duration::from_millis(600)).and_then(|_| {
             let s = v.status()?;
             let w = v.where_now()?;
@@ -171,6 +220,7 @@ impl Bridge {
                 self.state.speed_percent = s.speed_percent;
                 self.apply_where(&w);
                 self.state.link_ok = 1;
+                self.idle_known = true;
                 self.link_error.clear();
                 self.client = Some(v);
                 self.next_where = Instant::now() + self.cfg.where_period;
@@ -184,6 +234,10 @@ impl Bridge {
             self.finish(c.request_id, ArmOutcome::Failed, "unknown arm command kind");
             return;
         };
+        if let Err(e) = check_request(kind, &c) {
+            self.finish(c.request_id, ArmOutcome::Failed, &format!("refused: {e}"));
+            return;
+        }
         let raw_abort =
             kind == ArmCommandKind::Monitor && c.text.as_str().trim().eq_ignore_ascii_case("ABORT");
         match kind {
@@ -260,8 +314,16 @@ impl Bridge {
                     }
                 }
             }
-            Active::Monitor { id: running, kind } => {
-                self.active = Active::Monitor { id: running, kind };
+            Active::Monitor {
+                id: running,
+                kind,
+                line,
+            } => {
+                self.active = Active::Monitor {
+                    id: running,
+                    kind,
+                    line,
+                };
                 if let Err(e) = v.abort() {
                     self.link_down(&e.to_string());
                     return;
@@ -383,6 +445,7 @@ impl Bridge {
         };
         match v.start(&line, timeout) {
             Ok(()) => {
+                let sent = line.clone();
                 self.finish(id, ArmOutcome::Running, &line);
                 if kind == ArmCommandKind::Execute {
                     self.state.program.set(c.text.as_str());
@@ -392,7 +455,11 @@ impl Bridge {
                     kind,
                     ArmCommandKind::MoveTo | ArmCommandKind::Execute
                 ));
-                self.active = Active::Monitor { id, kind };
+                self.active = Active::Monitor {
+                    id,
+                    kind,
+                    line: sent,
+                };
             }
             Err(e) => self.fail_request(id, e),
         }
@@ -461,18 +528,27 @@ impl Bridge {
                     self.finish(a, ArmOutcome::Done, "aborted the running command");
                 }
             }
-            Active::Monitor { id, .. } => {
-                let id = *id;
+            Active::Monitor { id, kind, line } => {
+                let (id, kind) = (*id, *kind);
                 let (outcome, msg) = match v.poll(wait) {
                     Ok(None) => return,
-                    Ok(Some(reply)) => (
-                        ArmOutcome::Done,
-                        if reply.lines.is_empty() {
-                            "done".to_string()
-                        } else {
-                            reply.lines.join(" | ")
-                        },
-                    ),
+                    Ok(Some(reply)) => {
+                        if kind == ArmCommandKind::Monitor {
+                            // arm/state keeps the monitor speed true after a raw SPEED.
+                            if let Some(sp) = speed_set_by(line) {
+                                self.state.speed_percent = sp;
+                            }
+                            self.replies.push_back((id, reply.lines.join("\n")));
+                        }
+                        (
+                            ArmOutcome::Done,
+                            if reply.lines.is_empty() {
+                                "done".to_string()
+                            } else {
+                                reply.lines.join(" | ")
+                            },
+                        )
+                    }
                     Err(e) => {
                         let m = e.to_string();
                         if e.breaks_link() {
@@ -659,12 +735,94 @@ impl Bridge {
     }
 }
 
+/// The monitor speed a raw line sets, if it is `SPEED n` (the controller
+/// accepted it when this is asked).
+fn speed_set_by(line: &str) -> Option<f64> {
+    let mut w = line.split_whitespace();
+    let first = w.next()?;
+    if !first.eq_ignore_ascii_case("SPEED") {
+        return None;
+    }
+    w.next()?
+        .parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite() && *v > 0.0)
+}
+
+/// Checks a request on receipt: text for the controller is printable
+/// ASCII, a move until touch has sane fields, an increment is finite.
+pub fn check_request(kind: ArmCommandKind, c: &ArmCommand) -> Result<(), String> {
+    match kind {
+        ArmCommandKind::Monitor => {
+            crate::protocol::check_line_text("monitor line", c.text.as_str())
+        }
+        ArmCommandKind::MoveTo => crate::protocol::check_line_text("location", c.text.as_str()),
+        ArmCommandKind::Execute => crate::protocol::check_line_text("program", c.text.as_str()),
+        ArmCommandKind::MoveUntilTouch => TouchSpec::from_command(c).map(|_| ()),
+        ArmCommandKind::StreamIncrement => {
+            if c.increment.iter().all(|v| v.is_finite()) {
+                Ok(())
+            } else {
+                Err(format!("stream increment {:?} is not finite", c.increment))
+            }
+        }
+        ArmCommandKind::Abort | ArmCommandKind::StreamStart | ArmCommandKind::StreamStop => Ok(()),
+    }
+}
+
+/// The parts of a raw command's output for `arm/reply` (cut, and marked
+/// so, beyond [`ARM_REPLY_MAX_PARTS`] parts).
+pub fn reply_parts(id: u64, output: &str) -> Vec<ArmReply> {
+    let max = ARM_REPLY_PART_BYTES * usize::from(ARM_REPLY_MAX_PARTS);
+    let mut text = output.to_string();
+    if text.len() > max {
+        // Room for the marker line at the end of the last part.
+        let mut end = max - 80;
+        while !output.is_char_boundary(end) {
+            end -= 1;
+        }
+        text = format!(
+            "{}\n… output cut: the last {} of {} bytes are not shown",
+            &output[..end],
+            output.len() - end,
+            output.len()
+        );
+    }
+    let mut chunks = Vec::new();
+    let mut rest = text.as_str();
+    loop {
+        let mut end = rest.len().min(ARM_REPLY_PART_BYTES);
+        while !rest.is_char_boundary(end) {
+            end -= 1;
+        }
+        chunks.push(&rest[..end]);
+        rest = &rest[end..];
+        if rest.is_empty() {
+            break;
+        }
+    }
+    let parts = chunks.len() as u16;
+    chunks
+        .iter()
+        .enumerate()
+        .map(|(i, t)| ArmReply {
+            request_id: id,
+            time_ns: monotonic_ns(),
+            total_bytes: text.len() as u32,
+            part: i as u16,
+            parts,
+            text: FixedText::new(t),
+        })
+        .collect()
+}
+
 /// The services the bridge uses.
 struct Ports {
     commands: Subscriber<Ipc2, ArmCommand, ()>,
     state: Publisher<Ipc2, ArmState, ()>,
     hand: Subscriber<Ipc2, HandState, ()>,
     tactile: Subscriber<Ipc2, TactileScan, ()>,
+    replies: Publisher<Ipc2, ArmReply, ()>,
 }
 
 /// Runs the bridge until SIGINT/SIGTERM.
@@ -679,6 +837,7 @@ pub fn run(cfg: BridgeConfig, prefix: &str) -> anyhow::Result<()> {
         state: ipc.publisher::<ArmState>(&services::ARM_STATE)?,
         hand: ipc.subscriber::<HandState>(&services::HAND_STATE)?,
         tactile: ipc.subscriber::<TactileScan>(&services::TACTILE_SCAN)?,
+        replies: ipc.publisher::<ArmReply>(&services::ARM_REPLY)?,
     };
     let period = Duration::from_secs_f64(1.0 / cfg.state_hz.clamp(1.0, 1000.0));
     let mut b = Bridge {
@@ -696,6 +855,9 @@ pub fn run(cfg: BridgeConfig, prefix: &str) -> anyhow::Result<()> {
         hand_ns: 0,
         tactile_ns: 0,
         faults: 0,
+        idle_known: false,
+        connect_aborts: 0,
+        replies: VecDeque::new(),
         cfg,
     };
     let mut next_pub = Instant::now();
@@ -728,6 +890,15 @@ pub fn run(cfg: BridgeConfig, prefix: &str) -> anyhow::Result<()> {
             Duration::from_millis(4)
         };
         b.step(wait);
+        // A raw command's full output goes out before the outcome that
+        // arm/state reports next, so a client that sees the outcome has it.
+        while let Some((id, out)) = b.replies.pop_front() {
+            for r in reply_parts(id, &out) {
+                if ports.replies.send_copy(r).is_err() {
+                    b.faults += 1;
+                }
+            }
+        }
         let now = Instant::now();
         if now >= next_pub {
             next_pub = (next_pub + period).max(now);

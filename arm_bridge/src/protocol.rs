@@ -25,6 +25,24 @@ pub const ALTER_CYCLE_MS: u64 = 28;
 /// Cycles without a good correction after which the controller leaves the mode.
 pub const ALTER_MISSED_LIMIT: u32 = 10;
 
+/// Checks text that goes to the monitor as (part of) one command line: only
+/// printable ASCII (0x20–0x7e). A CR or LF would end the line early and
+/// smuggle the rest in as a second command; other control bytes are line
+/// noise to the controller. `what` names the field in the error.
+pub fn check_line_text(what: &str, text: &str) -> Result<(), String> {
+    match text
+        .bytes()
+        .enumerate()
+        .find(|(_, b)| !(0x20..=0x7e).contains(b))
+    {
+        None => Ok(()),
+        Some((i, b)) => Err(format!(
+            "{what} {text:?}: byte {b:#04x} at offset {i} is not printable ASCII \
+             (0x20–0x7e); a monitor command is one line of printable text, nothing was sent"
+        )),
+    }
+}
+
 /// An error line of the monitor (`*Location out of range*`).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ControllerError {
@@ -435,6 +453,22 @@ mod tests {
             config: "RIGHTY ABOVE FLIP".into(),
         };
         assert_eq!(parse_status(&format_status(&s)).unwrap(), s);
+    }
+
+    #[test]
+    fn only_printable_ascii_passes_as_a_monitor_line() {
+        assert_eq!(check_line_text("line", "SPEED 30"), Ok(()));
+        assert_eq!(check_line_text("line", "~ !"), Ok(()));
+        for bad in [
+            "WHERE\r\nEX move_to_object",
+            "WHERE\n",
+            "a\x02b",
+            "x\x7f",
+            "é",
+        ] {
+            let e = check_line_text("line", bad).unwrap_err();
+            assert!(e.contains("not printable ASCII"), "{bad:?}: {e}");
+        }
     }
 
     #[test]

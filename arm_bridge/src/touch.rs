@@ -27,6 +27,15 @@ pub const MAX_SPEED_M_S: f64 = 0.05;
 pub const DEFAULT_THRESHOLD_N: f64 = 2.0;
 /// Floor below the start when the request gives none, m.
 pub const DEFAULT_DEPTH_M: f64 = 0.1;
+/// Largest force threshold accepted, N (well above any tendon's working
+/// range: a larger one could never trigger, so the descent would go blind
+/// to the floor).
+pub const MAX_THRESHOLD_N: f64 = 100.0;
+/// Taxels of one tactile pad: the largest pad area a touch can ask for.
+pub const PAD_TAXELS: u16 = (shm_layout::tactile::PAD_SIDE * shm_layout::tactile::PAD_SIDE) as u16;
+/// Wrist heights a floor may be given at, m (base frame): the PUMA 560's
+/// flange cannot reach outside this band (shoulder 0.672 m up, reach < 0.9 m).
+pub const FLOOR_RANGE_M: (f64, f64) = (-0.3, 1.6);
 
 /// A move-until-touch request with its defaults filled in.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,12 +54,55 @@ pub struct TouchSpec {
     pub floor_m: f64,
 }
 
+/// Checks one field: finite, not negative, at most `max` (`unit` for the message).
+fn check_field(name: &str, v: f64, max: f64, unit: &str) -> Result<(), String> {
+    if !v.is_finite() {
+        return Err(format!(
+            "{name}: {v} is not a finite number (expected 0 … {max} {unit})"
+        ));
+    }
+    if v < 0.0 {
+        return Err(format!(
+            "{name}: {v} {unit} is negative (expected 0 … {max} {unit})"
+        ));
+    }
+    if v > max {
+        return Err(format!(
+            "{name}: {v} {unit} is above the largest accepted, {max} {unit}"
+        ));
+    }
+    Ok(())
+}
+
 impl TouchSpec {
-    /// The request's parameters, defaults for zero fields. Fails on an
-    /// unknown sense byte.
+    /// The request's parameters, defaults for zero fields. Fails, naming the
+    /// field, on an unknown sense byte and on NaN, infinite, negative or
+    /// absurd values (a threshold above [`MAX_THRESHOLD_N`], a speed above
+    /// [`MAX_SPEED_M_S`], an area above a pad's [`PAD_TAXELS`], a floor
+    /// outside [`FLOOR_RANGE_M`]): the CLI and the bridge check with it.
     pub fn from_command(c: &ArmCommand) -> Result<Self, String> {
-        let sense = TouchSense::try_from(c.touch_sense).map_err(|e| e.to_string())?;
-        let pos = |v: f64, d: f64| if v.is_finite() && v > 0.0 { v } else { d };
+        let sense = TouchSense::try_from(c.touch_sense).map_err(|e| format!("touch sense: {e}"))?;
+        check_field("touch threshold", c.touch_threshold_n, MAX_THRESHOLD_N, "N")?;
+        check_field("touch speed", c.touch_speed_m_s, MAX_SPEED_M_S, "m/s")?;
+        if c.touch_area_taxels > PAD_TAXELS {
+            return Err(format!(
+                "touch area: {} taxels is more than a pad has ({PAD_TAXELS})",
+                c.touch_area_taxels
+            ));
+        }
+        let f = c.touch_floor_m;
+        let (lo, hi) = FLOOR_RANGE_M;
+        if !f.is_finite() {
+            return Err(format!(
+                "touch floor: {f} is not a finite height (expected {lo} … {hi} m, or 0 for {DEFAULT_DEPTH_M} m below the start)"
+            ));
+        }
+        if f != 0.0 && !(lo..=hi).contains(&f) {
+            return Err(format!(
+                "touch floor: z = {f} m is outside the arm's reach ({lo} … {hi} m)"
+            ));
+        }
+        let or = |v: f64, d: f64| if v > 0.0 { v } else { d };
         Ok(Self {
             sense,
             mask: if c.touch_tendon_mask == 0 {
@@ -58,14 +110,10 @@ impl TouchSpec {
             } else {
                 c.touch_tendon_mask
             },
-            threshold_n: pos(c.touch_threshold_n, DEFAULT_THRESHOLD_N),
+            threshold_n: or(c.touch_threshold_n, DEFAULT_THRESHOLD_N),
             area_taxels: c.touch_area_taxels.max(1),
-            speed_m_s: pos(c.touch_speed_m_s, DEFAULT_SPEED_M_S).min(MAX_SPEED_M_S),
-            floor_m: if c.touch_floor_m.is_finite() && c.touch_floor_m != 0.0 {
-                c.touch_floor_m
-            } else {
-                f64::NAN
-            },
+            speed_m_s: or(c.touch_speed_m_s, DEFAULT_SPEED_M_S),
+            floor_m: if f != 0.0 { f } else { f64::NAN },
         })
     }
 
@@ -172,6 +220,34 @@ mod tests {
         let mut bad = cmd();
         bad.touch_sense = 9;
         assert!(TouchSpec::from_command(&bad).is_err());
+    }
+
+    #[test]
+    fn nan_infinite_negative_and_absurd_fields_are_refused_by_name() {
+        let cases: [(&str, fn(&mut ArmCommand)); 10] = [
+            ("touch threshold", |c| c.touch_threshold_n = f64::NAN),
+            ("touch threshold", |c| c.touch_threshold_n = f64::INFINITY),
+            ("touch threshold", |c| c.touch_threshold_n = -1.0),
+            ("touch threshold", |c| c.touch_threshold_n = 1e300),
+            ("touch speed", |c| c.touch_speed_m_s = f64::NAN),
+            ("touch speed", |c| c.touch_speed_m_s = -0.01),
+            ("touch speed", |c| c.touch_speed_m_s = 0.5),
+            ("touch floor", |c| c.touch_floor_m = f64::NAN),
+            ("touch floor", |c| c.touch_floor_m = -1e9),
+            ("touch area", |c| c.touch_area_taxels = 257),
+        ];
+        for (field, set) in cases {
+            let mut c = cmd();
+            set(&mut c);
+            let e = TouchSpec::from_command(&c).expect_err(field);
+            assert!(e.starts_with(field), "{field}: {e}");
+        }
+        let mut ok = cmd();
+        ok.touch_speed_m_s = MAX_SPEED_M_S;
+        ok.touch_floor_m = 0.2;
+        ok.touch_area_taxels = PAD_TAXELS;
+        let s = TouchSpec::from_command(&ok).unwrap();
+        assert_eq!(s.floor_m, 0.2);
     }
 
     #[test]

@@ -144,3 +144,34 @@ pub struct ArmState {
     pub program: FixedText<28>,
 }
 const _: () = assert!(core::mem::size_of::<ArmState>() == 8 + 96 + 8 + 24 + 96 + 32);
+
+/// Text bytes of one [`ArmReply`] part.
+pub const ARM_REPLY_PART_BYTES: usize = 1004;
+/// Most parts of one reply (the bridge cuts longer output, and says so).
+pub const ARM_REPLY_MAX_PARTS: u16 = 16;
+
+/// `arm/reply`: the complete output of a raw monitor command
+/// ([`ArmCommandKind::Monitor`]), which `arm/state`'s `message` can only
+/// show the start of. Lines are joined by `\n`; output longer than one
+/// part comes in `parts` samples with the same `request_id`, published
+/// together just before `arm/state` reports the outcome.
+#[repr(C)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("dex.ArmReply.v1")]
+pub struct ArmReply {
+    /// The request this is the output of.
+    pub request_id: u64,
+    /// Monotonic time of publication, ns.
+    pub time_ns: u64,
+    /// Bytes of the whole output (all parts).
+    pub total_bytes: u32,
+    /// This part, 0-based.
+    pub part: u16,
+    /// Parts of this reply.
+    pub parts: u16,
+    /// This part's slice of the output.
+    pub text: FixedText<ARM_REPLY_PART_BYTES>,
+}
+
+const _: () = assert!(core::mem::size_of::<ArmReply>() == 24 + 4 + ARM_REPLY_PART_BYTES);

@@ -75,6 +75,14 @@ pub const ARM_COMMAND: PubSub = PubSub {
     max_publishers: 8,
     max_subscribers: 4,
 };
+/// `arm/reply` ([`crate::arm::ArmReply`]): full output of raw monitor commands.
+pub const ARM_REPLY: PubSub = PubSub {
+    name: "arm/reply",
+    history: 0,
+    buffer: 64,
+    max_publishers: 1,
+    max_subscribers: 16,
+};
 /// `system/health` ([`crate::health::Health`]): every process's heartbeat.
 pub const SYSTEM_HEALTH: PubSub = PubSub {
     name: "system/health",

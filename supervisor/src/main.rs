@@ -143,12 +143,43 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
 }
 
+/// Exit status when the reader of stdout went away (`dexctl … | head -1`):
+/// 128 + SIGPIPE, what a shell reports for a Unix tool that stopped there.
+const BROKEN_PIPE_EXIT: u8 = 141;
+
+/// Whether a panic is `print!`/`eprint!` failing because the reader of the
+/// pipe closed it (EPIPE), not a bug.
+fn is_broken_pipe(payload: &(dyn std::any::Any + Send)) -> bool {
+    let msg = payload
+        .downcast_ref::<String>()
+        .map(String::as_str)
+        .or_else(|| payload.downcast_ref::<&str>().copied())
+        .unwrap_or("");
+    msg.starts_with("failed printing to std")
+        && (msg.contains("os error 32") || msg.contains("Broken pipe"))
+}
+
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("dexctl: error: {e:#}");
+    // A closed pipe is how a reader says it has seen enough: every
+    // subcommand then ends quietly (no panic message), and as it unwinds
+    // its shared-memory nodes are dropped cleanly, which SIGPIPE's default
+    // (killing the process) would not do.
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !is_broken_pipe(info.payload()) {
+            default_hook(info);
+        }
+    }));
+    let cli = Cli::parse();
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(cli))) {
+        Ok(Ok(code)) => code,
+        Ok(Err(e)) => {
+            // stderr may be the closed pipe too: never panic here.
+            use std::io::Write;
+            let _ = writeln!(std::io::stderr(), "dexctl: error: {e:#}");
             ExitCode::FAILURE
         }
+        Err(payload) if is_broken_pipe(payload.as_ref()) => ExitCode::from(BROKEN_PIPE_EXIT),
+        Err(payload) => std::panic::resume_unwind(payload),
     }
 }

@@ -6,9 +6,17 @@
 //! [`Controller::take_output`] — one chunk per call site, so a path-mode
 //! packet is never split. Time is seconds on any monotonic clock, passed in.
 //!
-//! While a program or a `DO` motion runs there is no prompt; the only line
-//! obeyed then is `ABORT` (the running command ends with `*Aborted*`), any
-//! other line is answered with `*Program running*`.
+//! While a program or a `DO` motion runs there is no prompt; `ABORT` stops
+//! it (the running command ends with `*Aborted*`), `WHERE` and `STATUS` are
+//! answered as a real VAL-II monitor answers them while a program runs (their
+//! lines only: the prompt still belongs to the running command), any other
+//! line is answered with `*Program running*`.
+//!
+//! Control bytes typed into the monitor are ignored, except backspace/DEL
+//! and CR. `0x02` (the correction header) is dropped with its packet only
+//! shortly after the path mode ended, when a host may still answer a status
+//! packet it got before; anywhere else it is a stray control byte, ignored
+//! like the others.
 
 use std::collections::VecDeque;
 
@@ -29,6 +37,9 @@ const MAX_CALL_DEPTH: usize = 16;
 const MAX_LINE: usize = 240;
 /// Path samples checked before a straight-line motion starts.
 const LINE_CHECKS: usize = 64;
+/// After the path mode ends, a correction packet may still arrive this long
+/// (a host answering the last status packet before it saw the mode end), s.
+const LATE_CORRECTION_S: f64 = 0.25;
 
 /// What waits for time to pass in a running command.
 #[derive(Debug, Clone)]
@@ -106,8 +117,11 @@ pub struct Controller {
     counters: Counters,
     /// Time a path-mode packet takes on the line, s.
     packet_s: f64,
-    /// Bytes still to drop of a stray correction packet received in the monitor.
+    /// Bytes still to drop of a late correction packet received in the monitor.
     discard: usize,
+    /// When the path mode last ended, s (a correction is late until
+    /// [`LATE_CORRECTION_S`] after it).
+    alter_left_at: f64,
 }
 
 fn deg(q: &Joints) -> [f64; 6] {
@@ -136,6 +150,7 @@ impl Controller {
             counters: Counters::default(),
             packet_s: PACKET_LEN as f64 * protocol::byte_time(9600).as_secs_f64(),
             discard: 0,
+            alter_left_at: f64::NEG_INFINITY,
         };
         c.send(b"\r\n.");
         c
@@ -202,13 +217,14 @@ impl Controller {
             self.alter_input(b, now);
             return;
         }
-        // A correction packet that arrives after the path mode ended (a host
-        // answering late) is dropped whole, not typed into the monitor.
+        // A correction packet that arrives just after the path mode ended (a
+        // host answering late) is dropped whole, not typed into the monitor.
+        // A 0x02 at any other time is a stray control byte (ignored below).
         if self.discard > 0 {
             self.discard -= 1;
             return;
         }
-        if b == CORRECTION_HEADER {
+        if b == CORRECTION_HEADER && now - self.alter_left_at <= LATE_CORRECTION_S {
             self.discard = PACKET_LEN - 1;
             return;
         }
@@ -239,10 +255,13 @@ impl Controller {
 
     fn execute_line(&mut self, line: &str, now: f64) {
         if let Mode::Busy(_) = self.mode {
-            if line.eq_ignore_ascii_case("ABORT") {
-                self.end_job(Err(ControllerError::Aborted));
-            } else {
-                self.error(&ControllerError::Busy);
+            // A real monitor answers WHERE and STATUS while a program runs;
+            // the prompt still belongs to the running command.
+            match line.to_ascii_uppercase().as_str() {
+                "ABORT" => self.end_job(Err(ControllerError::Aborted)),
+                "WHERE" => self.print_where(),
+                "STATUS" => self.print_status(),
+                _ => self.error(&ControllerError::Busy),
             }
             return;
         }
@@ -258,10 +277,7 @@ impl Controller {
                 self.lib.locations.insert(n, loc);
             }),
             "WHERE" => {
-                let lines = protocol::format_where(&self.location(), &deg(&self.q));
-                for l in lines {
-                    self.print(&l);
-                }
+                self.print_where();
                 Ok(())
             }
             "SPEED" => match rest.parse::<f64>() {
@@ -272,16 +288,7 @@ impl Controller {
                 _ => Err(ControllerError::InvalidArgument),
             },
             "STATUS" => {
-                let s = StatusReply {
-                    program: self.last_program.clone(),
-                    program_state: self.program_state.to_string(),
-                    speed_percent: self.monitor_speed,
-                    moving: self.moving(),
-                    config: self.cfg.name(),
-                };
-                for l in protocol::format_status(&s) {
-                    self.print(&l);
-                }
+                self.print_status();
                 Ok(())
             }
             "LISTL" => {
@@ -311,6 +318,25 @@ impl Controller {
             // Start at once: the first motion sample is taken now.
             Mode::Busy(_) => self.run_job(now),
             Mode::Alter(_) => {}
+        }
+    }
+
+    fn print_where(&mut self) {
+        for l in protocol::format_where(&self.location(), &deg(&self.q)) {
+            self.print(&l);
+        }
+    }
+
+    fn print_status(&mut self) {
+        let s = StatusReply {
+            program: self.last_program.clone(),
+            program_state: self.program_state.to_string(),
+            speed_percent: self.monitor_speed,
+            moving: self.moving(),
+            config: self.cfg.name(),
+        };
+        for l in protocol::format_status(&s) {
+            self.print(&l);
         }
     }
 
@@ -600,9 +626,12 @@ impl Controller {
         self.send(&packet);
     }
 
-    fn alter_leave(&mut self, error: Option<ControllerError>) {
+    fn alter_leave(&mut self, error: Option<ControllerError>, now: f64) {
         self.mode = Mode::Idle;
+        self.alter_left_at = now;
         if let Some(e) = error {
+            // The line so far held binary status packets: start a new one.
+            self.send(b"\r\n");
             self.error(&e);
         }
         self.prompt();
@@ -615,7 +644,7 @@ impl Controller {
         if a.rx.is_empty() {
             match b {
                 LEAVE => {
-                    self.alter_leave(None);
+                    self.alter_leave(None, now);
                     return;
                 }
                 CORRECTION_HEADER => a.rx.push(b),
@@ -679,7 +708,7 @@ impl Controller {
             let elapsed = now - a.cycle_start;
             let frac = (elapsed / cycle).clamp(0.0, 1.0);
             if let Err(e) = self.alter_apply(frac) {
-                self.alter_leave(Some(e));
+                self.alter_leave(Some(e), now);
                 return;
             }
             if let Mode::Alter(a) = &mut self.mode
@@ -688,7 +717,7 @@ impl Controller {
                 a.late = None;
                 a.missed += 1;
                 if a.missed >= ALTER_MISSED_LIMIT {
-                    self.alter_leave(Some(ControllerError::AlterTimeout));
+                    self.alter_leave(Some(ControllerError::AlterTimeout), now);
                     return;
                 }
             }
@@ -725,7 +754,7 @@ impl Controller {
                 a.cycle_start + cycle
             };
             if a.missed >= ALTER_MISSED_LIMIT {
-                self.alter_leave(Some(ControllerError::AlterTimeout));
+                self.alter_leave(Some(ControllerError::AlterTimeout), now);
                 return;
             }
             a.seq = a.seq.wrapping_add(1);

@@ -210,3 +210,73 @@ impl Client {
 pub fn outcome(s: &ArmState) -> ArmOutcome {
     ArmOutcome::try_from(s.outcome).unwrap()
 }
+
+/// Publishes a change of the e-stop latch from a publisher kept alive in
+/// `keep`, so the sample stays readable until every process has taken it.
+pub fn set_estop(
+    ipc: &Ipc,
+    keep: &mut Vec<Publisher<Ipc2, shm_layout::health::EStop, ()>>,
+    latched: bool,
+) {
+    let p = ipc
+        .publisher::<shm_layout::health::EStop>(&services::SYSTEM_ESTOP)
+        .unwrap();
+    p.send_copy(shm_layout::health::EStop {
+        seq: monotonic_ns() / 1000,
+        time_ns: monotonic_ns(),
+        latched: u8::from(latched),
+        _pad: [0; 7],
+        origin: FixedText::new("arm test"),
+    })
+    .unwrap();
+    keep.push(p);
+}
+
+/// Follows the emulated arm's joints: when they last changed.
+pub struct MotionWatch {
+    last_q: [f64; 6],
+    pub last_change: Instant,
+}
+
+impl MotionWatch {
+    pub fn new(emu: &Emu) -> MotionWatch {
+        MotionWatch {
+            last_q: emu.q(),
+            last_change: Instant::now(),
+        }
+    }
+
+    /// Samples the joints; returns whether they moved since the last sample.
+    pub fn sample(&mut self, emu: &Emu) -> bool {
+        let q = emu.q();
+        if q != self.last_q {
+            self.last_q = q;
+            self.last_change = Instant::now();
+            true
+        } else {
+            false
+        }
+    }
+
+    /// Samples every 5 ms for `d`; returns whether the arm moved meanwhile.
+    pub fn moved_within(&mut self, emu: &Emu, d: Duration) -> bool {
+        let end = Instant::now() + d;
+        let mut moved = false;
+        while Instant::now() < end {
+            moved |= self.sample(emu);
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        moved
+    }
+}
+
+/// A VAL-II file with `long_sweep`: joint 1 back and forth, about 40 s at SPEED 10.
+pub fn long_program(dir: &Path) -> PathBuf {
+    let p = dir.join("long.v2");
+    std::fs::write(
+        &p,
+        ".PROGRAM long_sweep()\n  DRIVE 1, 60, 100\n  DRIVE 1, -120, 100\n  DRIVE 1, 120, 100\n  DRIVE 1, -60, 100\n.END\n",
+    )
+    .unwrap();
+    p
+}

@@ -159,9 +159,9 @@ fn abort_stops_a_move_at_once() {
     r.advance(0.5);
     assert_eq!(r.c.joints(), q, "the arm stays where ABORT stopped it");
     assert!(!r.c.moving());
-    // Lines other than ABORT are refused while a motion runs.
+    // Lines other than ABORT, WHERE and STATUS are refused while a motion runs.
     r.send("DO MOVE home");
-    r.send("WHERE");
+    r.send("SPEED 20");
     assert!(r.take().contains("*Program running*"));
 }
 
@@ -220,7 +220,8 @@ fn path_mode_applies_corrections_and_times_out_after_ten_missed_cycles() {
     let z_end = r.c.location().pos_mm[2];
     assert!((z_end - z).abs() < 1.01, "no motion without corrections");
     let tail = r.take();
-    assert!(tail.ends_with("*ALTER timeout*\r\n."), "{tail:?}");
+    // The error starts a line of its own after the binary status packets.
+    assert!(tail.ends_with("\r\n*ALTER timeout*\r\n."), "{tail:?}");
     assert_eq!(r.c.counters().bad_corrections, 1);
     assert!((9..=11).contains(&cycles), "{cycles}");
     // Leaving with 0x04 gives the prompt back.
@@ -287,4 +288,77 @@ fn line_noise_never_wedges_the_monitor() {
     r.take();
     let w = r.command("WHERE", 1.0);
     assert!(arm_bridge::protocol::parse_where(&w).is_ok(), "{w:?}");
+}
+
+#[test]
+fn a_stray_correction_header_in_the_monitor_is_ignored_like_other_control_bytes() {
+    let mut r = Rig::new();
+    // 0x02 with no path mode anywhere near: the line after it is obeyed.
+    r.t += 0.001;
+    r.c.input(CORRECTION_HEADER, r.t);
+    let w = r.command("WHERE", 1.0);
+    assert!(arm_bridge::protocol::parse_where(&w).is_ok(), "{w:?}");
+    r.t += 0.001;
+    r.c.input(CORRECTION_HEADER, r.t);
+    assert_eq!(r.command("SPEED 30", 1.0), Vec::<String>::new());
+    let s = arm_bridge::protocol::parse_status(&r.command("STATUS", 1.0)).unwrap();
+    assert_eq!(s.speed_percent, 30.0);
+    // Right after the path mode ended, a late correction is still dropped
+    // whole rather than typed into the monitor.
+    r.send("ALTER ON");
+    r.take();
+    r.c.input(LEAVE, r.t);
+    assert_eq!(r.take(), ".");
+    let late = Correction::new(3, [0.0, 0.0, 13.0, 10.0, 13.0, 0.0]).encode();
+    for b in late {
+        r.t += 0.001;
+        r.c.input(b, r.t);
+    }
+    assert_eq!(r.take(), "", "a late correction echoed: it was typed in");
+    assert_eq!(r.command("WHERE", 1.0).len(), 3);
+    // Long after, a 0x02 is stray again.
+    r.advance(1.0);
+    r.c.input(CORRECTION_HEADER, r.t);
+    assert_eq!(r.command("WHERE", 1.0).len(), 3);
+}
+
+#[test]
+fn where_and_status_are_answered_while_a_program_runs() {
+    let mut r = Rig::new();
+    r.send("EX pick");
+    r.advance(0.3);
+    assert_eq!(r.take(), "EX pick\r\n");
+    let q = r.c.joints();
+    r.send("WHERE");
+    let text = r.take();
+    assert!(
+        !text.ends_with('.'),
+        "a prompt while the program runs: {text:?}"
+    );
+    let lines: Vec<String> = text.split("\r\n").map(String::from).collect();
+    assert_eq!(lines[0], "WHERE", "echo: {text:?}");
+    let w =
+        arm_bridge::protocol::parse_where(&lines[1..]).unwrap_or_else(|e| panic!("{e}: {text:?}"));
+    for (j, q) in w.joints_deg.iter().zip(q) {
+        assert!(
+            (j - q.to_degrees()).abs() < 1.0,
+            "{:?} vs {q:?}",
+            w.joints_deg
+        );
+    }
+    r.send("STATUS");
+    let text = r.take();
+    let lines: Vec<String> = text.split("\r\n").map(String::from).collect();
+    let s =
+        arm_bridge::protocol::parse_status(&lines[1..]).unwrap_or_else(|e| panic!("{e}: {text:?}"));
+    assert_eq!(s.program.as_deref(), Some("pick"));
+    assert_eq!(s.program_state, "running");
+    assert!(s.moving, "{text:?}");
+    // The program goes on to its end and its prompt.
+    let start = r.t;
+    while !r.out.ends_with(b"\r\n.") && r.t - start < 60.0 {
+        r.advance(0.01);
+    }
+    let text = r.take();
+    assert!(text.ends_with("PROGRAM COMPLETED\r\n."), "{text:?}");
 }
