@@ -17,10 +17,11 @@ use supervisor::dial::diag::MAX_DIAGNOSTICS;
 fn pile_up(n: usize) -> String {
     let mut s = String::new();
     for i in 0..n {
-        s.push_str(&format!("% e{i} move_finger 1 0 0 0 0\n"));
+        s.push_str(&format!("% e{i:05} move_finger 1 0 0 0 0\n"));
     }
+    // Names of one width: every mark in the same column, tick 1.
     for i in 0..n {
-        s.push_str(&format!("e{i} #\n"));
+        s.push_str(&format!("e{i:05} #\n"));
     }
     s
 }
@@ -87,3 +88,4 @@ proptest! {
         prop_assert!(start.elapsed() < Duration::from_secs(5));
     }
 }
+

@@ -134,6 +134,11 @@ impl ErrorKind {
     }
 }
 
+/// A further place of a diagnostic more than this many lines from its
+/// primary place is listed by file:line:col under the snippet, not shown in
+/// it (a snippet spans every line between its places).
+pub const NEAR_LINES: usize = 6;
+
 /// One load-time error of a script (boxed: errors travel through many
 /// `Result`s and the happy path should stay small).
 #[derive(Debug, Clone)]
@@ -225,7 +230,20 @@ impl Diag {
         if handler.render_report(&mut out, self).is_err() {
             out = format!("{self}\n");
         }
+        // Places too far from the primary one to show in its snippet (the
+        // snippet would show every line between) are listed by position.
+        for (span, label) in self.others.iter().filter(|(s, _)| !self.near(s)) {
+            let (l, c) = self.source.line_col(span.start);
+            out.push_str(&format!("  = {}:{l}:{c}: {label}\n", self.source.name));
+        }
         out
+    }
+
+    /// Whether `span` is within [`NEAR_LINES`] lines of the primary span.
+    fn near(&self, span: &Range<usize>) -> bool {
+        let a = self.source.line_col(self.span.start).0;
+        let b = self.source.line_col(span.start).0;
+        a.abs_diff(b) <= NEAR_LINES
     }
 }
 
@@ -258,9 +276,13 @@ impl miette::Diagnostic for Diag {
             Some(self.label.clone()),
             SourceSpan::from(self.span.clone()),
         );
-        let others = self.others.iter().map(|(span, label)| {
-            LabeledSpan::new_with_span(Some(label.clone()), SourceSpan::from(span.clone()))
-        });
+        let others = self
+            .others
+            .iter()
+            .filter(|(span, _)| self.near(span))
+            .map(|(span, label)| {
+                LabeledSpan::new_with_span(Some(label.clone()), SourceSpan::from(span.clone()))
+            });
         Some(Box::new(std::iter::once(primary).chain(others)))
     }
 }
