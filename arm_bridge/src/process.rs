@@ -310,6 +310,7 @@ impl Bridge {
                     Err(e) => {
                         let m = e.to_string();
                         self.finish(id, ArmOutcome::Failed, &m);
+                        self.idle_known = false;
                         self.link_down(&m);
                     }
                 }
@@ -642,6 +643,8 @@ impl Bridge {
                 self.active = Active::Idle;
                 self.finish(id, ArmOutcome::Failed, &m);
                 if !resynced {
+                    // Whether the controller left the path mode is unknown.
+                    self.idle_known = false;
                     self.link_down(&m);
                 }
                 return;
@@ -679,6 +682,7 @@ impl Bridge {
             Err(e) => {
                 let m = e.to_string();
                 self.finish(id, ArmOutcome::Failed, &m);
+                self.idle_known = false;
                 self.link_down(&m);
                 return;
             }

@@ -173,6 +173,14 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(cli))) {
         Ok(Ok(code)) => code,
+        Ok(Err(e))
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) =>
+        {
+            ExitCode::from(BROKEN_PIPE_EXIT)
+        }
         Ok(Err(e)) => {
             // stderr may be the closed pipe too: never panic here.
             use std::io::Write;

@@ -13,6 +13,7 @@ use arm_common::{Client, Emu, MotionWatch, bridge, command, long_program, outcom
 use dex_tests::{PrefixGuard, Proc, unique_prefix, wait_until};
 use nix::sys::signal::Signal;
 use shm_layout::arm::{ArmCommandKind, ArmOutcome};
+use shm_layout::monotonic_ns;
 
 /// Starts `long_sweep` at SPEED 10 through `dexctl arm ex`, kills the
 /// bridge with SIGKILL (and latches the e-stop if `latch`), restarts the
@@ -55,10 +56,19 @@ fn kill_bridge_mid_program(tag: &str, latch: bool) {
         "the arm stopped by itself: the test shows nothing"
     );
 
-    let restart = Instant::now();
-    let second = bridge(&prefix, &link, dir.path());
+    // Nothing of the dead bridge's may pass for the new one's link.
+    c.poll();
     c.last = None;
-    c.wait_link();
+    let restart = Instant::now();
+    let restart_ns = monotonic_ns();
+    let second = bridge(&prefix, &link, dir.path());
+    assert!(
+        c.wait_state(Duration::from_secs(20), |s| s.link_ok == 1
+            && s.time_ns > restart_ns)
+            .is_some(),
+        "the restarted bridge did not connect: {}",
+        second.stderr()
+    );
     let linked = restart.elapsed();
     // Stopped by the time the link is up (ABORT goes first), and stays so.
     watch.moved_within(&emu, Duration::from_millis(1500));
