@@ -347,6 +347,7 @@ impl Bridge {
                     Err(e) => {
                         let m = e.to_string();
                         self.finish(id, ArmOutcome::Failed, &m);
+                        self.idle_known = false;
                         self.link_down(&m);
                     }
                 }
@@ -679,6 +680,8 @@ impl Bridge {
                 self.active = Active::Idle;
                 self.finish(id, ArmOutcome::Failed, &m);
                 if !resynced {
+                    // Whether the controller left the path mode is unknown.
+                    self.idle_known = false;
                     self.link_down(&m);
                 }
                 return;
@@ -716,6 +719,7 @@ impl Bridge {
             Err(e) => {
                 let m = e.to_string();
                 self.finish(id, ArmOutcome::Failed, &m);
+                self.idle_known = false;
                 self.link_down(&m);
                 return;
             }
