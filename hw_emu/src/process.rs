@@ -109,6 +109,7 @@ pub fn world_state(world: &World, file: &str, step: u64) -> WorldState {
         _pad: 0,
         world_file: FixedText::new(file),
         objects,
+        joint_rad: core::array::from_fn(|i| world.joints()[i]),
     }
 }
 

@@ -41,7 +41,7 @@ const _: () = assert!(core::mem::size_of::<ObjectState>() == 32 + 16 + 48 + 8 + 
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dex.WorldState.v1")]
+#[type_name("dex.WorldState.v2")]
 pub struct WorldState {
     /// World steps since start.
     pub step: u64,
@@ -57,8 +57,18 @@ pub struct WorldState {
     pub world_file: FixedText<60>,
     /// The objects.
     pub objects: [ObjectState; MAX_OBJECTS],
+    /// The robot's joints as the emulated devices last set them, rad: the
+    /// arm's six (as the PUMA controller drives them), then finger f joint
+    /// j at `ARM_JOINTS + 4f + j` (as the finger nodes drive them). This is
+    /// where the robot really is, whatever its controllers report.
+    pub joint_rad: [f64; ROBOT_JOINTS],
 }
-const _: () = assert!(core::mem::size_of::<WorldState>() == 32 + 64 + MAX_OBJECTS * 120);
+const _: () = assert!(
+    core::mem::size_of::<WorldState>() == 32 + 64 + MAX_OBJECTS * 120 + ROBOT_JOINTS * 8
+);
+
+/// Joints of the whole robot in [`WorldState::joint_rad`]: the arm's, then the hand's.
+pub const ROBOT_JOINTS: usize = crate::ARM_JOINTS + crate::FINGERS * crate::JOINTS_PER_FINGER;
 
 wire_enum! {
     /// A fault to inject into the emulated devices.

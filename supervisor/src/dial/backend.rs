@@ -58,6 +58,12 @@ pub trait Backend {
     fn start(&mut self, req: &Start<'_>, now: Time) -> Result<(), String>;
     /// How occurrence `id` stands at `now` (planned motions follow `now.logical`).
     fn poll(&mut self, id: u64, now: Time) -> Status;
+    /// Whether the devices as a whole are still there: Err says which part
+    /// of the set died or restarted, and fails the run at once, whatever
+    /// occurrence is waiting. Called before every poll round.
+    fn watch(&mut self) -> Result<(), String> {
+        Ok(())
+    }
     /// Makes the hand hold its measured position.
     fn hold_hand(&mut self);
     /// Stops the arm.

@@ -12,6 +12,14 @@
 //! requests it was running: each pending one fails at once, naming the
 //! restart.
 //!
+//! The whole set is watched while a script runs, not only the device it
+//! is waiting on: every process that published a heartbeat on
+//! `system/health` when the run began (hw_emu, tactile_ctl, hand_ctl,
+//! arm_bridge) must go on doing so from the same pid. One that falls
+//! silent for [`SET_SILENCE`] or comes back as another process fails the
+//! run at once, naming it ([`Backend::watch`]), and the engine then holds
+//! the hand and stops the arm.
+//!
 //! On the devices, planned motions are run by hand_ctl over their ticks'
 //! real duration (TRAJECTORY MOVE with `duration_s`); they do not pause
 //! while another occurrence stretches a tick, as they do on the simulated
@@ -23,6 +31,7 @@ use std::time::{Duration, Instant};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState};
+use shm_layout::health::Health;
 use shm_layout::hand::{
     FingerJoints, HandCommand, HandCommandKind, HandState, Outcome as HandOutcome,
 };
@@ -37,6 +46,35 @@ use super::wire::{self, Wire};
 
 /// A device state older than this means its process is gone.
 pub const STALE: Duration = Duration::from_millis(500);
+
+/// A set process whose heartbeat (10 Hz) is older than this has died or
+/// hangs: the run fails naming it.
+pub const SET_SILENCE: Duration = Duration::from_millis(1000);
+
+/// The processes of a set whose heartbeats a run watches.
+const WATCHED: [&str; 4] = ["hw_emu", "tactile_ctl", "hand_ctl", "arm_bridge"];
+
+/// A watched process as its heartbeats last showed it.
+#[derive(Debug, Clone, Copy)]
+struct Beat {
+    pid: u32,
+    /// Monotonic time of its newest heartbeat, ns.
+    time_ns: u64,
+}
+
+/// Whether process `pid` of this host is alive: it exists and is not a
+/// zombie waiting to be reaped (a killed child of `dexctl up` is one for
+/// a moment). Read from `/proc/PID/stat`, whose state follows the name in
+/// parentheses.
+fn alive(pid: u32) -> bool {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return false;
+    };
+    let state = stat
+        .rfind(')')
+        .and_then(|i| stat[i + 1..].split_whitespace().next());
+    !matches!(state, Some("Z" | "X" | "x"))
+}
 
 /// How long [`DeviceBackend::open`] waits for the first states.
 pub const OPEN_TIMEOUT: Duration = Duration::from_millis(1500);
@@ -67,6 +105,9 @@ pub struct DeviceBackend {
     hand_state: Subscriber<Ipc2, HandState, ()>,
     arm_state: Subscriber<Ipc2, ArmState, ()>,
     tactile: Subscriber<Ipc2, TactileScan, ()>,
+    health: Subscriber<Ipc2, Health, ()>,
+    /// The set's processes seen at open, by [`WATCHED`] index.
+    set: [Option<Beat>; WATCHED.len()],
     hand: Option<(HandState, Instant)>,
     arm: Option<(ArmState, Instant)>,
     scan: Option<TactileScan>,
@@ -99,6 +140,8 @@ impl DeviceBackend {
             hand_state: ipc.subscriber::<HandState>(&services::HAND_STATE)?,
             arm_state: ipc.subscriber::<ArmState>(&services::ARM_STATE)?,
             tactile: ipc.subscriber::<TactileScan>(&services::TACTILE_SCAN)?,
+            health: ipc.subscriber::<Health>(&services::SYSTEM_HEALTH)?,
+            set: [None; WATCHED.len()],
             _ipc: ipc,
             hand: None,
             arm: None,
@@ -129,7 +172,67 @@ impl DeviceBackend {
             }
             std::thread::sleep(Duration::from_millis(5));
         }
+        // The set as it stands: the live processes' heartbeats (a dead
+        // one's last samples are older than SET_SILENCE and not taken).
+        let now = shm_layout::monotonic_ns();
+        while let Ok(Some(h)) = b.health.receive() {
+            let fresh = now.saturating_sub(h.time_ns) < SET_SILENCE.as_nanos() as u64;
+            if let Some(i) = WATCHED.iter().position(|w| *w == h.process.as_str())
+                && fresh
+                && alive(h.pid)
+                && b.set[i].is_none_or(|s| s.time_ns < h.time_ns)
+            {
+                b.set[i] = Some(Beat {
+                    pid: h.pid,
+                    time_ns: h.time_ns,
+                });
+            }
+        }
         Ok(b)
+    }
+
+    /// Takes the heartbeats waiting; Err names a watched process that
+    /// restarted (another pid) or fell silent for [`SET_SILENCE`].
+    fn watch_set(&mut self) -> Result<(), String> {
+        while let Ok(Some(h)) = self.health.receive() {
+            let Some(i) = WATCHED.iter().position(|w| *w == h.process.as_str()) else {
+                continue;
+            };
+            let Some(seen) = self.set[i].as_mut() else {
+                continue;
+            };
+            if h.time_ns <= seen.time_ns {
+                continue;
+            }
+            if h.pid != seen.pid {
+                return Err(format!(
+                    "{} restarted during the run (pid {} -> {}): what it was doing is lost",
+                    WATCHED[i], seen.pid, h.pid
+                ));
+            }
+            seen.time_ns = h.time_ns;
+        }
+        let now = shm_layout::monotonic_ns();
+        for (i, seen) in self.set.iter().enumerate() {
+            if let Some(seen) = seen {
+                if !alive(seen.pid) {
+                    return Err(format!(
+                        "{} (pid {}) died during the run",
+                        WATCHED[i], seen.pid
+                    ));
+                }
+                let silent = now.saturating_sub(seen.time_ns);
+                if silent > SET_SILENCE.as_nanos() as u64 {
+                    return Err(format!(
+                        "{} (pid {}) stopped during the run: no heartbeat for {:.2} s",
+                        WATCHED[i],
+                        seen.pid,
+                        silent as f64 / 1e9
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Takes every state sample waiting, remembering each ended request.
@@ -342,6 +445,10 @@ impl Backend for DeviceBackend {
             let _ = self.hand_cmd.send_copy(c);
             self.paused = false;
         }
+    }
+
+    fn watch(&mut self) -> Result<(), String> {
+        self.watch_set()
     }
 
     fn hold_hand(&mut self) {

@@ -96,6 +96,16 @@ pub enum RunError {
         /// What went wrong.
         cause: String,
     },
+    /// A process of the set died or restarted while the script ran.
+    #[error("{file}: the set failed in tick {tick}: {cause}")]
+    Set {
+        /// The script.
+        file: String,
+        /// The tick that was running.
+        tick: u64,
+        /// Which process, and what was seen.
+        cause: String,
+    },
     /// `@repeat until` did not reach its predicate, or a predicate could not be read.
     #[error("{file}:{line}: {cause} (after tick {tick})")]
     Directive {
@@ -316,6 +326,13 @@ impl Engine<'_> {
     /// the end of `tick` from its real end on (the clock stands while the
     /// tick stretches); removes the completed ones and records them.
     fn poll(&mut self, p: &Program, active: &mut Vec<Active>, tick: u64) -> Result<(), RunError> {
+        if let Err(cause) = self.backend.watch() {
+            return Err(RunError::Set {
+                file: p.source.name.clone(),
+                tick,
+                cause,
+            });
+        }
         let mut now = self.now();
         if now.real >= self.boundary(tick) {
             now.logical = tick as f64;
@@ -325,7 +342,18 @@ impl Engine<'_> {
         while i < active.len() {
             match self.backend.poll(active[i].id, now) {
                 Status::Running => i += 1,
-                Status::Failed(cause) => return Err(self.fail(p, &active[i], tick, cause)),
+                Status::Failed(cause) => {
+                    // A process of the set that died is the cause to name,
+                    // not what its death did to this occurrence.
+                    if let Err(set) = self.backend.watch() {
+                        return Err(RunError::Set {
+                            file: p.source.name.clone(),
+                            tick,
+                            cause: format!("{set}; event `{}`: {cause}", p.events[active[i].event].name),
+                        });
+                    }
+                    return Err(self.fail(p, &active[i], tick, cause));
+                }
                 Status::Done(outcome) => {
                     let a = active.remove(i);
                     let e = &p.events[a.event];
