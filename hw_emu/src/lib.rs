@@ -5,6 +5,7 @@
 //! controller cannot tell it from the hardware except by what it reports.
 
 pub mod finger_nodes;
+pub mod probe;
 pub mod process;
 pub mod pty;
 pub mod puma;

@@ -291,9 +291,11 @@ fn start_devices(
             .context("clone the tactile PTY")?;
         links.push(link);
         let config = crate::tactile_board::BoardConfig::default();
-        let (world, stop) = (world.clone(), stop.clone());
+        let (world, stop, prefix) = (world.clone(), stop.clone(), args.prefix.clone());
         devices.push(spawn_device("tactile board", move || {
-            crate::tactile_board::serve(port, world, &stop, config).map_err(anyhow::Error::from)
+            let probe = crate::probe::ProbePub::open(&prefix, crate::probe::Source::Tactile)?;
+            crate::tactile_board::serve_probed(port, world, &stop, config, Some(probe))
+                .map_err(anyhow::Error::from)
         })?);
     }
     if emulate("arm") {
@@ -314,9 +316,12 @@ fn start_devices(
         if let Some(rad) = world.lock().ok().and_then(|w| w.arm_start()) {
             config.start = crate::puma::Start::JointsDeg(rad.map(f64::to_degrees));
         }
-        let (world, stop) = (world.clone(), stop.clone());
+        let (world, stop, prefix) = (world.clone(), stop.clone(), args.prefix.clone());
         devices.push(spawn_device("PUMA controller", move || {
-            crate::puma::serve(port, world, &config, &stop).map_err(anyhow::Error::from)
+            let probe = crate::probe::ProbePub::open(&prefix, crate::probe::Source::Puma)?;
+            let probe = Some(crate::probe::ArmProbe::new(probe));
+            crate::puma::serve_probed(port, world, &config, &stop, probe)
+                .map_err(anyhow::Error::from)
         })?);
     }
     Ok(())

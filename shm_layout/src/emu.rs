@@ -96,3 +96,52 @@ pub struct EmuControl {
     pub value: f64,
 }
 const _: () = assert!(core::mem::size_of::<EmuControl>() == 24);
+
+wire_enum! {
+    /// What an `emu/probe` record observed.
+    pub enum EmuProbeKind {
+        /// A host frame the finger nodes received: `tag` the CAN id, `data` its payload.
+        CanRx = 0 => "can_rx",
+        /// A command line the PUMA controller received: `t_ns` when its first
+        /// byte arrived, `data` the line's first bytes.
+        ArmLine = 1 => "arm_line",
+        /// A real-time path status packet the PUMA controller sent: `tag` its sequence byte.
+        AlterStatus = 2 => "alter_status",
+        /// A correction packet the PUMA controller received: `t_ns` when its
+        /// first byte arrived, `tag` its (echoed) sequence byte.
+        AlterCorrection = 3 => "alter_correction",
+        /// A scan the tactile board took and sent: `tag` its sequence number.
+        TactileScan = 4 => "tactile_scan",
+    }
+}
+
+/// Bytes of payload an `emu/probe` record keeps.
+pub const PROBE_DATA: usize = 24;
+
+/// `emu/probe`: what an emulated device received or sent, time-stamped by
+/// the device itself ("on the bus"), for `dexctl latency`. Each device
+/// thread of hw_emu publishes with its own `source` and a gap-free `seq`, so
+/// a reader counts what it missed.
+#[repr(C)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("dex.EmuProbe.v1")]
+pub struct EmuProbe {
+    /// Records published by this `source` before this one.
+    pub seq: u64,
+    /// Monotonic time of the observation, ns ([`crate::monotonic_ns`]).
+    pub t_ns: u64,
+    /// CAN id, packet or scan sequence number (see [`EmuProbeKind`]).
+    pub tag: u32,
+    /// [`EmuProbeKind`] byte.
+    pub kind: u8,
+    /// Valid bytes in `data`.
+    pub len: u8,
+    /// The publishing device: 0 finger nodes, 1 PUMA controller, 2 tactile board.
+    pub source: u8,
+    #[cfg_attr(feature = "serde", serde(skip))]
+    pub _pad: u8,
+    /// Frame payload or the first bytes of a line.
+    pub data: [u8; PROBE_DATA],
+}
+const _: () = assert!(core::mem::size_of::<EmuProbe>() == 48);

@@ -19,6 +19,7 @@ pub mod emu;
 pub mod hand;
 pub mod health;
 pub mod ipc;
+pub mod latency;
 pub mod process;
 pub mod services;
 pub mod tactile;

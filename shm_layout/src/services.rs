@@ -108,6 +108,33 @@ pub const EMU_CONTROL: PubSub = PubSub {
     max_subscribers: 2,
 };
 
+/// `emu/probe` ([`crate::emu::EmuProbe`]): what hw_emu's devices received
+/// and sent, time-stamped on the emulated bus and lines (`dexctl latency`).
+pub const EMU_PROBE: PubSub = PubSub {
+    name: "emu/probe",
+    history: 0,
+    buffer: 4096,
+    max_publishers: 4,
+    max_subscribers: 4,
+};
+
+/// `latency/ping` ([`crate::latency::LatencyPing`]): `dexctl latency` to its echo process.
+pub const LATENCY_PING: PubSub = PubSub {
+    name: "latency/ping",
+    history: 0,
+    buffer: 16,
+    max_publishers: 2,
+    max_subscribers: 2,
+};
+/// `latency/pong`: the echo process's answers.
+pub const LATENCY_PONG: PubSub = PubSub {
+    name: "latency/pong",
+    history: 0,
+    buffer: 16,
+    max_publishers: 2,
+    max_subscribers: 2,
+};
+
 /// Every publish-subscribe service, for `dexctl echo`.
 pub const ALL_PUBSUB: &[PubSub] = &[
     HAND_STATE,
@@ -119,6 +146,7 @@ pub const ALL_PUBSUB: &[PubSub] = &[
     SYSTEM_ESTOP,
     EMU_WORLD,
     EMU_CONTROL,
+    EMU_PROBE,
 ];
 
 /// The publish-subscribe service called `name`.

@@ -42,6 +42,7 @@ pub fn echo(prefix: &str, opts: &EchoOpts) -> anyhow::Result<()> {
         "system/estop" => run::<health::EStop>(&ipc, &spec, opts),
         "emu/world" => run::<emu::WorldState>(&ipc, &spec, opts),
         "emu/control" => run::<emu::EmuControl>(&ipc, &spec, opts),
+        "emu/probe" => run::<emu::EmuProbe>(&ipc, &spec, opts),
         other => {
             anyhow::bail!("service {other:?} has no printer (a bug: services::ALL_PUBSUB grew)")
         }

@@ -6,6 +6,7 @@ pub mod child;
 pub mod dial;
 pub mod echo;
 pub mod health_board;
+pub mod latency;
 pub mod manifest;
 pub mod plan;
 pub mod restart;

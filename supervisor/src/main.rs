@@ -74,6 +74,8 @@ enum Command {
     Check(supervisor::dial::cli::CheckArgs),
     /// Run a DIAL script on the running set (or --dry-run on a simulated clock).
     Run(supervisor::dial::cli::RunArgs),
+    /// Measure the latency of every path of the running set: table, plots, JSON.
+    Latency(supervisor::latency::LatencyArgs),
 }
 
 fn prefix(cli: &Option<String>, loaded: Option<&manifest::Loaded>) -> String {
@@ -116,6 +118,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 Command::Tactile(args) => tactile_ctl::cli::run(&args, &prefix),
                 Command::Arm(args) => arm_bridge::cli::run(&args, &prefix),
                 Command::Run(args) => supervisor::dial::cli::run(&args, &prefix),
+                Command::Latency(args) => ok(supervisor::latency::run(&args, &prefix)),
                 Command::Status { json } => ok(status::status(&prefix, json)),
                 Command::Echo {
                     service,

@@ -242,6 +242,14 @@ pub fn serve<W: HandWorld + ?Sized>(
         }
         None => None,
     };
+    // "On the bus": every host frame, time-stamped as the nodes receive it.
+    let mut probe = match &config.emu_control_prefix {
+        Some(prefix) => Some(crate::probe::ProbePub::open(
+            prefix,
+            crate::probe::Source::FingerNodes,
+        )?),
+        None => None,
+    };
     let handle = config.handle.clone();
     let mut rng = Rng(config.seed | 1);
     let mut tau = [[0.0; 4]; 4];
@@ -305,6 +313,10 @@ pub fn serve<W: HandWorld + ?Sized>(
         backlog = if received.is_some() { backlog + 1 } else { 0 };
         let judge_watchdog = received.is_none() || backlog.is_multiple_of(BACKLOG_WATCHDOG);
         if let Some(frame) = received {
+            if let Some(p) = &mut probe {
+                let kind = shm_layout::emu::EmuProbeKind::CanRx;
+                p.publish(kind, frame.id, shm_layout::monotonic_ns(), frame.data());
+            }
             let Ok(msg) = protocol::decode(&frame) else {
                 continue;
             };

@@ -138,6 +138,17 @@ pub fn serve<W: ArmWorld + ?Sized>(
     config: &PumaConfig,
     stop: &AtomicBool,
 ) -> Result<(), PumaError> {
+    serve_probed(port, world, config, stop, None)
+}
+
+/// [`serve`], time-stamping the line's traffic on `emu/probe` through `probe`.
+pub fn serve_probed<W: ArmWorld + ?Sized>(
+    port: TTYPort,
+    world: Arc<Mutex<W>>,
+    config: &PumaConfig,
+    stop: &AtomicBool,
+    mut probe: Option<crate::probe::ArmProbe>,
+) -> Result<(), PumaError> {
     let mut ctl = controller(config)?;
     ctl.set_baud(config.baud);
     let line_stop = Arc::new(AtomicBool::new(false));
@@ -158,10 +169,16 @@ pub fn serve<W: ArmWorld + ?Sized>(
             }
             pending.pop_front();
             ctl.tick(secs(at));
+            if let Some(p) = &mut probe {
+                p.input(b, crate::probe::instant_ns(at), ctl.in_alter());
+            }
             ctl.input(b, secs(at));
         }
         ctl.tick(secs(now));
         while let Some(chunk) = ctl.take_output() {
+            if let Some(p) = &mut probe {
+                p.output(&chunk, shm_layout::monotonic_ns(), ctl.in_alter());
+            }
             let _ = line.tx.send(chunk);
         }
         let q = ctl.joints();

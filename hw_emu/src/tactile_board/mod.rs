@@ -215,10 +215,21 @@ fn send(port: &mut TTYPort, frame: &[u8], budget: Duration) -> bool {
 /// Runs the board on `port` (the master side of the tactile PTY) until
 /// `stop` is set, reading pad images from `world`.
 pub fn serve<W: PadSource>(
+    port: TTYPort,
+    world: Arc<Mutex<W>>,
+    stop: &AtomicBool,
+    config: BoardConfig,
+) -> Result<(), BoardError> {
+    serve_probed(port, world, stop, config, None)
+}
+
+/// [`serve`], time-stamping each scan on `emu/probe` through `probe`.
+pub fn serve_probed<W: PadSource>(
     mut port: TTYPort,
     world: Arc<Mutex<W>>,
     stop: &AtomicBool,
     config: BoardConfig,
+    mut probe: Option<crate::probe::ProbePub>,
 ) -> Result<(), BoardError> {
     const MAX_WAIT: Duration = Duration::from_millis(20);
     let mut board = Board::new(&config);
@@ -233,7 +244,17 @@ pub fn serve<W: PadSource>(
         if board.running() && now >= next_scan {
             let period = board.period();
             let depths = depths_of(&world);
+            let scanned_ns = shm_layout::monotonic_ns();
             let msg = board.scan(&depths, board_time_us());
+            if let (Some(p), tactile_ctl::protocol::BoardMsg::Scan { seq, .. }) = (&mut probe, &msg)
+            {
+                p.publish(
+                    shm_layout::emu::EmuProbeKind::TactileScan,
+                    *seq,
+                    scanned_ns,
+                    &[],
+                );
+            }
             let sent = match encoder.encode(&msg) {
                 Ok(frame) => send(&mut port, frame, period.max(Duration::from_millis(2))),
                 Err(_) => false,

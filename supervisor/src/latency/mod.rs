@@ -1,0 +1,411 @@
+//! `dexctl latency`: end-to-end latency of every path of the running set,
+//! measured the same way every time, as a table, plots and JSON.
+//!
+//! The pipeline: open the set's services and the bus listener
+//! ([`probes`], `emu/probe` of hw_emu); start the platform's wake-up
+//! measurement ([`platform`]) for the whole run; measure each chosen path
+//! in turn — [`shm`], the hand's ([`hand`]: `command-can`, `sync-state`,
+//! `tactile-halt`), `touch-can` (not available until teleoperation exists),
+//! the arm's ([`arm`]: `arm-command`, `arm-rt`) — each probe tagged so its
+//! sample is matched exactly and an unmatched probe is counted as lost;
+//! then print the table ([`report`]), write plots ([`plot`]) and JSON, and
+//! compare with a baseline. The exit status is non-zero only when the tool
+//! itself failed (no set, a path that could not be measured), never
+//! because a figure is large.
+
+mod arm;
+mod figure;
+mod hand;
+mod platform;
+mod plot;
+mod probes;
+mod report;
+mod shm;
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use clap::ValueEnum;
+use indicatif::{ProgressBar, ProgressStyle};
+use shm_layout::emu::{EmuProbeKind, WorldState};
+use shm_layout::ipc::Ipc;
+use shm_layout::services;
+
+pub use figure::Figure;
+use report::{Goal, Run, Unavailable};
+
+/// The paths `dexctl latency` measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PathName {
+    /// Shared memory: the project's IPC layer against raw iceoryx2.
+    Shm,
+    /// `hand/command` → the POSITION_CMD carrying it on the bus.
+    CommandCan,
+    /// SYNC on the bus → `hand/state` of that cycle.
+    SyncState,
+    /// First tactile scan in contact → the frame stopping the guarded finger.
+    TactileHalt,
+    /// TUIO bundle → POSITION_CMD (teleoperation; not available yet).
+    TouchCan,
+    /// `arm/command` → first byte on the serial line, and motion start.
+    ArmCommand,
+    /// ALTER status packet → correction; cycle jitter.
+    ArmRt,
+}
+
+const ALL_PATHS: [PathName; 7] = [
+    PathName::Shm,
+    PathName::CommandCan,
+    PathName::SyncState,
+    PathName::ArmCommand,
+    PathName::ArmRt,
+    PathName::TactileHalt,
+    PathName::TouchCan,
+];
+
+impl PathName {
+    fn name(self) -> &'static str {
+        match self {
+            PathName::Shm => "shm",
+            PathName::CommandCan => "command-can",
+            PathName::SyncState => "sync-state",
+            PathName::TactileHalt => "tactile-halt",
+            PathName::TouchCan => "touch-can",
+            PathName::ArmCommand => "arm-command",
+            PathName::ArmRt => "arm-rt",
+        }
+    }
+
+    /// Probes (or cycles) by default, in quick mode, and the progress units.
+    fn default_count(self, quick: bool) -> u64 {
+        let (full, q) = match self {
+            PathName::Shm => (2000, 100),
+            PathName::CommandCan => (300, 20),
+            PathName::SyncState => (1500, 250),
+            PathName::TactileHalt => (6, 1),
+            PathName::TouchCan => (0, 0),
+            PathName::ArmCommand => (20, 2),
+            PathName::ArmRt => (180, 36),
+        };
+        if quick { q } else { full }
+    }
+}
+
+/// `dexctl latency`.
+#[derive(Debug, clap::Args)]
+pub struct LatencyArgs {
+    /// Measure only these paths (repeat the flag; default: every path).
+    #[arg(long, value_enum)]
+    pub path: Vec<PathName>,
+    /// Probes per path (sync-state: cycles; arm-rt: 28 ms cycles).
+    #[arg(long)]
+    pub count: Option<u64>,
+    /// Write per path a percentile curve and a time series (PNG and SVG) here.
+    #[arg(long, value_name = "DIR")]
+    pub plot: Option<PathBuf>,
+    /// Write every histogram (with its serialized form) to this JSON file.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Compare with an earlier run's JSON: ratio per figure.
+    #[arg(long, value_name = "FILE")]
+    pub baseline: Option<PathBuf>,
+    /// A few seconds: only check that every path produces samples.
+    #[arg(long)]
+    pub quick: bool,
+    /// (internal) the shared-memory echo process of a run.
+    #[arg(long, hide = true, value_name = "RUN_ID")]
+    pub shm_echo: Option<u64>,
+}
+
+/// Runs `dexctl latency`.
+pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
+    if let Some(run_id) = args.shm_echo {
+        return shm::echo(prefix, run_id);
+    }
+    let paths: Vec<PathName> = if args.path.is_empty() {
+        ALL_PATHS.to_vec()
+    } else {
+        ALL_PATHS
+            .iter()
+            .copied()
+            .filter(|p| args.path.contains(p))
+            .collect()
+    };
+    let count = |p: PathName| args.count.unwrap_or(p.default_count(args.quick)).max(1);
+    let clock = figure::RunClock::start();
+    let ipc = Ipc::open("dexctl_latency", prefix)?;
+    let needs_hand = paths.iter().any(|p| {
+        matches!(
+            p,
+            PathName::CommandCan | PathName::SyncState | PathName::TactileHalt
+        )
+    });
+    let needs_arm = paths.iter().any(|p| {
+        matches!(
+            p,
+            PathName::ArmCommand | PathName::ArmRt | PathName::TactileHalt
+        )
+    });
+    let mut hand = if needs_hand || !paths.is_empty() {
+        hand::Hand::open(&ipc).ok()
+    } else {
+        None
+    };
+    if needs_hand && hand.is_none() {
+        bail!("no hand/state on prefix {prefix:?}: is the set running (dexctl up)?");
+    }
+    let mut arm_ports = if needs_arm {
+        Some(arm::Arm::open(&ipc).with_context(|| format!("prefix {prefix:?}"))?)
+    } else {
+        None
+    };
+    let log = probes::ProbeLog::start(prefix)?;
+    let wake = platform::WakeUp::start(clock).context("start the wake-up measurement thread")?;
+
+    let units: u64 = paths.iter().map(|&p| count(p)).sum();
+    let bar = ProgressBar::new(units);
+    bar.set_style(
+        ProgressStyle::with_template("{msg:>14} [{bar:40}] {pos}/{len} {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let mut figures = Vec::new();
+    let mut unavailable = Vec::new();
+    let listen_mark = log.mark();
+    let mut scan_period_ms = None;
+    for &p in &paths {
+        bar.set_message(p.name());
+        let n = count(p);
+        let base = bar.position();
+        let tick = || bar.inc(1);
+        let frac = |f: f64| bar.set_position(base + (f.clamp(0.0, 1.0) * n as f64) as u64);
+        let bus_paths = matches!(
+            p,
+            PathName::CommandCan | PathName::SyncState | PathName::TactileHalt
+        );
+        if bus_paths && !wait_for_bus(&log, listen_mark) {
+            bail!(
+                "{}: no bus listener: emu/probe carries no frames on prefix {prefix:?} (the hand bus is observed by hw_emu's finger nodes; on real hardware this tool has no bus listener yet)",
+                p.name()
+            );
+        }
+        let h = hand.as_mut();
+        match p {
+            PathName::Shm => {
+                let (a, b) = shm::measure(prefix, n, &clock, &tick).context("path shm")?;
+                figures.push(a);
+                figures.push(b);
+            }
+            PathName::CommandCan => {
+                let h = h.context("hand")?;
+                figures.push(
+                    hand::command_can(h, &log, n, &clock, &tick).context("path command-can")?,
+                );
+            }
+            PathName::SyncState => {
+                let h = h.context("hand")?;
+                let rate = h
+                    .last
+                    .map(|s| s.timing.rate_hz)
+                    .filter(|r| *r > 1.0)
+                    .unwrap_or(250.0);
+                let d = Duration::from_secs_f64(n as f64 / rate);
+                figures
+                    .push(hand::sync_state(h, &log, d, &clock, &frac).context("path sync-state")?);
+            }
+            PathName::TactileHalt => {
+                let h = h.context("hand")?;
+                let a = arm_ports.as_mut().context("arm")?;
+                let (fig, period) = tactile_halt(&ipc, h, a, &log, n, &clock, &tick)
+                    .context("path tactile-halt")?;
+                scan_period_ms = period;
+                figures.push(fig);
+            }
+            PathName::TouchCan => unavailable.push(Unavailable {
+                path: p.name(),
+                why: "no teleoperation front end in this build (TUIO input is not implemented yet)"
+                    .into(),
+            }),
+            PathName::ArmCommand => {
+                let a = arm_ports.as_mut().context("arm")?;
+                let (x, y) =
+                    arm::arm_command(a, &log, n, &clock, &tick).context("path arm-command")?;
+                figures.push(x);
+                figures.push(y);
+            }
+            PathName::ArmRt => {
+                let a = arm_ports.as_mut().context("arm")?;
+                let d = Duration::from_nanos(n * 28_000_000);
+                let (x, y) = arm::arm_rt(a, &log, d, &clock, &frac).context("path arm-rt")?;
+                figures.push(x);
+                figures.push(y);
+            }
+        }
+        bar.set_position(base + n);
+    }
+    bar.finish_and_clear();
+    let platform = wake.finish();
+    let servo = hand.as_mut().and_then(hand::servo_timing);
+    let mut run = Run {
+        goals: Vec::new(),
+        figures,
+        unavailable,
+        platform,
+        servo,
+        probes_missed: log.missed(),
+        quick: args.quick,
+    };
+    run.goals = goals(&run, scan_period_ms);
+    print!("{}", report::table(&run));
+    if let Some(dir) = &args.plot {
+        for f in &run.figures {
+            plot::write(dir, f)?;
+        }
+        if let Some((f, _)) = &run.platform {
+            plot::write(dir, f)?;
+        }
+        println!("plots written to {}", dir.display());
+    }
+    if let Some(path) = &args.json {
+        report::write_json(&run, prefix, path)?;
+        println!("histograms written to {}", path.display());
+    }
+    if let Some(path) = &args.baseline {
+        print!("{}", report::baseline(&run, path)?);
+    }
+    if args.quick {
+        let empty: Vec<&str> = run
+            .figures
+            .iter()
+            .filter(|f| f.samples() == 0)
+            .map(|f| f.name.as_str())
+            .collect();
+        if !empty.is_empty() {
+            bail!("--quick: no samples from {}", empty.join(", "));
+        }
+        println!("quick check: every available path produced samples");
+    }
+    Ok(())
+}
+
+/// Waits up to 2 s for the bus listener to have seen a frame.
+fn wait_for_bus(log: &probes::ProbeLog, mark: usize) -> bool {
+    let deadline = std::time::Instant::now() + Duration::from_secs(2);
+    while std::time::Instant::now() < deadline {
+        if hand::bus_listened(log, mark) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    false
+}
+
+/// The names of the emulated world's objects (empty on real hardware).
+fn world_objects(ipc: &Ipc) -> Vec<String> {
+    let Ok(sub) = ipc.subscriber::<WorldState>(&services::EMU_WORLD) else {
+        return Vec::new();
+    };
+    let deadline = std::time::Instant::now() + Duration::from_secs(1);
+    while std::time::Instant::now() < deadline {
+        if let Ok(Some(w)) = sub.receive() {
+            let n = (w.n_objects as usize).min(w.objects.len());
+            return w.objects[..n]
+                .iter()
+                .map(|o| o.name.as_str().to_string())
+                .collect();
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Vec::new()
+}
+
+/// `tactile-halt` with its set-up: the arm takes the hand, open, round an
+/// object of the world (a stored location per known world object), the
+/// probes close thumb and index on it, then the arm goes back where it was.
+fn tactile_halt(
+    ipc: &Ipc,
+    hand: &mut hand::Hand,
+    arm: &mut arm::Arm,
+    log: &probes::ProbeLog,
+    n: u64,
+    clock: &figure::RunClock,
+    tick: &dyn Fn(),
+) -> anyhow::Result<(Figure, Option<f64>)> {
+    let objects = world_objects(ipc);
+    let Some((location, object)) = hand::pinch_site(&objects) else {
+        bail!(
+            "no object to close the fingers on: the world has {:?}; this path knows the \"cylinder\" of models/worlds/default.toml and the \"post\" of guarded.toml",
+            objects
+        );
+    };
+    let scans = ipc.subscriber::<shm_layout::tactile::TactileScan>(&services::TACTILE_SCAN)?;
+    let motion = Duration::from_secs(30);
+    hand::pose(hand, "open_hand", 0.5)?;
+    arm.monitor("HERE latency_home", Duration::from_secs(3))?;
+    arm.monitor(&format!("DO APPRO {location}, 100"), motion)?;
+    arm.monitor(&format!("DO MOVES {location}"), motion)?;
+    let mark = log.mark();
+    let result = hand::tactile_halt(hand, &scans, log, n, clock, tick);
+    let back = arm
+        .monitor("DO DEPARTS 100", motion)
+        .and_then(|()| arm.monitor("DO MOVE latency_home", motion));
+    let fig = result?;
+    back.with_context(|| format!("bring the arm back from {object}"))?;
+    // The board's scan period, from its own time stamps.
+    let mut t: Vec<u64> = log
+        .kind_since(mark, EmuProbeKind::TactileScan)
+        .iter()
+        .map(|p| p.t_ns)
+        .collect();
+    t.sort_unstable();
+    let mut d: Vec<u64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+    d.sort_unstable();
+    let period = d.get(d.len() / 2).map(|v| *v as f64 / 1e6);
+    Ok((fig, period))
+}
+
+fn goals(run: &Run, scan_period_ms: Option<f64>) -> Vec<Goal> {
+    let fig = |n: &str| run.figures.iter().find(|f| f.name == n && f.samples() > 0);
+    let servo_ms = run
+        .servo
+        .map(|t| t.rate_hz)
+        .filter(|r| *r > 1.0)
+        .map(|r| 1e3 / r);
+    let mut goals = Vec::new();
+    if let (Some(a), Some(b)) = (fig("shm"), fig("shm-raw")) {
+        let r50 = a.quantile_us(0.5) / b.quantile_us(0.5);
+        let r99 = a.quantile_us(0.99) / b.quantile_us(0.99);
+        goals.push(Goal {
+            goal: "shm within 2× of raw iceoryx2 at p50 and p99".into(),
+            met: Some(r50 <= 2.0 && r99 <= 2.0),
+            detail: format!("p50 {r50:.2}×, p99 {r99:.2}×"),
+        });
+    }
+    if let (Some(f), Some(p)) = (fig("command-can"), servo_ms) {
+        let limit = p + 1.0;
+        let v = f.quantile_us(0.99) / 1e3;
+        goals.push(Goal {
+            goal: "command-can p99 ≤ one servo period + 1 ms".into(),
+            met: Some(v <= limit),
+            detail: format!("p99 {v:.2} ms, limit {limit:.2} ms"),
+        });
+    }
+    if let (Some(f), Some(p), Some(s)) = (fig("tactile-halt"), servo_ms, scan_period_ms) {
+        let limit = p + s;
+        let v = f.quantile_us(0.99) / 1e3;
+        goals.push(Goal {
+            goal: "tactile-halt p99 ≤ one scan period + one servo period".into(),
+            met: Some(v <= limit),
+            detail: format!("p99 {v:.2} ms, limit {limit:.2} ms"),
+        });
+    }
+    if run.unavailable.iter().any(|u| u.path == "touch-can") {
+        goals.push(Goal {
+            goal: "touch-can p99 ≤ 5 ms".into(),
+            met: None,
+            detail: "teleoperation does not exist yet".into(),
+        });
+    }
+    goals
+}
