@@ -51,6 +51,10 @@ pub const STALE: Duration = Duration::from_millis(500);
 /// hangs: the run fails naming it.
 pub const SET_SILENCE: Duration = Duration::from_millis(1000);
 
+/// How long [`DeviceBackend::open`] waits for the heartbeats of the set:
+/// two heartbeat periods and some.
+const SET_WAIT: Duration = Duration::from_millis(250);
+
 /// The processes of a set whose heartbeats a run watches.
 const WATCHED: [&str; 4] = ["hw_emu", "tactile_ctl", "hand_ctl", "arm_bridge"];
 
@@ -172,23 +176,35 @@ impl DeviceBackend {
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-        // The set as it stands: the live processes' heartbeats (a dead
-        // one's last samples are older than SET_SILENCE and not taken).
+        // The set as it stands: every live process's heartbeat, for up to
+        // SET_WAIT (a publisher hands a new subscriber its samples at its
+        // next beat, 10 Hz). A dead one's last samples are older than
+        // SET_SILENCE and not taken; a set without hw_emu (real hardware)
+        // just waits the SET_WAIT out.
+        let t0 = Instant::now();
+        while b.set.iter().any(Option::is_none) && t0.elapsed() < SET_WAIT {
+            b.take_beats();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        Ok(b)
+    }
+
+    /// Takes the heartbeats waiting from processes not yet watched.
+    fn take_beats(&mut self) {
         let now = shm_layout::monotonic_ns();
-        while let Ok(Some(h)) = b.health.receive() {
+        while let Ok(Some(h)) = self.health.receive() {
             let fresh = now.saturating_sub(h.time_ns) < SET_SILENCE.as_nanos() as u64;
             if let Some(i) = WATCHED.iter().position(|w| *w == h.process.as_str())
                 && fresh
                 && alive(h.pid)
-                && b.set[i].is_none_or(|s| s.time_ns < h.time_ns)
+                && self.set[i].is_none_or(|s| s.time_ns < h.time_ns && s.pid == h.pid)
             {
-                b.set[i] = Some(Beat {
+                self.set[i] = Some(Beat {
                     pid: h.pid,
                     time_ns: h.time_ns,
                 });
             }
         }
-        Ok(b)
     }
 
     /// Takes the heartbeats waiting; Err names a watched process that
