@@ -37,8 +37,8 @@ pub fn check_line_text(what: &str, text: &str) -> Result<(), String> {
     {
         None => Ok(()),
         Some((i, b)) => Err(format!(
-            "{what} {text:?}: byte {b:#04x} at offset {i} is not printable ASCII \
-             (0x20–0x7e); a monitor command is one line of printable text, nothing was sent"
+            "{what}: byte {b:#04x} at offset {i} is not printable ASCII (0x20–0x7e): \
+             {text:?}; a monitor command is one line of printable text, nothing was sent"
         )),
     }
 }

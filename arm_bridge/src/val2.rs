@@ -222,6 +222,9 @@ impl<L: Link> Val2<L> {
             // Nothing expected: stale bytes.
             return Ok(None);
         };
+        // Output on the line is the command answering, not hanging: the
+        // timeout counts only the time not spent receiving it.
+        p.deadline += byte_time(self.baud) * n as u32;
         let mut done = false;
         for &b in &buf[..n] {
             self.partial.push(b);

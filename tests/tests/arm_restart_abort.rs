@@ -91,7 +91,10 @@ fn kill_bridge_mid_program(tag: &str, latch: bool) {
         second.stderr()
     );
     if latch {
-        // Still refused while latched.
+        // Still refused while latched (republished, as `dexctl up` does for
+        // processes that join late).
+        set_estop(&c.ipc, &mut keep, true);
+        std::thread::sleep(Duration::from_millis(200));
         let s = c.request(
             command(ArmCommandKind::MoveTo, "final_arm_pos"),
             Duration::from_secs(5),
