@@ -224,7 +224,8 @@ mod tests {
 
     #[test]
     fn nan_infinite_negative_and_absurd_fields_are_refused_by_name() {
-        let cases: [(&str, fn(&mut ArmCommand)); 10] = [
+        type Set = fn(&mut ArmCommand);
+        let cases: [(&str, Set); 10] = [
             ("touch threshold", |c| c.touch_threshold_n = f64::NAN),
             ("touch threshold", |c| c.touch_threshold_n = f64::INFINITY),
             ("touch threshold", |c| c.touch_threshold_n = -1.0),
