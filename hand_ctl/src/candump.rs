@@ -6,6 +6,11 @@
 //! its time into a bounded channel (allocated once; `try_send` never blocks
 //! or allocates) and a separate thread drains it to the file. When the
 //! channel is full the frame is not logged and the loss is counted.
+//!
+//! Only frames that were on the bus are logged: a received frame, and a
+//! sent frame once the transport has taken it (a frame the transport
+//! dropped — no peer connected, a full socket buffer — never reached the
+//! bus and is not in the log; the transport counts it in `tx_dropped`).
 
 use std::io::Write;
 use std::path::Path;
@@ -132,8 +137,12 @@ fn drain(rx: Receiver<Entry>, file: std::fs::File, iface: &str) -> std::io::Resu
 
 impl<B: CanBus> LoggedBus<B> {
     fn log(&self, frame: &CanFrame) {
+        self.log_at(realtime_ns(), frame);
+    }
+
+    fn log_at(&self, time_ns: u64, frame: &CanFrame) {
         match self.tx.try_send(Entry {
-            time_ns: realtime_ns(),
+            time_ns,
             frame: *frame,
         }) {
             Ok(()) => {}
@@ -146,14 +155,35 @@ impl<B: CanBus> LoggedBus<B> {
 
 impl<B: CanBus> CanBus for LoggedBus<B> {
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
-        self.log(frame);
-        self.inner.send(frame)
+        self.send_batch(core::slice::from_ref(frame))
     }
     fn send_batch(&mut self, frames: &[CanFrame]) -> Result<(), BusError> {
-        for f in frames {
-            self.log(f);
+        if !self.inner.batches() {
+            for f in frames {
+                let t = realtime_ns();
+                let before = self.inner.stats().tx_frames;
+                self.inner.send(f)?;
+                if self.inner.stats().tx_frames > before {
+                    self.log_at(t, f);
+                }
+            }
+            return Ok(());
         }
-        self.inner.send_batch(frames)
+        // The time is taken before the write, as a frame's time on the bus.
+        let t = realtime_ns();
+        let before = self.inner.stats().tx_frames;
+        let r = self.inner.send_batch(frames);
+        // What the transport counts as sent went on the wire; a batching
+        // transport sends or drops whole chunks in order, so those are the
+        // batch's first frames.
+        let sent = self.inner.stats().tx_frames.saturating_sub(before);
+        for f in frames
+            .iter()
+            .take(usize::try_from(sent).unwrap_or(usize::MAX))
+        {
+            self.log_at(t, f);
+        }
+        r
     }
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
         let r = self.inner.recv_timeout(timeout)?;
@@ -167,6 +197,12 @@ impl<B: CanBus> CanBus for LoggedBus<B> {
     }
     fn corrupt_next(&mut self, n: u32) -> bool {
         self.inner.corrupt_next(n)
+    }
+    fn batches(&self) -> bool {
+        self.inner.batches()
+    }
+    fn never_connected(&self) -> bool {
+        self.inner.never_connected()
     }
 }
 
@@ -201,6 +237,26 @@ mod tests {
             String::from_utf8(v).expect("utf8"),
             "(5.000001) vcan0 00001234#"
         );
+    }
+
+    #[test]
+    fn frames_the_transport_did_not_send_are_not_logged() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let path = dir.path().join("bus.log");
+        // A listener nobody has connected to: every frame is dropped.
+        let srv = crate::bus::tcp::CannelloniTcp::listen("srv", "127.0.0.1:0").expect("listen");
+        let (mut logged, writer) = wrap(srv, &path, "can0").expect("wrap");
+        for i in 0..12u8 {
+            logged.send(&CanFrame::new(0x80, &[i, 0])).expect("send");
+        }
+        logged
+            .send_batch(&[CanFrame::new(0x101, &[0; 8]), CanFrame::new(0x102, &[0; 8])])
+            .expect("send");
+        assert_eq!(logged.stats().tx_dropped, 14);
+        drop(logged);
+        writer.finish().expect("writer");
+        let text = std::fs::read_to_string(&path).expect("read");
+        assert_eq!(text, "", "frames that never reached the bus were logged");
     }
 
     #[test]

@@ -36,7 +36,7 @@ pub enum HandCmd {
         /// Pose name (`open_hand`, `3_fing_preshape`, …).
         name: String,
         /// Trajectory duration, s (0: GOTO).
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
         duration_s: f64,
     },
     /// GOTO MOVE of finger F to joint angles in centidegrees.
@@ -51,14 +51,19 @@ pub enum HandCmd {
         #[arg(allow_negative_numbers = true)]
         j3: i32,
         /// Trajectory duration, s (0: GOTO, the target at once).
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
         duration_s: f64,
     },
     /// GRASP WITH FORCE: close JMASK until every tendon pair of TMASK is over THRESHOLD (cN).
     Grasp {
         jmask: String,
         tmask: String,
+        #[arg(allow_negative_numbers = true)]
         threshold: f64,
+        /// Fail if the grasp has not completed after this long, s (0: the
+        /// servo's limit, 10 s).
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        duration_s: f64,
     },
     /// GUARDED MOVE of finger F that stops on KIND contact (position, force, tactile).
     Guarded {
@@ -73,23 +78,43 @@ pub enum HandCmd {
         #[arg(allow_negative_numbers = true)]
         j3: i32,
         /// Duration of the move, s.
-        #[arg(long, default_value_t = 2.0)]
+        #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
         duration_s: f64,
         /// Contact threshold (mm for position, cN for force; default: the servo's).
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         threshold: Option<f64>,
     },
     /// LIMP: the joints of MASK follow a push by hand, the others hold.
     Limp {
         mask: String,
         /// How long, s (0: until the next request).
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
         duration_s: f64,
     },
-    /// Hold the measured position.
+    /// Hold the measured position (the nodes hold it themselves, CONTROL mode 2).
     Hold,
     /// Relax every finger (no servo torque).
     Relax,
+    /// Clear the finger nodes' latched fault bits (CONTROL's clear-fault
+    /// flag); fails naming the bits a node still reports.
+    Clear,
+}
+
+/// `value` as a duration option: a finite number of seconds, 0 up to the servo's limit.
+fn check_duration(name: &str, value: f64) -> anyhow::Result<()> {
+    let max = crate::servo::MAX_DURATION_S;
+    if !value.is_finite() || !(0.0..=max).contains(&value) {
+        bail!("{name} {value}: expected a number of seconds from 0 to {max}");
+    }
+    Ok(())
+}
+
+/// `value` as a threshold in `unit`: a finite number over 0, at most `max`.
+fn check_threshold(name: &str, value: f64, unit: &str, max: f64) -> anyhow::Result<()> {
+    if !value.is_finite() || value <= 0.0 || value > max {
+        bail!("{name} {value}: expected a number of {unit} over 0, at most {max}");
+    }
+    Ok(())
 }
 
 /// A 16-bit mask in hex (`0x0666`) or decimal.
@@ -107,8 +132,16 @@ fn centideg(v: [i32; 4]) -> [f64; 4] {
 
 /// The request a command line asks for (id 0; the caller sets it).
 pub fn build(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
+    let c = build_unchecked(cmd)?;
+    // The servo checks every request it receives the same way.
+    crate::servo::check_request(&c).map_err(|why| anyhow::anyhow!("{why}"))?;
+    Ok(c)
+}
+
+fn build_unchecked(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
     Ok(match cmd {
         HandCmd::Pose { name, duration_s } => {
+            check_duration("--duration-s", *duration_s)?;
             let kind = if *duration_s > 0.0 {
                 HandCommandKind::TrajectoryPose
             } else {
@@ -133,6 +166,7 @@ pub fn build(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
             if *finger > 3 {
                 bail!("finger {finger}: fingers are 0 (thumb) to 3 (ring)");
             }
+            check_duration("--duration-s", *duration_s)?;
             let kind = if *duration_s > 0.0 {
                 HandCommandKind::TrajectoryJoint
             } else {
@@ -148,11 +182,16 @@ pub fn build(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
             jmask,
             tmask,
             threshold,
+            duration_s,
         } => {
+            let max_cn = crate::servo::MAX_FORCE_THRESHOLD_N * 100.0;
+            check_threshold("threshold", *threshold, "cN", max_cn)?;
+            check_duration("--duration-s", *duration_s)?;
             let mut c = HandCommand::new(0, HandCommandKind::Grasp);
             c.joint_mask = parse_mask(jmask)?;
             c.tendon_mask = parse_mask(tmask)?;
             c.threshold = threshold / 100.0;
+            c.duration_s = *duration_s;
             c
         }
         HandCmd::Guarded {
@@ -171,6 +210,23 @@ pub fn build(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
             let contact = ContactKind::from_name(kind).with_context(|| {
                 format!("contact kind {kind:?}: expected position, force or tactile")
             })?;
+            check_duration("--duration-s", *duration_s)?;
+            if let Some(t) = threshold {
+                match contact {
+                    ContactKind::Position => check_threshold(
+                        "--threshold",
+                        *t,
+                        "mm",
+                        crate::servo::MAX_POSITION_THRESHOLD_M * 1000.0,
+                    )?,
+                    _ => check_threshold(
+                        "--threshold",
+                        *t,
+                        "cN",
+                        crate::servo::MAX_FORCE_THRESHOLD_N * 100.0,
+                    )?,
+                }
+            }
             let mut c = HandCommand::new(0, HandCommandKind::Guarded);
             c.contact = contact.as_u8();
             c.finger_mask = 1 << finger;
@@ -184,6 +240,7 @@ pub fn build(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
             c
         }
         HandCmd::Limp { mask, duration_s } => {
+            check_duration("--duration-s", *duration_s)?;
             let mut c = HandCommand::new(0, HandCommandKind::Limp);
             c.joint_mask = parse_mask(mask)?;
             c.duration_s = *duration_s;
@@ -191,6 +248,7 @@ pub fn build(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
         }
         HandCmd::Hold => HandCommand::new(0, HandCommandKind::Hold),
         HandCmd::Relax => HandCommand::new(0, HandCommandKind::Relax),
+        HandCmd::Clear => HandCommand::new(0, HandCommandKind::Clear),
     })
 }
 
@@ -363,6 +421,7 @@ mod tests {
             jmask: "0x0666".into(),
             tmask: "0x0222".into(),
             threshold: 200.0,
+            duration_s: 0.0,
         })
         .expect("grasp");
         assert_eq!((c.joint_mask, c.tendon_mask), (0x0666, 0x0222));
@@ -394,5 +453,70 @@ mod tests {
         );
         assert!(parse_mask("0xZZ").is_err());
         assert_eq!(parse_mask("17").expect("dec"), 17);
+    }
+
+    fn parsed(argv: &[&str]) -> anyhow::Result<HandCommand> {
+        use clap::Parser as _;
+        let c = Cli::try_parse_from(argv).map_err(|e| anyhow::anyhow!("clap: {e}"))?;
+        build(&c.hand.command)
+    }
+
+    #[test]
+    fn nan_infinite_negative_and_absurd_numbers_are_refused_naming_the_option() {
+        let guarded = ["hand", "guarded", "force", "1", "0", "3000", "3000", "0"];
+        for (extra, names) in [
+            (&["--threshold", "NaN"][..], "--threshold NaN"),
+            (&["--threshold", "-1"][..], "--threshold -1"),
+            (&["--threshold", "inf"][..], "--threshold inf"),
+            (&["--threshold", "1e300"][..], "--threshold 1e300"),
+            (&["--duration-s", "NaN"][..], "--duration-s NaN"),
+            (&["--duration-s", "1e300"][..], "--duration-s 1e300"),
+            (&["--duration-s", "-2"][..], "--duration-s -2"),
+        ] {
+            let argv: Vec<&str> = guarded.iter().chain(extra).copied().collect();
+            let e = parsed(&argv).expect_err(&format!("{argv:?} accepted"));
+            let text = format!("{e:#}");
+            assert!(text.starts_with(names), "{argv:?}: {text}");
+        }
+        for argv in [
+            &["hand", "grasp", "0x0040", "0x0020", "NaN"][..],
+            &["hand", "grasp", "0x0040", "0x0020", "-300"][..],
+            &[
+                "hand",
+                "grasp",
+                "0x0040",
+                "0x0020",
+                "300",
+                "--duration-s",
+                "inf",
+            ][..],
+            &["hand", "pose", "fist", "--duration-s", "NaN"][..],
+            &["hand", "limp", "0x0020", "--duration-s", "-1"][..],
+            &[
+                "hand",
+                "goto",
+                "1",
+                "0",
+                "0",
+                "0",
+                "0",
+                "--duration-s",
+                "1e300",
+            ][..],
+        ] {
+            let e = parsed(argv).expect_err(&format!("{argv:?} accepted"));
+            assert!(!format!("{e:#}").starts_with("clap"), "{argv:?}: {e:#}");
+        }
+        // Sensible numbers still pass.
+        let argv: Vec<&str> = guarded
+            .iter()
+            .chain(&["--threshold", "150", "--duration-s", "2"])
+            .copied()
+            .collect();
+        assert!(parsed(&argv).is_ok());
+        assert_eq!(
+            parsed(&["hand", "clear"]).expect("clear").kind,
+            HandCommandKind::Clear.as_u8()
+        );
     }
 }

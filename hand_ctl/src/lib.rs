@@ -188,8 +188,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let b = lp.bus().stats();
     let missed: u64 = lp.state().node.iter().map(|n| n.frames_missed).sum();
     eprintln!(
-        "hand_ctl: bus: {} frames sent, {} received, {} corrupt datagrams, {} lost, {} not sent; {} state frames missed",
-        b.tx_frames, b.rx_frames, b.corrupt, b.lost, b.tx_dropped, missed
+        "hand_ctl: bus: {} frames sent, {} received, {} corrupt datagrams, {} lost, {} not sent, {} from strangers dropped; {} state frames missed",
+        b.tx_frames, b.rx_frames, b.corrupt, b.lost, b.tx_dropped, b.foreign, missed
     );
     drop(lp);
     if let Some(w) = writer {

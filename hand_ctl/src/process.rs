@@ -9,7 +9,8 @@
 //!    faulted (and taken back after 25 full cycles);
 //! 3. the e-stop latch, new requests, the newest tactile scan;
 //! 4. the active primitive and the safety rules ([`crate::servo`]);
-//! 5. CONTROL frames on mode changes (and at 10 Hz), the four POSITION_CMDs;
+//! 5. CONTROL frames on mode changes, with the clear-fault flag when the
+//!    servo asks for it (and at 10 Hz), the four POSITION_CMDs;
 //! 6. `hand/state`;
 //! 7. housekeeping no finger waits for: the published loop figures and the
 //!    heartbeat.
@@ -59,6 +60,11 @@ pub enum LoopError {
         "no finger node answered on the hand bus within {0:?}: is hw_emu (or the hand) running on the other end of the bus URI?"
     )]
     NoNodes(Duration),
+    /// The bus is a listener no peer has connected to during start-up.
+    #[error(
+        "no peer connected to the hand bus listener within {0:?}: start hw_emu (or the cannelloni client of the hand's bus) with its bus URI pointing at this one"
+    )]
+    NoPeer(Duration),
 }
 
 /// The shared-memory ports of the loop.
@@ -173,6 +179,7 @@ fn empty_state() -> HandState {
         timing: Default::default(),
         estop: 0,
         _pad: [0; 7],
+        fingers: Default::default(),
     }
 }
 
@@ -298,7 +305,11 @@ impl<B: CanBus> ServoLoop<B> {
                 break;
             }
             if waited >= wait * 4 {
-                return Err(LoopError::NoNodes(waited));
+                return Err(if bus.never_connected() {
+                    LoopError::NoPeer(waited)
+                } else {
+                    LoopError::NoNodes(waited)
+                });
             }
         }
         for f in 0..4 {
@@ -464,6 +475,7 @@ impl<B: CanBus> ServoLoop<B> {
             flexor_n: self.m.flexor,
             extensor_n: self.m.extensor,
             faulted: self.m.faulted(),
+            fault_bits: core::array::from_fn(|f| self.m.node[f].fault_bits),
             tactile_contact: self.tactile,
             estop,
         };
@@ -476,12 +488,19 @@ impl<B: CanBus> ServoLoop<B> {
         // Mode changes and the four commands go out together: one datagram
         // on cannelloni, one write per frame on SocketCAN.
         let mut out: heapless::Vec<crate::bus::CanFrame, 8> = heapless::Vec::new();
+        let clear = if self.clear_sent {
+            self.servo.take_clear()
+        } else {
+            let _ = self.servo.take_clear();
+            0xF
+        };
         for f in 0..4 {
-            if refresh || self.sent_modes[f] != Some(modes[f]) {
+            let clear_f = clear & (1 << f) != 0;
+            if refresh || clear_f || self.sent_modes[f] != Some(modes[f]) {
                 let m = Message::Control {
                     finger: f as u8,
                     mode: modes[f],
-                    clear_faults: !self.clear_sent,
+                    clear_faults: clear_f,
                 };
                 let _ = out.push(protocol::encode(&m).frame);
                 self.sent_modes[f] = Some(modes[f]);
@@ -544,6 +563,9 @@ impl<B: CanBus> ServoLoop<B> {
         s.active = self.servo.active();
         s.last_done = *self.servo.last_done();
         s.estop = u8::from(estop);
+        for f in 0..4 {
+            s.fingers[f] = self.servo.finger_flags(f);
+        }
         let _ = self.ports.state.send_copy(*s);
     }
 
@@ -559,10 +581,10 @@ impl<B: CanBus> ServoLoop<B> {
         let faulted = self.m.faulted();
         let n_faulted = faulted.iter().filter(|x| **x).count();
         self.fault_text.clear();
-        let ps = if n_faulted == 0 {
+        use core::fmt::Write as _;
+        let mut ps = if n_faulted == 0 {
             ProcessState::Healthy
         } else {
-            use core::fmt::Write as _;
             let _ = write!(self.fault_text, "finger node(s) faulted:");
             for (f, x) in faulted.iter().enumerate() {
                 if *x {
@@ -580,6 +602,28 @@ impl<B: CanBus> ServoLoop<B> {
                 ProcessState::Degraded
             }
         };
+        // Live fault bits per finger, as the nodes report them: "bits 1:0x2 3:0x8".
+        // Bits the servo holds a finger for degrade the process; bit 0 alone
+        // (a late host) does not.
+        if self.m.node.iter().any(|n| n.fault_bits != 0) {
+            if !self.fault_text.is_empty() {
+                let _ = self.fault_text.push_str("; ");
+            }
+            let _ = self.fault_text.push_str("fault bits");
+            for (f, n) in self.m.node.iter().enumerate() {
+                if n.fault_bits != 0 {
+                    let _ = write!(self.fault_text, " {f}:{:#x}", n.fault_bits);
+                }
+            }
+            let held = self
+                .m
+                .node
+                .iter()
+                .any(|n| n.fault_bits & crate::servo::HOLD_BITS != 0);
+            if held && ps == ProcessState::Healthy {
+                ps = ProcessState::Degraded;
+            }
+        }
         let hb = &mut self.ports.heartbeat;
         hb.update(ps, &self.fault_text);
         let missed: u64 = self.m.node.iter().map(|n| n.frames_missed).sum();
@@ -587,7 +631,7 @@ impl<B: CanBus> ServoLoop<B> {
         hb.loop_figures(
             s.timing.rate_hz,
             s.cycle,
-            missed + bus.corrupt + bus.lost + self.m.decode_errors,
+            missed + bus.corrupt + bus.lost + bus.foreign + self.m.decode_errors,
         );
         hb.estop(estop);
         let _ = hb.beat_if_due(false);

@@ -153,7 +153,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     let mut links: Vec<PtyLink> = Vec::new();
     let mut devices: Vec<Device> = Vec::new();
-    let started = start_devices(&args, &world, &stop, &mut links, &mut devices, &emulate);
+    let mut hand_nodes: Option<crate::finger_nodes::Handle> = None;
+    let started = start_devices(
+        &args,
+        &world,
+        &stop,
+        &mut links,
+        &mut devices,
+        &mut hand_nodes,
+        &emulate,
+    );
     if let Err(e) = started {
         stop.store(true, Ordering::SeqCst);
         return Err(e);
@@ -224,7 +233,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ProcessState::Degraded
         };
         hb.update(ps, &fault);
-        hb.loop_figures(rate_hz, loops, u64::from(!fault.is_empty()));
+        // Datagrams from strangers on the hand bus are dropped and counted here.
+        let foreign = hand_nodes.as_ref().map_or(0, |h| h.foreign_datagrams());
+        hb.loop_figures(rate_hz, loops, u64::from(!fault.is_empty()) + foreign);
         hb.beat_if_due(false)?;
     }
 
@@ -252,6 +263,7 @@ fn start_devices(
     stop: &Arc<AtomicBool>,
     links: &mut Vec<PtyLink>,
     devices: &mut Vec<Device>,
+    hand_nodes: &mut Option<crate::finger_nodes::Handle>,
     emulate: &dyn Fn(&str) -> bool,
 ) -> anyhow::Result<()> {
     if emulate("hand") {
@@ -261,6 +273,7 @@ fn start_devices(
             .with_context(|| format!("load the robot model {}", args.model.display()))?;
         let mut config = crate::finger_nodes::Config::new(f64::from(args.servo_rate), Some(&robot));
         config.emu_control_prefix = Some(args.prefix.clone());
+        *hand_nodes = Some(config.handle.clone());
         // A world file may say where its scene needs the fingers at power-up.
         if let Some(q) = world.lock().ok().and_then(|w| w.hand_start()) {
             config.initial_rad = q;

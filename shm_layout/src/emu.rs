@@ -73,6 +73,9 @@ wire_enum! {
         PushJoint = 3 => "push_joint",
         /// Corrupt the next `value` hand-bus datagrams.
         CorruptDatagrams = 4 => "corrupt_datagrams",
+        /// Block finger `finger` joint `joint` where it is (value 1: something
+        /// in its way; its servo torque then loads the tendons) or free it (0).
+        BlockJoint = 5 => "block_joint",
     }
 }
 

@@ -46,6 +46,10 @@ wire_enum! {
         Pause = 11 => "pause",
         /// Planned motions go on from where `Pause` stopped them.
         Resume = 12 => "resume",
+        /// Send CONTROL's clear-fault flag to the nodes of `finger_mask` (0:
+        /// all); ends `reached` once they report no fault bits, `failed`
+        /// naming the bits a node still reports. Drives no finger.
+        Clear = 13 => "clear",
     }
 }
 
@@ -250,5 +254,29 @@ pub struct HandState {
     pub estop: u8,
     #[cfg_attr(feature = "serde", serde(skip))]
     pub _pad: [u8; 7],
+    /// Per finger: what the safety rules and the fault reactions did this cycle.
+    pub fingers: [FingerFlags; FINGERS],
 }
-const _: () = assert!(core::mem::size_of::<HandState>() == 1000);
+const _: () = assert!(core::mem::size_of::<HandState>() == 1000 + 4 * 8);
+
+/// One finger as the servo's safety rules saw it this cycle (bit j = joint j).
+#[repr(C)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+pub struct FingerFlags {
+    /// Joints whose measured angle is beyond the robot model's limits.
+    pub beyond_limits: u8,
+    /// Joints whose command was moved back inside a joint limit.
+    pub clamped: u8,
+    /// Joints the tendon force limit kept from being driven further.
+    pub tendon_held: u8,
+    /// The node's live fault bits (STATUS) for which the servo holds this
+    /// finger: 1 over-force, 2 joint limit, 3 over-temperature (0: none).
+    pub held_for: u8,
+    /// 1 while the servo holds this finger for its node: silent, in fault
+    /// state (0x80) or reporting a fault bit of `held_for`.
+    pub frozen: u8,
+    #[cfg_attr(feature = "serde", serde(skip))]
+    pub _pad: [u8; 3],
+}
+const _: () = assert!(core::mem::size_of::<FingerFlags>() == 8);

@@ -50,6 +50,7 @@ fn hand_state(cycle: u64) -> HandState {
         timing: LoopTiming::default(),
         estop: 0,
         _pad: [0; 7],
+        fingers: Default::default(),
     }
 }
 

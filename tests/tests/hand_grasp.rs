@@ -88,3 +88,62 @@ fn grasp_with_force_fails_when_a_finger_closes_to_its_limit_without_contact() {
         "finger 2 PIP closed to its limit: {q}"
     );
 }
+
+#[test]
+fn a_grasp_closing_a_blocked_joint_fails_as_stalled_instead_of_squeezing_forever() {
+    // The reproduction: close finger 1's PIP (0x0040) watching its MCP
+    // pair (0x0020), with the PIP blocked: no contact the grasp watches comes.
+    let rig = HandRig::start(world("default.toml"), OPEN, &[]);
+    rig.nodes
+        .control(shm_layout::emu::EmuControlKind::BlockJoint, 1, 2, 1.0);
+    let mut c = HandCommand::new(0, HandCommandKind::Grasp);
+    c.joint_mask = 0x0040;
+    c.tendon_mask = 0x0020;
+    c.threshold = 3.0;
+    let t0 = std::time::Instant::now();
+    let done = rig.send(c, 20.0);
+    assert_eq!(done.outcome, Outcome::Failed.as_u8(), "{:?}", done.message);
+    let m = done.message.as_str();
+    assert!(
+        m.starts_with("grasp_force: finger 1 joint 2 stalled")
+            && m.contains("no monitored contact"),
+        "{m}"
+    );
+    // Half a second of standing still, not the caller's timeout or the 10 s limit.
+    assert!(t0.elapsed().as_secs_f64() < 3.0, "{:?}", t0.elapsed());
+    let emu = rig.emu();
+    assert!(
+        (emu[1].q_rad[2] - OPEN[1][2]).abs() < 1e-6,
+        "the PIP stayed blocked"
+    );
+    // It stopped squeezing: the target comes back to the finger, and stays.
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let st = rig.next_state();
+    assert!(
+        (st.desired_rad[1][2] - st.joint_rad[1][2]).abs() < 0.02,
+        "the PIP target stays wound up to {:.2} rad against the block at {:.2}",
+        st.desired_rad[1][2],
+        st.joint_rad[1][2]
+    );
+}
+
+#[test]
+fn a_grasp_gives_up_at_the_time_limit_it_was_given() {
+    // A monitored pair no closing finger can load (finger 3's MCP, not in
+    // the closing mask), fingers closing through free space: without a
+    // limit this runs until a caller gives up.
+    let rig = HandRig::start(world("default.toml"), OPEN, &[]);
+    let mut c = HandCommand::new(0, HandCommandKind::Grasp);
+    c.joint_mask = 0x0040;
+    c.tendon_mask = 0x2000;
+    c.threshold = 3.0;
+    c.duration_s = 1.0;
+    let done = rig.send(c, 20.0);
+    assert_eq!(done.outcome, Outcome::Failed.as_u8(), "{:?}", done.message);
+    assert_eq!(
+        done.message.as_str(),
+        "grasp_force: no grasp within its 1.0 s limit"
+    );
+    let cycles = done.ended_cycle - done.accepted_cycle;
+    assert!((240..=260).contains(&cycles), "{cycles} cycles at 250 Hz");
+}

@@ -203,3 +203,45 @@ fn a_guarded_move_in_free_space_is_reached() {
     assert!((rig.emu()[2].q_rad[2] - 0.8).abs() < 0.05);
     assert_eq!(rig.deepest_contact_m(), 0.0);
 }
+
+#[test]
+fn hand_ctl_refuses_nan_negative_and_absurd_numbers_naming_the_field() {
+    // Requests straight onto hand/command, past any command line: hand_ctl
+    // checks what it receives itself.
+    let rig = HandRig::start(world("default.toml"), [[0.0, 0.1, 0.1, 0.1]; 4], &[]);
+    let guarded = |threshold: f64, duration_s: f64| {
+        let mut c = HandCommand::new(0, HandCommandKind::Guarded);
+        c.contact = ContactKind::Force.as_u8();
+        c.finger_mask = 0b0010;
+        c.target_rad[1] = [0.0, 0.5, 0.5, 0.2];
+        c.threshold = threshold;
+        c.duration_s = duration_s;
+        c
+    };
+    for (c, expect) in [
+        (
+            guarded(f64::NAN, 1.0),
+            "threshold NaN N is not a finite number",
+        ),
+        (guarded(-1.0, 1.0), "threshold -1 N is negative"),
+        (
+            guarded(1.5, f64::NAN),
+            "duration_s NaN s is not a finite number",
+        ),
+        (
+            guarded(1.5, 1e300),
+            "duration_s 1e300 s is over the 600 s limit",
+        ),
+    ] {
+        let s = rig.send(c, 5.0);
+        assert_eq!(
+            s.outcome,
+            Outcome::Failed.as_u8(),
+            "{expect}: {:?}",
+            s.message
+        );
+        assert_eq!(s.message.as_str(), expect);
+    }
+    let q = rig.emu()[1].q_rad;
+    assert!((q[1] - 0.1).abs() < 1e-3, "nothing moved: {q:?}");
+}

@@ -115,6 +115,10 @@ pub struct BusStats {
     pub tx_dropped: u64,
     /// Peers that connected (stream transports).
     pub connects: u64,
+    /// Datagrams from an address other than the configured peer (cannelloni
+    /// UDP), or connections refused while a peer is connected or that never
+    /// sent their banner (cannelloni TCP server): dropped unread.
+    pub foreign: u64,
 }
 
 /// Transport failures.
@@ -184,6 +188,19 @@ pub trait CanBus: Send {
     fn corrupt_next(&mut self, _n: u32) -> bool {
         false
     }
+
+    /// Whether `send_batch` writes several frames at once (one datagram or
+    /// one stream write) rather than frame by frame; such a backend sends or
+    /// drops a batch's frames in order, whole chunks at a time.
+    fn batches(&self) -> bool {
+        false
+    }
+
+    /// Whether the transport has never had a peer to talk to (a stream
+    /// server no client has connected to): the reason nothing answers.
+    fn never_connected(&self) -> bool {
+        false
+    }
 }
 
 impl CanBus for Box<dyn CanBus> {
@@ -201,6 +218,12 @@ impl CanBus for Box<dyn CanBus> {
     }
     fn corrupt_next(&mut self, n: u32) -> bool {
         (**self).corrupt_next(n)
+    }
+    fn batches(&self) -> bool {
+        (**self).batches()
+    }
+    fn never_connected(&self) -> bool {
+        (**self).never_connected()
     }
 }
 

@@ -7,6 +7,13 @@
 //! disconnected and counted as corrupt. The server then takes the next peer;
 //! the client reconnects (at most every [`RECONNECT`]). Frames sent while no
 //! peer is connected are dropped and counted, as on a bus with nobody on it.
+//!
+//! The server cannot be held by a peer that says nothing: a peer that has
+//! not sent its banner within [`BANNER_TIMEOUT`] of connecting, or that has
+//! sent nothing for [`SILENT_PEER`] since, is disconnected (counted in
+//! [`BusStats::foreign`]) and the next one taken. While a peer is connected,
+//! a second connection is accepted and closed at once (counted the same
+//! way) rather than left waiting in the listen queue: the bus has one peer.
 
 use std::io::{ErrorKind, Read, Write};
 use std::net::{TcpListener, TcpStream, ToSocketAddrs};
@@ -22,6 +29,13 @@ pub const BANNER: &[u8; 12] = b"CANNELLONIv1";
 pub const RECONNECT: Duration = Duration::from_millis(500);
 /// Longest wait for a full socket buffer before the peer is given up.
 const WRITE_STALL: Duration = Duration::from_millis(20);
+/// A server's peer must send its banner this soon after connecting.
+pub const BANNER_TIMEOUT: Duration = Duration::from_secs(1);
+/// A server's peer that sends nothing for this long is disconnected (a
+/// hand's nodes answer every SYNC, a host sends one every cycle).
+pub const SILENT_PEER: Duration = Duration::from_secs(5);
+/// How often a server with a peer looks for further connections to refuse.
+const REFUSE_EVERY: Duration = Duration::from_millis(50);
 
 #[derive(Debug)]
 enum Role {
@@ -38,6 +52,9 @@ enum Role {
 struct Peer {
     stream: TcpStream,
     banner_ok: bool,
+    /// When it connected, and when its last bytes came.
+    since: Instant,
+    last_rx: Instant,
     buf: [u8; 4096],
     start: usize,
     end: usize,
@@ -50,6 +67,8 @@ pub struct CannelloniTcp {
     role: Role,
     peer: Option<Box<Peer>>,
     stats: BusStats,
+    /// When the server last looked for connections to refuse.
+    refused_at: Option<Instant>,
 }
 
 fn prepare(uri: &str, stream: TcpStream) -> Result<Box<Peer>, BusError> {
@@ -59,9 +78,12 @@ fn prepare(uri: &str, stream: TcpStream) -> Result<Box<Peer>, BusError> {
     stream
         .set_nonblocking(true)
         .map_err(|e| BusError::io(uri, "set non-blocking", e))?;
+    let now = Instant::now();
     let mut peer = Box::new(Peer {
         stream,
         banner_ok: false,
+        since: now,
+        last_rx: now,
         buf: [0; 4096],
         start: 0,
         end: 0,
@@ -98,6 +120,7 @@ impl CannelloniTcp {
             },
             peer: None,
             stats: BusStats::default(),
+            refused_at: None,
         };
         bus.try_connect()?;
         Ok(bus)
@@ -114,6 +137,7 @@ impl CannelloniTcp {
             role: Role::Server { listener },
             peer: None,
             stats: BusStats::default(),
+            refused_at: None,
         })
     }
 
@@ -128,6 +152,11 @@ impl CannelloniTcp {
     /// Whether a peer is connected (its banner may still be on the way).
     pub fn connected(&self) -> bool {
         self.peer.is_some()
+    }
+
+    /// Peers taken so far.
+    pub fn connects(&self) -> u64 {
+        self.stats.connects
     }
 
     fn try_connect(&mut self) -> Result<(), BusError> {
@@ -173,6 +202,40 @@ impl CannelloniTcp {
                 Ok(false)
             }
             Err(e) => Err(BusError::io(&self.uri, "accept", e)),
+        }
+    }
+
+    /// A server with a peer: closes connections waiting in the listen
+    /// queue, and drops its peer if it has been silent too long.
+    fn police(&mut self) {
+        let Role::Server { listener } = &self.role else {
+            return;
+        };
+        let Some(peer) = &self.peer else {
+            return;
+        };
+        let now = Instant::now();
+        let silent = if peer.banner_ok {
+            now.duration_since(peer.last_rx) > SILENT_PEER
+        } else {
+            now.duration_since(peer.since) > BANNER_TIMEOUT
+        };
+        if silent {
+            self.stats.foreign += 1;
+            self.peer = None;
+            return;
+        }
+        if self
+            .refused_at
+            .is_some_and(|t| now.duration_since(t) < REFUSE_EVERY)
+        {
+            return;
+        }
+        self.refused_at = Some(now);
+        // Closing the accepted stream at once tells its client to go away.
+        while let Ok((s, _)) = listener.accept() {
+            drop(s);
+            self.stats.foreign += 1;
         }
     }
 
@@ -235,6 +298,7 @@ impl CannelloniTcp {
             }
             Ok(n) => {
                 peer.end += n;
+                peer.last_rx = Instant::now();
                 Ok(true)
             }
             Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) => {
@@ -284,6 +348,7 @@ impl CanBus for CannelloniTcp {
                 self.stats.rx_frames += 1;
                 return Ok(Some(f));
             }
+            self.police();
             if self.peer.is_none() {
                 match self.role {
                     Role::Server { .. } => {
@@ -309,7 +374,14 @@ impl CanBus for CannelloniTcp {
                     continue;
                 }
             };
-            if !wait::readable(fd, left).map_err(|e| BusError::io(&self.uri, "wait for data", e))? {
+            // A server with a peer wakes at least every REFUSE_EVERY to police it.
+            let left = match (&self.peer, &self.role) {
+                (Some(_), Role::Server { .. }) => left.min(REFUSE_EVERY),
+                _ => left,
+            };
+            if !wait::readable(fd, left).map_err(|e| BusError::io(&self.uri, "wait for data", e))?
+                && Instant::now() >= deadline
+            {
                 return Ok(None);
             }
         }
@@ -317,6 +389,14 @@ impl CanBus for CannelloniTcp {
 
     fn stats(&self) -> BusStats {
         self.stats
+    }
+
+    fn batches(&self) -> bool {
+        true
+    }
+
+    fn never_connected(&self) -> bool {
+        matches!(self.role, Role::Server { .. }) && self.stats.connects == 0
     }
 }
 
@@ -370,6 +450,71 @@ mod tests {
             Some(CanFrame::new(0x80, &[7, 0]))
         );
         assert_eq!(srv.stats().connects, 2);
+    }
+
+    #[test]
+    fn a_client_that_never_sends_its_banner_is_dropped_and_the_next_served() {
+        let (mut srv, addr) = server();
+        assert!(srv.never_connected());
+        let _idle = TcpStream::connect(&addr).expect("connect idle");
+        // The idle client is taken, then dropped after the banner timeout.
+        let t0 = Instant::now();
+        while srv.connects() == 0 || srv.connected() {
+            assert_eq!(
+                srv.recv_timeout(Duration::from_millis(50)).expect("rx"),
+                None
+            );
+            assert!(t0.elapsed() < BANNER_TIMEOUT * 3, "idle peer kept");
+        }
+        assert!(t0.elapsed() >= BANNER_TIMEOUT, "{:?}", t0.elapsed());
+        assert!(!srv.never_connected());
+        assert_eq!(srv.stats().foreign, 1);
+        let mut good = CannelloniTcp::connect("cli", &addr).expect("connect");
+        good.send(&CanFrame::new(0x80, &[7, 0])).expect("send");
+        assert_eq!(
+            srv.recv_timeout(Duration::from_secs(2)).expect("rx"),
+            Some(CanFrame::new(0x80, &[7, 0]))
+        );
+    }
+
+    #[test]
+    fn a_second_connection_is_closed_not_queued() {
+        let (mut srv, addr) = server();
+        let mut first = CannelloniTcp::connect("cli", &addr).expect("connect");
+        first.send(&CanFrame::new(0x80, &[1, 0])).expect("send");
+        assert!(
+            srv.recv_timeout(Duration::from_secs(2))
+                .expect("rx")
+                .is_some()
+        );
+        let mut second = TcpStream::connect(&addr).expect("connect second");
+        second
+            .set_read_timeout(Some(Duration::from_secs(2)))
+            .expect("timeout");
+        let reader = std::thread::spawn(move || {
+            let mut buf = [0u8; 64];
+            // The server closes it without a banner: end of stream.
+            second.read(&mut buf)
+        });
+        let t0 = Instant::now();
+        while srv.stats().foreign == 0 && t0.elapsed() < Duration::from_secs(2) {
+            first.send(&CanFrame::new(0x80, &[2, 0])).expect("send");
+            let _ = srv.recv_timeout(Duration::from_millis(20)).expect("rx");
+        }
+        assert_eq!(srv.stats().foreign, 1);
+        let read = reader.join().expect("reader");
+        assert!(
+            matches!(read, Ok(0)),
+            "the second client was not closed: {read:?}"
+        );
+        // The first peer is still served.
+        first.send(&CanFrame::new(0x80, &[3, 0])).expect("send");
+        let mut got = None;
+        while let Some(f) = srv.recv_timeout(Duration::from_millis(200)).expect("rx") {
+            got = Some(f);
+        }
+        assert_eq!(got, Some(CanFrame::new(0x80, &[3, 0])));
+        assert_eq!(srv.stats().connects, 1);
     }
 
     #[test]

@@ -6,6 +6,11 @@
 //!
 //! A datagram that does not parse completely is dropped whole and counted as
 //! corrupt; gaps in the sequence numbers are counted as lost datagrams.
+//!
+//! Only the configured peer is heard: a datagram whose source address and
+//! port are not exactly `REMOTE_IP:PORT` is dropped unread and counted in
+//! [`BusStats::foreign`] (any local user can send to a loopback port; none
+//! but the peer may drive the hand or speak for its nodes).
 
 use std::net::{SocketAddr, UdpSocket};
 use std::os::fd::AsRawFd;
@@ -154,6 +159,9 @@ impl CannelloniUdp {
         let mut any = false;
         loop {
             match self.socket.recv_from(&mut self.rx_buf) {
+                Ok((_, from)) if from != self.remote => {
+                    self.stats.foreign += 1;
+                }
                 Ok((len, _)) => {
                     any = true;
                     if !self.accept_datagram(len) {
@@ -214,6 +222,10 @@ impl CanBus for CannelloniUdp {
 
     fn corrupt_next(&mut self, n: u32) -> bool {
         self.corrupt_pending += n;
+        true
+    }
+
+    fn batches(&self) -> bool {
         true
     }
 }
@@ -283,6 +295,30 @@ mod tests {
                 .is_some()
         );
         assert_eq!(b.stats().lost, 2);
+    }
+
+    #[test]
+    fn datagrams_from_anyone_but_the_peer_are_dropped_and_counted() {
+        let (mut a, mut b) = pair();
+        let stranger = UdpSocket::bind("127.0.0.1:0").expect("stranger");
+        let raw = [2u8, 0, 0, 0, 1, 0, 0, 0x01, 0x01, 8, 0, 0, 0, 0, 0, 0, 0, 0];
+        for _ in 0..5 {
+            stranger
+                .send_to(&raw, b.socket.local_addr().expect("addr"))
+                .expect("send raw");
+        }
+        a.send(&CanFrame::new(0x80, &[1, 0])).expect("send");
+        assert_eq!(
+            b.recv_timeout(Duration::from_secs(2)).expect("recv"),
+            Some(CanFrame::new(0x80, &[1, 0]))
+        );
+        assert_eq!(
+            b.recv_timeout(Duration::from_millis(20)).expect("recv"),
+            None
+        );
+        assert_eq!(b.stats().foreign, 5);
+        assert_eq!(b.stats().rx_frames, 1);
+        assert_eq!(b.stats().corrupt, 0);
     }
 
     #[test]

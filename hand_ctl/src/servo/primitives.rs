@@ -9,7 +9,7 @@ use shm_layout::hand::{
 };
 
 use super::trajectory::{JointTrajectory, min_jerk};
-use super::{Inputs, Msg, Servo, msg};
+use super::{Inputs, Msg, REJOIN_SETTLE_S, Servo, msg, push_cut};
 
 /// All fingers.
 const ALL: u8 = 0xF;
@@ -20,8 +20,17 @@ const GRASP_MARGIN: f64 = 1.25;
 /// ... and completes once every monitored pair has been over the threshold this long (s).
 const GRASP_SETTLE_S: f64 = 0.1;
 /// How long every finger may sit stopped on contact with a monitored pair
-/// still under threshold before the grasp fails (s).
-const GRASP_STALL_S: f64 = 0.5;
+/// still under threshold, or a closing joint stand short of its target with
+/// no contact on the monitored pairs, before the grasp fails (s).
+pub const GRASP_STALL_S: f64 = 0.5;
+/// A grasp that has not completed after this long fails, unless the request
+/// gives its own limit in `duration_s` (s).
+pub const GRASP_TIME_LIMIT_S: f64 = 10.0;
+/// A closing joint stands still when it gains less than this over
+/// [`GRASP_STALL_S`] (rad) ...
+const GRASP_PROGRESS_RAD: f64 = 0.01;
+/// ... while its target is this far ahead of it (rad).
+const GRASP_LAG_RAD: f64 = 0.05;
 
 /// What the servo is doing. Variants are held inline, not boxed: the loop
 /// never allocates.
@@ -35,9 +44,16 @@ pub(crate) enum Primitive {
         target: FingerJoints,
         mask: u8,
         deadline: u64,
+        clamped: Option<Clamp>,
+        /// Joints (bit 4f + j) the tendon force limit held so far.
+        tendon: u16,
     },
     /// TRAJECTORY MOVE in joint space.
-    Joint { traj: JointTrajectory, mask: u8 },
+    Joint {
+        traj: JointTrajectory,
+        mask: u8,
+        clamped: Option<Clamp>,
+    },
     /// TRAJECTORY MOVE of fingertips along straight lines in the palm frame.
     Tip {
         from: [Point3<f64>; 4],
@@ -56,6 +72,7 @@ pub(crate) enum Primitive {
         done: [u8; 4],
         stop_at: FingerJoints,
         baseline: FingerJoints,
+        clamped: Option<Clamp>,
     },
     /// GRASP WITH FORCE (DIAL.md §7).
     Grasp {
@@ -68,7 +85,16 @@ pub(crate) enum Primitive {
         /// Consecutive cycles with every closing finger stopped on contact
         /// but some monitored pair still under threshold.
         stalled: u32,
+        /// Per finger: the furthest its closing joints have got (sum, rad),
+        /// and the cycles since they last gained [`GRASP_PROGRESS_RAD`].
+        best: [f64; 4],
+        standing: [u32; 4],
+        /// Cycle at which the grasp fails if it has not completed.
+        deadline: u64,
+        limit_s: f64,
     },
+    /// `clear`: waits for the nodes of `mask` to report no fault bits.
+    Clear { mask: u8, deadline: u64, since: u64 },
     /// LIMP: the joints in `jmask` follow an outside push.
     Limp { jmask: u16, end: Option<u64> },
     /// Streamed joint targets.
@@ -87,8 +113,49 @@ fn nibble(mask: u16, f: usize) -> u16 {
     (mask >> (4 * f)) & 0xF
 }
 
+/// A target moved inside a joint limit: finger, joint, the limit (rad).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Clamp {
+    finger: u8,
+    joint: u8,
+    to_rad: f64,
+}
+
+impl Clamp {
+    /// "finger 1 joint 2 target clamped to 100.0°".
+    fn note(&self) -> Msg {
+        msg(format_args!(
+            "finger {} joint {} target clamped to its limit {:.1}°",
+            self.finger,
+            self.joint,
+            self.to_rad.to_degrees()
+        ))
+    }
+}
+
+/// `note`, then "; CLAMP" when a target was clamped (cut to fit).
+fn with_clamp(note: &str, c: &Option<Clamp>) -> Msg {
+    let mut m = msg(format_args!("{note}"));
+    if let Some(c) = c {
+        push_cut(&mut m, "; ");
+        push_cut(&mut m, &c.note());
+    }
+    m
+}
+
 fn clamp_targets(t: &FingerJoints, limits: &[[(f64, f64); 4]; 4]) -> Result<FingerJoints, Msg> {
+    clamp_targets_noting(t, limits, ALL).map(|(t, _)| t)
+}
+
+/// The targets inside the joint limits, and the first target of the fingers
+/// of `mask` that had to be moved there.
+fn clamp_targets_noting(
+    t: &FingerJoints,
+    limits: &[[(f64, f64); 4]; 4],
+    mask: u8,
+) -> Result<(FingerJoints, Option<Clamp>), Msg> {
     let mut out = *t;
+    let mut first = None;
     for f in 0..4 {
         for j in 0..4 {
             let x = t[f][j];
@@ -98,9 +165,17 @@ fn clamp_targets(t: &FingerJoints, limits: &[[(f64, f64); 4]; 4]) -> Result<Fing
                 )));
             }
             out[f][j] = x.clamp(limits[f][j].0, limits[f][j].1);
+            // Beyond the wire's resolution: a target at its limit is not clamped.
+            if first.is_none() && mask & (1 << f) != 0 && (out[f][j] - x).abs() > 1e-4 {
+                first = Some(Clamp {
+                    finger: f as u8,
+                    joint: j as u8,
+                    to_rad: out[f][j],
+                });
+            }
         }
     }
-    Ok(out)
+    Ok((out, first))
 }
 
 impl Primitive {
@@ -145,15 +220,15 @@ impl Primitive {
             HandCommandKind::Hold
             | HandCommandKind::Relax
             | HandCommandKind::Pause
-            | HandCommandKind::Resume => Primitive::Idle,
+            | HandCommandKind::Resume
+            | HandCommandKind::Clear => Primitive::Idle,
             HandCommandKind::Goto | HandCommandKind::GotoPose => {
-                let (target, mask) = if kind == HandCommandKind::GotoPose {
-                    (pose_target()?, ALL)
+                let (target, mask, clamped) = if kind == HandCommandKind::GotoPose {
+                    (pose_target()?, ALL, None)
                 } else {
-                    (
-                        clamp_targets(&cmd.target_rad, &s.limits)?,
-                        fingers(cmd.finger_mask),
-                    )
+                    let mask = fingers(cmd.finger_mask);
+                    let (t, c) = clamp_targets_noting(&cmd.target_rad, &s.limits, mask)?;
+                    (t, mask, c)
                 };
                 let timeout = if cmd.duration_s > 0.0 {
                     cmd.duration_s
@@ -164,20 +239,22 @@ impl Primitive {
                     target: merge(s.desired(), &target, mask),
                     mask,
                     deadline: s.cycle + cycles(timeout),
+                    clamped,
+                    tendon: 0,
                 }
             }
             HandCommandKind::TrajectoryJoint | HandCommandKind::TrajectoryPose => {
-                let (target, mask) = if kind == HandCommandKind::TrajectoryPose {
-                    (pose_target()?, ALL)
+                let (target, mask, clamped) = if kind == HandCommandKind::TrajectoryPose {
+                    (pose_target()?, ALL, None)
                 } else {
-                    (
-                        clamp_targets(&cmd.target_rad, &s.limits)?,
-                        fingers(cmd.finger_mask),
-                    )
+                    let mask = fingers(cmd.finger_mask);
+                    let (t, c) = clamp_targets_noting(&cmd.target_rad, &s.limits, mask)?;
+                    (t, mask, c)
                 };
                 Primitive::Joint {
                     traj: traj(target, mask),
                     mask,
+                    clamped,
                 }
             }
             HandCommandKind::TrajectoryTip => {
@@ -219,8 +296,8 @@ impl Primitive {
             HandCommandKind::Guarded => {
                 let kind = ContactKind::try_from(cmd.contact)
                     .map_err(|_| msg(format_args!("unknown contact kind {}", cmd.contact)))?;
-                let target = clamp_targets(&cmd.target_rad, &s.limits)?;
                 let mask = fingers(cmd.finger_mask);
+                let (target, clamped) = clamp_targets_noting(&cmd.target_rad, &s.limits, mask)?;
                 let threshold = if cmd.threshold > 0.0 {
                     cmd.threshold
                 } else {
@@ -234,6 +311,7 @@ impl Primitive {
                     done: [0; 4],
                     stop_at: *s.desired(),
                     baseline: core::array::from_fn(|f| core::array::from_fn(|j| inputs.diff(f, j))),
+                    clamped,
                 }
             }
             HandCommandKind::Grasp => {
@@ -249,6 +327,11 @@ impl Primitive {
                         cmd.threshold
                     )));
                 }
+                let limit_s = if cmd.duration_s > 0.0 {
+                    cmd.duration_s
+                } else {
+                    GRASP_TIME_LIMIT_S
+                };
                 Primitive::Grasp {
                     jmask: cmd.joint_mask,
                     tmask: cmd.tendon_mask,
@@ -256,6 +339,10 @@ impl Primitive {
                     at_limit: [0; 4],
                     held: 0,
                     stalled: 0,
+                    best: [f64::NEG_INFINITY; 4],
+                    standing: [0; 4],
+                    deadline: s.cycle + cycles(limit_s),
+                    limit_s,
                 }
             }
             HandCommandKind::Limp => Primitive::Limp {
@@ -283,6 +370,7 @@ impl Primitive {
             | HandCommandKind::GotoPose
             | HandCommandKind::TrajectoryPose => ALL,
             HandCommandKind::Grasp => of_mask(cmd.joint_mask | cmd.tendon_mask),
+            HandCommandKind::Clear => 0,
             HandCommandKind::Limp => of_mask(cmd.joint_mask),
             _ => match self {
                 Primitive::Goto { mask, .. }
@@ -327,12 +415,15 @@ impl Primitive {
                 target,
                 mask,
                 deadline,
+                clamped,
+                tendon,
             } => {
                 let mut worst = (0.0f64, 0usize, 0usize);
                 for f in 0..4 {
                     if *mask & (1 << f) == 0 || s.frozen & (1 << f) != 0 {
                         continue;
                     }
+                    *tendon |= u16::from(s.tendon_held_joints(f)) << (4 * f);
                     s.desired[f] = target[f];
                     for j in 0..4 {
                         let e = (inp.joint_rad[f][j] - target[f][j]).abs();
@@ -342,29 +433,37 @@ impl Primitive {
                     }
                 }
                 if worst.0 <= s.cfg.goto_tolerance_rad {
-                    Some((Outcome::Reached, msg(format_args!("arrived"))))
+                    Some((Outcome::Reached, with_clamp("arrived", clamped)))
                 } else if cycle >= *deadline {
-                    Some((
-                        Outcome::Failed,
+                    let (f, j) = (worst.1, worst.2);
+                    let note = if *tendon & (1 << (4 * f + j)) != 0 {
                         msg(format_args!(
-                            "goto did not arrive: finger {} joint {} is {:.1}° from its target",
-                            worst.1,
-                            worst.2,
+                            "goto held by the tendon force limit: finger {f} joint {j} stopped {:.1}° from its target",
                             worst.0.to_degrees()
-                        )),
-                    ))
+                        ))
+                    } else {
+                        msg(format_args!(
+                            "goto did not arrive: finger {f} joint {j} is {:.1}° from its target",
+                            worst.0.to_degrees()
+                        ))
+                    };
+                    Some((Outcome::Failed, note))
                 } else {
                     None
                 }
             }
-            Primitive::Joint { traj, mask } => {
+            Primitive::Joint {
+                traj,
+                mask,
+                clamped,
+            } => {
                 for f in 0..4 {
                     if *mask & (1 << f) != 0 {
                         s.desired[f] = traj.at(f, motion);
                     }
                 }
                 traj.done(motion)
-                    .then(|| (Outcome::Reached, msg(format_args!("trajectory ended"))))
+                    .then(|| (Outcome::Reached, with_clamp("trajectory ended", clamped)))
             }
             Primitive::Tip {
                 from,
@@ -410,13 +509,51 @@ impl Primitive {
                 done,
                 stop_at,
                 baseline,
+                clamped,
             } => {
                 let lagged = *s.desired_ago(s.cfg.contact_lag_cycles);
+                let settle = (REJOIN_SETTLE_S * s.cfg.rate_hz) as u64;
                 for f in 0..4 {
                     if *mask & (1 << f) == 0 {
                         continue;
                     }
-                    if done[f] == 0 {
+                    let frozen = s.frozen & (1 << f) != 0;
+                    // A finger that rejoined after its node was out is catching up
+                    // with the motion: the lag is not a contact, nor is the force
+                    // it was held with. It is judged again once it has caught up
+                    // (or after REJOIN_SETTLE_S), against the force it has then.
+                    let settling = match s.settling(f) {
+                        Some(age) if done[f] == 0 => {
+                            let actual = s.tip(f, &inp.joint_rad[f]);
+                            let want = s.tip(f, &lagged[f]);
+                            let near = if *kind == ContactKind::Position {
+                                *threshold
+                            } else {
+                                s.cfg.position_contact_m
+                            };
+                            // The lagged target must be one set since the rejoin.
+                            let caught_up = age > s.cfg.contact_lag_cycles as u64
+                                && (actual - want).norm() <= near;
+                            if caught_up || age > settle {
+                                s.settled(f);
+                                false
+                            } else {
+                                true
+                            }
+                        }
+                        _ => false,
+                    };
+                    if settling || frozen {
+                        for j in 0..4 {
+                            baseline[f][j] = inp.diff(f, j);
+                        }
+                    }
+                    if done[f] == 0 && (settling || frozen) {
+                        if traj.done(motion) {
+                            done[f] = Outcome::Reached.as_u8();
+                            stop_at[f] = traj.end[f];
+                        }
+                    } else if done[f] == 0 {
                         let touched = match kind {
                             ContactKind::Tactile => inp.tactile_contact[f],
                             ContactKind::Force => {
@@ -450,14 +587,12 @@ impl Primitive {
                         .filter(|d| **d == Outcome::Contact.as_u8())
                         .count();
                     if contacts > 0 {
-                        (
-                            Outcome::Contact,
-                            msg(format_args!("{contacts} finger(s) stopped on contact")),
-                        )
+                        let note = msg(format_args!("{contacts} finger(s) stopped on contact"));
+                        (Outcome::Contact, with_clamp(&note, clamped))
                     } else {
                         (
                             Outcome::Reached,
-                            msg(format_args!("reached without contact")),
+                            with_clamp("reached without contact", clamped),
                         )
                     }
                 })
@@ -469,19 +604,27 @@ impl Primitive {
                 at_limit,
                 held,
                 stalled,
+                best,
+                standing,
+                deadline,
+                limit_s,
             } => {
                 let step = s.cfg.grasp_speed_rad_s / s.cfg.rate_hz;
+                let stall_cycles = GRASP_STALL_S * s.cfg.rate_hz;
                 let mut any_closing = false;
+                // A finger of the grasp held for its node waits (its pairs do not
+                // count as grasped); it rejoins when the node is back.
+                let mut waiting = 0u8;
                 for f in 0..4 {
                     let closing = nibble(*jmask, f);
                     let monitored = nibble(*tmask, f);
-                    if monitored != 0 && s.frozen & (1 << f) != 0 {
-                        return Some((
-                            Outcome::Failed,
-                            msg(format_args!("grasp_force: finger {f} is faulted")),
-                        ));
+                    if (closing | monitored) != 0 && s.frozen & (1 << f) != 0 {
+                        waiting |= 1 << f;
+                        standing[f] = 0;
+                        best[f] = f64::NEG_INFINITY;
+                        continue;
                     }
-                    if closing == 0 || s.frozen & (1 << f) != 0 {
+                    if closing == 0 {
                         continue;
                     }
                     // Stop with a margin over THRESHOLD: the contact's damping fades once the
@@ -491,10 +634,13 @@ impl Primitive {
                         (0..4).any(|j| monitored & (1 << j) != 0 && inp.diff(f, j) > stop_at);
                     if over {
                         at_limit[f] = 0;
+                        standing[f] = 0;
                         continue;
                     }
                     any_closing = true;
                     let mut all_at_limit = true;
+                    let mut reach = 0.0;
+                    let mut lag = (0.0f64, 0usize);
                     for j in 0..4 {
                         if closing & (1 << j) == 0 {
                             continue;
@@ -503,6 +649,11 @@ impl Primitive {
                         s.desired[f][j] = (s.desired[f][j] + step).min(hi);
                         all_at_limit &=
                             s.desired[f][j] >= hi && (inp.joint_rad[f][j] - hi).abs() < 0.05;
+                        reach += inp.joint_rad[f][j];
+                        let behind = s.desired[f][j] - inp.joint_rad[f][j];
+                        if behind > lag.0 {
+                            lag = (behind, j);
+                        }
                     }
                     at_limit[f] = if all_at_limit { at_limit[f] + 1 } else { 0 };
                     if monitored != 0 && f64::from(at_limit[f]) > 0.2 * s.cfg.rate_hz {
@@ -513,22 +664,43 @@ impl Primitive {
                             )),
                         ));
                     }
+                    // A closing joint that stands short of its target with no
+                    // monitored pair loaded is blocked by something the grasp does
+                    // not watch: squeezing on would only load a tendon nobody reads.
+                    if reach > best[f] + GRASP_PROGRESS_RAD {
+                        best[f] = reach;
+                        standing[f] = 0;
+                    } else {
+                        standing[f] += 1;
+                    }
+                    if lag.0 > GRASP_LAG_RAD && f64::from(standing[f]) > stall_cycles {
+                        let j = lag.1;
+                        release(s, inp, *jmask);
+                        return Some((
+                            Outcome::Failed,
+                            msg(format_args!(
+                                "grasp_force: finger {f} joint {j} stalled {:.1}° short of its target, no monitored contact",
+                                lag.0.to_degrees()
+                            )),
+                        ));
+                    }
                 }
-                let all_over = (0..4).all(|f| {
-                    let m = nibble(*tmask, f);
-                    (0..4).all(|j| m & (1 << j) == 0 || inp.diff(f, j) > *threshold)
-                });
+                let all_over = waiting == 0
+                    && (0..4).all(|f| {
+                        let m = nibble(*tmask, f);
+                        (0..4).all(|j| m & (1 << j) == 0 || inp.diff(f, j) > *threshold)
+                    });
                 *held = if all_over { *held + 1 } else { 0 };
                 // Every finger has stopped on contact, yet a monitored pair
                 // stays under THRESHOLD (its joint is not the one the contact
                 // loads): nothing will change, so say which pair instead of
                 // waiting for the caller's timeout.
-                *stalled = if !any_closing && !all_over {
+                *stalled = if !any_closing && !all_over && waiting == 0 {
                     *stalled + 1
                 } else {
                     0
                 };
-                if f64::from(*stalled) > GRASP_STALL_S * s.cfg.rate_hz {
+                if f64::from(*stalled) > stall_cycles {
                     let under = (0..4)
                         .flat_map(|f| (0..4).map(move |j| (f, j)))
                         .find(|&(f, j)| {
@@ -544,14 +716,61 @@ impl Primitive {
                         ));
                     }
                 }
-                (f64::from(*held) >= GRASP_SETTLE_S * s.cfg.rate_hz).then(|| {
-                    (
+                if f64::from(*held) >= GRASP_SETTLE_S * s.cfg.rate_hz {
+                    return Some((
                         Outcome::Grasped,
                         msg(format_args!(
                             "every monitored tendon pair over {threshold:.2} N"
                         )),
-                    )
+                    ));
+                }
+                (cycle >= *deadline).then(|| {
+                    release(s, inp, *jmask);
+                    let note = if waiting != 0 {
+                        let f = waiting.trailing_zeros();
+                        msg(format_args!(
+                            "grasp_force: no grasp within its {limit_s:.1} s limit: finger {f} faulted and held"
+                        ))
+                    } else {
+                        msg(format_args!(
+                            "grasp_force: no grasp within its {limit_s:.1} s limit"
+                        ))
+                    };
+                    (Outcome::Failed, note)
                 })
+            }
+            Primitive::Clear {
+                mask,
+                deadline,
+                since,
+            } => {
+                // The flag went out with this request's cycle; the nodes answer
+                // with STATUS on the change (or at 10 Hz).
+                let left = (0..4).find(|&f| {
+                    *mask & (1 << f) != 0
+                        && (inp.fault_bits[f] != 0 || (inp.faulted[f] && s.frozen & (1 << f) != 0))
+                });
+                let waited = cycle.saturating_sub(*since);
+                match left {
+                    None if waited >= s.cfg.contact_lag_cycles as u64 + 1 => {
+                        Some((Outcome::Reached, msg(format_args!("fault bits cleared"))))
+                    }
+                    Some(f) if cycle >= *deadline => {
+                        let bits = inp.fault_bits[f];
+                        let note = if bits != 0 {
+                            msg(format_args!(
+                                "finger {f} still reports {}",
+                                super::bit_names(bits)
+                            ))
+                        } else {
+                            msg(format_args!(
+                                "finger {f}: its node is still faulted (silent or in fault state)"
+                            ))
+                        };
+                        Some((Outcome::Failed, note))
+                    }
+                    _ => None,
+                }
             }
             Primitive::Limp { jmask, end } => {
                 for f in 0..4 {
@@ -585,6 +804,21 @@ impl Primitive {
                     }
                 }
                 None
+            }
+        }
+    }
+}
+
+/// A grasp that failed stops squeezing: its closing joints hold where they
+/// are measured (fingers held for their node stay where they are held).
+fn release(s: &mut Servo, inp: &Inputs, jmask: u16) {
+    for f in 0..4 {
+        if s.frozen & (1 << f) != 0 {
+            continue;
+        }
+        for j in 0..4 {
+            if nibble(jmask, f) & (1 << j) != 0 {
+                s.desired[f][j] = inp.joint_rad[f][j];
             }
         }
     }

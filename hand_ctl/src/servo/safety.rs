@@ -3,6 +3,8 @@
 //! flexor (extensor) is over the tendon force limit is not driven further
 //! into flexion (extension) than where it is measured. Faulted fingers and
 //! the emergency stop are handled before this, in [`super::Servo::step`].
+//! Which joints were clamped and held this cycle is kept per finger for
+//! `hand/state` and for the outcome of the request that drove them.
 
 use super::{Inputs, Servo};
 
@@ -10,6 +12,8 @@ use super::{Inputs, Servo};
 pub fn apply(s: &mut Servo, inputs: &Inputs) {
     let limit = s.cfg.tendon_limit_n;
     for f in 0..4 {
+        s.clamped[f] = 0;
+        s.tendon_held[f] = 0;
         for j in 0..4 {
             let (lo, hi) = s.limits[f][j];
             let mut d = s.desired[f][j];
@@ -19,6 +23,7 @@ pub fn apply(s: &mut Servo, inputs: &Inputs) {
             let clamped = d.clamp(lo, hi);
             if clamped != d {
                 s.limit_clamps += 1;
+                s.clamped[f] |= 1 << j;
             }
             d = clamped;
             let q = inputs.joint_rad[f][j];
@@ -27,6 +32,7 @@ pub fn apply(s: &mut Servo, inputs: &Inputs) {
             if flexor_over || extensor_over {
                 d = q.clamp(lo, hi);
                 s.tendon_limit_hits += 1;
+                s.tendon_held[f] |= 1 << j;
             }
             s.desired[f][j] = d;
         }

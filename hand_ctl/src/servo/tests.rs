@@ -14,6 +14,8 @@ struct Plant {
     q: FingerJoints,
     wall: [[Option<f64>; 4]; 4],
     faulted: [bool; 4],
+    bits: [u8; 4],
+    blocked: [[bool; 4]; 4],
     tactile: [bool; 4],
     estop: bool,
 }
@@ -24,6 +26,8 @@ impl Plant {
             q: [[0.0, 0.1, 0.1, 0.1]; 4],
             wall: [[None; 4]; 4],
             faulted: [false; 4],
+            bits: [0; 4],
+            blocked: [[false; 4]; 4],
             tactile: [false; 4],
             estop: false,
         }
@@ -39,6 +43,7 @@ impl Plant {
             }),
             extensor_n: [[5.0; 4]; 4],
             faulted: self.faulted,
+            fault_bits: self.bits,
             tactile_contact: self.tactile,
             estop: self.estop,
         }
@@ -49,6 +54,9 @@ impl Plant {
                 continue;
             }
             for j in 0..4 {
+                if self.blocked[f][j] {
+                    continue;
+                }
                 let mut q = self.q[f][j] + 0.3 * (d[f][j] - self.q[f][j]);
                 if let Some(w) = self.wall[f][j] {
                     q = q.min(w + TAU_MAX / K_WALL);
@@ -587,4 +595,386 @@ proptest! {
             p.follow(&d);
         }
     }
+}
+
+/// The reproduction: close finger 1's PIP (0x0040) while watching its
+/// MCP pair (0x0020), with the PIP blocked: nothing loads the watched pair.
+fn blocked_pip_grasp(id: u64) -> (Plant, HandCommand) {
+    let mut p = Plant::new();
+    p.blocked[1][2] = true;
+    let mut c = cmd(id, HandCommandKind::Grasp);
+    c.joint_mask = 0x0040;
+    c.tendon_mask = 0x0020;
+    c.threshold = 3.0;
+    (p, c)
+}
+
+#[test]
+fn grasp_fails_when_a_closing_joint_stalls_short_of_its_target_without_the_monitored_contact() {
+    let (mut p, c) = blocked_pip_grasp(40);
+    let mut s = servo(&p);
+    s.accept(&c, &p.inputs());
+    let done = run_until_done(&mut s, &mut p, 40, 5000);
+    assert_eq!(done.outcome, Outcome::Failed.as_u8(), "{:?}", done.message);
+    let m = done.message.as_str();
+    assert!(
+        m.starts_with("grasp_force: finger 1 joint 2 stalled")
+            && m.contains("no monitored contact"),
+        "{m}"
+    );
+    // Within a second of the stall (250 Hz), not at a caller's timeout.
+    assert!(done.ended_cycle - done.accepted_cycle < 250, "{done:?}");
+}
+
+#[test]
+fn a_grasp_fails_at_its_time_limit() {
+    // The request's own limit (duration_s) is shorter than the stall rule's 0.5 s.
+    let (mut p, mut c) = blocked_pip_grasp(41);
+    c.duration_s = 0.2;
+    let mut s = servo(&p);
+    s.accept(&c, &p.inputs());
+    let done = run_until_done(&mut s, &mut p, 41, 5000);
+    assert_eq!(done.outcome, Outcome::Failed.as_u8());
+    assert_eq!(
+        done.message.as_str(),
+        "grasp_force: no grasp within its 0.2 s limit"
+    );
+    assert_eq!(done.ended_cycle - done.accepted_cycle, 50);
+    assert_eq!(GRASP_TIME_LIMIT_S, 10.0);
+}
+
+#[test]
+fn a_finger_back_from_a_dropout_rejoins_its_trajectory_and_the_move_succeeds() {
+    let mut p = Plant::new();
+    let mut s = servo(&p);
+    let mut c = cmd(42, HandCommandKind::TrajectoryJoint);
+    c.target_rad = [[0.0, 1.0, 1.0, 1.0]; 4];
+    c.duration_s = 1.0;
+    s.accept(&c, &p.inputs());
+    run(&mut s, &mut p, 50);
+    p.faulted[2] = true;
+    run(&mut s, &mut p, 60);
+    let held = p.q[2];
+    assert_eq!(s.desired()[2], held, "held while out");
+    assert_eq!(s.finger_flags(2).frozen, 1);
+    p.faulted[2] = false;
+    run(&mut s, &mut p, 1);
+    // It steps to where the motion is now, not back to where it stopped.
+    assert!(s.desired()[2][1] > held[1] + 0.05, "{:?}", s.desired()[2]);
+    let done = run_until_done(&mut s, &mut p, 42, 400);
+    assert_eq!(done.outcome, Outcome::Reached.as_u8(), "{:?}", done.message);
+    assert!((p.q[2][1] - 1.0).abs() < 0.01, "{:?}", p.q[2]);
+    assert_eq!(s.finger_flags(2).frozen, 0);
+}
+
+#[test]
+fn a_finger_still_out_when_its_motion_ends_fails_it() {
+    let mut p = Plant::new();
+    let mut s = servo(&p);
+    let mut c = cmd(43, HandCommandKind::TrajectoryJoint);
+    c.target_rad = [[0.0, 1.0, 1.0, 1.0]; 4];
+    c.duration_s = 0.5;
+    s.accept(&c, &p.inputs());
+    run(&mut s, &mut p, 20);
+    p.faulted[1] = true;
+    let done = run_until_done(&mut s, &mut p, 43, 400);
+    assert_eq!(done.outcome, Outcome::Failed.as_u8());
+    assert!(
+        done.message
+            .as_str()
+            .starts_with("finger 1 faulted and held")
+    );
+}
+
+#[test]
+fn a_finger_back_in_a_guarded_position_move_gives_no_false_contact() {
+    let mut p = Plant::new();
+    let mut s = servo(&p);
+    let mut c = cmd(44, HandCommandKind::Guarded);
+    c.contact = ContactKind::Position.as_u8();
+    c.finger_mask = 0b0010;
+    c.target_rad = [[0.0, 1.2, 1.2, 0.6]; 4];
+    c.duration_s = 1.5;
+    s.accept(&c, &p.inputs());
+    run(&mut s, &mut p, 60);
+    p.faulted[1] = true;
+    run(&mut s, &mut p, 150);
+    p.faulted[1] = false;
+    let done = run_until_done(&mut s, &mut p, 44, 1000);
+    assert_eq!(done.outcome, Outcome::Reached.as_u8(), "{:?}", done.message);
+    assert_eq!(done.finger_outcome[1], Outcome::Reached.as_u8());
+    assert!((p.q[1][1] - 1.2).abs() < 0.02, "{:?}", p.q[1]);
+}
+
+#[test]
+fn a_real_contact_after_rejoining_a_guarded_move_is_still_seen() {
+    let mut p = Plant::new();
+    p.wall[1][1] = Some(0.9);
+    let mut s = servo(&p);
+    let mut c = cmd(45, HandCommandKind::Guarded);
+    c.contact = ContactKind::Position.as_u8();
+    c.finger_mask = 0b0010;
+    c.target_rad = [[0.0, 1.4, 0.1, 0.1]; 4];
+    c.duration_s = 2.0;
+    s.accept(&c, &p.inputs());
+    run(&mut s, &mut p, 40);
+    p.faulted[1] = true;
+    run(&mut s, &mut p, 40);
+    p.faulted[1] = false;
+    let done = run_until_done(&mut s, &mut p, 45, 1000);
+    assert_eq!(done.finger_outcome[1], Outcome::Contact.as_u8(), "{done:?}");
+}
+
+#[test]
+fn an_over_force_bit_holds_its_finger_and_the_outcome_names_it() {
+    let mut p = Plant::new();
+    let mut s = servo(&p);
+    let mut c = cmd(46, HandCommandKind::TrajectoryJoint);
+    c.target_rad = [[0.0, 1.0, 1.0, 1.0]; 4];
+    c.duration_s = 1.0;
+    s.accept(&c, &p.inputs());
+    run(&mut s, &mut p, 60);
+    p.bits[1] = fault_bit::OVER_FORCE;
+    run(&mut s, &mut p, 1);
+    let held = p.q[1];
+    let done = run_until_done(&mut s, &mut p, 46, 400);
+    assert_eq!(s.desired()[1], held);
+    assert_eq!(s.finger_flags(1).held_for, fault_bit::OVER_FORCE);
+    assert_eq!(done.outcome, Outcome::Failed.as_u8());
+    assert_eq!(
+        done.message.as_str(),
+        "finger 1 faulted and held (over-force (bit 1)); the others: trajectory ended"
+    );
+    assert!((p.q[2][1] - 1.0).abs() < 0.01, "the others went on");
+}
+
+#[test]
+fn bits_left_by_a_gone_condition_are_cleared_when_a_request_starts() {
+    let mut p = Plant::new();
+    p.bits = [fault_bit::COMMAND_TIMEOUT, 0, fault_bit::OVER_FORCE, 0];
+    let mut s = servo(&p);
+    run(&mut s, &mut p, 2);
+    // Over-force holds finger 2 while nothing runs.
+    assert_eq!(s.finger_flags(2).held_for, fault_bit::OVER_FORCE);
+    assert_eq!(s.take_clear(), 0);
+    let mut c = cmd(47, HandCommandKind::TrajectoryJoint);
+    c.target_rad = [[0.0, 0.6, 0.6, 0.6]; 4];
+    c.duration_s = 0.5;
+    s.accept(&c, &p.inputs());
+    // The flag goes to the nodes that report bits; the process sends it.
+    assert_eq!(s.take_clear(), 0b0101);
+    assert_eq!(s.take_clear(), 0);
+    // The nodes report the bits gone: finger 2 moves with the others.
+    p.bits = [0; 4];
+    let done = run_until_done(&mut s, &mut p, 47, 400);
+    assert_eq!(done.outcome, Outcome::Reached.as_u8(), "{:?}", done.message);
+    assert!((p.q[2][1] - 0.6).abs() < 0.01);
+}
+
+#[test]
+fn a_bit_that_comes_back_after_the_clear_holds_the_finger() {
+    let mut p = Plant::new();
+    p.bits[3] = fault_bit::OVER_TEMPERATURE;
+    let mut s = servo(&p);
+    let mut c = cmd(48, HandCommandKind::TrajectoryJoint);
+    c.target_rad = [[0.0, 0.8, 0.8, 0.8]; 4];
+    c.duration_s = 1.0;
+    s.accept(&c, &p.inputs());
+    assert_eq!(s.take_clear(), 0b1000);
+    // The node is still hot: after the grace the bit holds the finger.
+    let done = run_until_done(&mut s, &mut p, 48, 400);
+    assert_eq!(done.outcome, Outcome::Failed.as_u8());
+    assert!(
+        done.message
+            .as_str()
+            .starts_with("finger 3 faulted and held (over-temperature (bit 3))"),
+        "{:?}",
+        done.message
+    );
+    assert!(p.q[3][1] < 0.5, "held after the grace: {:?}", p.q[3]);
+}
+
+#[test]
+fn clear_sends_the_flag_and_reports_bits_that_stay() {
+    let mut p = Plant::new();
+    p.bits = [fault_bit::COMMAND_TIMEOUT; 4];
+    let mut s = servo(&p);
+    s.accept(&cmd(49, HandCommandKind::Clear), &p.inputs());
+    assert_eq!(s.take_clear(), 0xF);
+    p.bits = [0; 4];
+    let done = run_until_done(&mut s, &mut p, 49, 100);
+    assert_eq!(done.outcome, Outcome::Reached.as_u8());
+    assert_eq!(done.message.as_str(), "fault bits cleared");
+    p.bits[3] = fault_bit::OVER_TEMPERATURE;
+    s.accept(&cmd(50, HandCommandKind::Clear), &p.inputs());
+    assert_eq!(s.take_clear(), 0xF);
+    let done = run_until_done(&mut s, &mut p, 50, 200);
+    assert_eq!(done.outcome, Outcome::Failed.as_u8());
+    assert_eq!(
+        done.message.as_str(),
+        "finger 3 still reports over-temperature (bit 3)"
+    );
+}
+
+#[test]
+fn clear_does_not_stop_a_running_motion() {
+    let mut p = Plant::new();
+    let mut s = servo(&p);
+    let mut c = cmd(51, HandCommandKind::TrajectoryJoint);
+    c.target_rad = [[0.0, 0.8, 0.8, 0.8]; 4];
+    c.duration_s = 0.5;
+    s.accept(&c, &p.inputs());
+    run(&mut s, &mut p, 10);
+    s.accept(&cmd(52, HandCommandKind::Clear), &p.inputs());
+    let done = run_until_done(&mut s, &mut p, 51, 400);
+    assert_eq!(done.outcome, Outcome::Reached.as_u8(), "{:?}", done.message);
+}
+
+#[test]
+fn hold_puts_the_nodes_in_hold_mode_until_the_next_request() {
+    let mut p = Plant::new();
+    let mut s = servo(&p);
+    s.accept(&cmd(53, HandCommandKind::Hold), &p.inputs());
+    run(&mut s, &mut p, 1);
+    assert_eq!(s.modes(), &[NodeMode::Hold; 4]);
+    let mut c = cmd(54, HandCommandKind::Goto);
+    c.finger_mask = 0b0010;
+    c.target_rad = [[0.0, 0.3, 0.3, 0.3]; 4];
+    s.accept(&c, &p.inputs());
+    run(&mut s, &mut p, 1);
+    assert_eq!(
+        s.modes(),
+        &[
+            NodeMode::Hold,
+            NodeMode::Servo,
+            NodeMode::Hold,
+            NodeMode::Hold
+        ]
+    );
+}
+
+#[test]
+fn a_goto_beyond_the_joint_limits_says_it_was_clamped() {
+    let mut p = Plant::new();
+    let mut s = servo(&p);
+    let hi = s.limits()[1][2].1;
+    let mut c = cmd(55, HandCommandKind::Goto);
+    c.finger_mask = 0b0010;
+    c.target_rad = [[0.0, 0.3, 3.0, 0.3]; 4];
+    s.accept(&c, &p.inputs());
+    let done = run_until_done(&mut s, &mut p, 55, 500);
+    assert_eq!(done.outcome, Outcome::Reached.as_u8());
+    assert_eq!(
+        done.message.as_str(),
+        format!(
+            "arrived; finger 1 joint 2 target clamped to its limit {:.1}°",
+            hi.to_degrees()
+        )
+    );
+    // Targets of fingers the request does not drive are not reported.
+    let mut c = cmd(56, HandCommandKind::Goto);
+    c.finger_mask = 0b0010;
+    c.target_rad = [[9.0; 4], [0.0, 0.3, 0.3, 0.3], [9.0; 4], [9.0; 4]];
+    s.accept(&c, &p.inputs());
+    let done = run_until_done(&mut s, &mut p, 56, 500);
+    assert_eq!(done.message.as_str(), "arrived");
+}
+
+#[test]
+fn a_goto_held_by_the_tendon_limit_says_so() {
+    let mut p = Plant::new();
+    let mut s = servo(&p);
+    let mut c = cmd(57, HandCommandKind::Goto);
+    c.finger_mask = 0b0010;
+    c.target_rad = [[0.0, 1.2, 0.1, 0.1]; 4];
+    c.duration_s = 0.2;
+    let over = |p: &Plant| {
+        let mut i = p.inputs();
+        i.flexor_n[1][1] = 500.0;
+        i
+    };
+    s.accept(&c, &over(&p));
+    let mut done = None;
+    for _ in 0..200 {
+        let d = *s.step(&over(&p));
+        p.follow(&d);
+        if s.last_done().request_id == 57 {
+            done = Some(*s.last_done());
+            break;
+        }
+        assert_eq!(s.finger_flags(1).tendon_held, 0b0010);
+    }
+    let done = done.expect("the goto ended");
+    assert_eq!(done.outcome, Outcome::Failed.as_u8());
+    let m = done.message.as_str();
+    assert!(
+        m.starts_with("goto held by the tendon force limit: finger 1 joint 1 stopped"),
+        "{m}"
+    );
+}
+
+#[test]
+fn measured_angles_beyond_the_model_limits_are_flagged() {
+    let mut p = Plant::new();
+    let mut s = servo(&p);
+    run(&mut s, &mut p, 1);
+    assert_eq!(s.finger_flags(2).beyond_limits, 0);
+    let hi = s.limits()[2][3].1;
+    p.q[2][3] = hi + 0.2;
+    let inp = p.inputs();
+    s.step(&inp);
+    assert_eq!(s.finger_flags(2).beyond_limits, 0b1000);
+    // ... and the command goes back inside: that is a clamp.
+    assert_eq!(s.finger_flags(2).clamped, 0);
+}
+
+#[test]
+fn nan_negative_and_absurd_numbers_are_refused_naming_the_field() {
+    let p = Plant::new();
+    let mut s = servo(&p);
+    let guarded = |id: u64, threshold: f64, duration_s: f64| {
+        let mut c = cmd(id, HandCommandKind::Guarded);
+        c.contact = ContactKind::Force.as_u8();
+        c.finger_mask = 0b0010;
+        c.target_rad = [[0.0, 0.5, 0.5, 0.1]; 4];
+        c.threshold = threshold;
+        c.duration_s = duration_s;
+        c
+    };
+    for (id, c, starts) in [
+        (
+            60,
+            guarded(60, f64::NAN, 1.0),
+            "threshold NaN N is not a finite number",
+        ),
+        (61, guarded(61, -1.0, 1.0), "threshold -1 N is negative"),
+        (
+            62,
+            guarded(62, 1e300, 1.0),
+            "threshold 1e300 N is over the 1000 N limit",
+        ),
+        (
+            63,
+            guarded(63, 1.0, f64::NAN),
+            "duration_s NaN s is not a finite number",
+        ),
+        (
+            64,
+            guarded(64, 1.0, 1e300),
+            "duration_s 1e300 s is over the 600 s limit",
+        ),
+        (
+            65,
+            guarded(65, 1.0, f64::INFINITY),
+            "duration_s inf s is not a finite number",
+        ),
+    ] {
+        s.accept(&c, &p.inputs());
+        s.step(&p.inputs());
+        let d = s.last_done();
+        assert_eq!(d.request_id, id);
+        assert_eq!(d.outcome, Outcome::Failed.as_u8());
+        assert_eq!(d.message.as_str(), starts);
+    }
+    assert!(s.active().request_id == 0, "nothing runs");
 }

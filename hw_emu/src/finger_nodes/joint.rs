@@ -112,6 +112,9 @@ pub struct Joints {
     /// Flexor and extensor tensions at the last step (N).
     pub flexor_n: [f64; JOINTS],
     pub extensor_n: [f64; JOINTS],
+    /// Joints blocked at an angle (fault injection: something in the way
+    /// that takes whatever torque the servo puts on it).
+    pub blocked: [Option<f64>; JOINTS],
 }
 
 impl Joints {
@@ -123,13 +126,19 @@ impl Joints {
             servo_nm: [0.0; JOINTS],
             flexor_n: [p.pretension_n; JOINTS],
             extensor_n: [p.pretension_n; JOINTS],
+            blocked: [None; JOINTS],
         }
     }
 
     /// The tendon tensions for contact torques `tau_c` at the current speeds.
     pub fn update_tendons(&mut self, p: &JointParams, tau_c: &[f64; JOINTS]) {
         for j in 0..JOINTS {
-            let t = tau_c[j] + p.joint_damping * self.qd[j];
+            // A blocked joint's tendons carry the servo's whole torque.
+            let t = if self.blocked[j].is_some() {
+                self.servo_nm[j] + tau_c[j]
+            } else {
+                tau_c[j] + p.joint_damping * self.qd[j]
+            };
             self.flexor_n[j] = p.pretension_n + t.max(0.0) / p.moment_arm_m;
             self.extensor_n[j] = p.pretension_n + (-t).max(0.0) / p.moment_arm_m;
         }
@@ -148,7 +157,10 @@ impl Joints {
             };
             let v = p.max_velocity_rad_s[j];
             let qd = ((tau_s - tau_c[j]) / p.damping).clamp(-v, v);
-            let q = (self.q[j] + qd * dt).clamp(p.lower_rad[j], p.upper_rad[j]);
+            let q = match self.blocked[j] {
+                Some(at) => at,
+                None => (self.q[j] + qd * dt).clamp(p.lower_rad[j], p.upper_rad[j]),
+            };
             self.qd[j] = (q - self.q[j]) / dt.max(1e-9);
             self.q[j] = q;
             self.servo_nm[j] = tau_s;
@@ -209,6 +221,22 @@ mod tests {
             "diff {diff}"
         );
         assert_eq!(j.extensor_n[1], p.pretension_n);
+    }
+
+    #[test]
+    fn a_blocked_joint_stays_and_its_flexor_carries_the_servo_torque() {
+        let p = JointParams::nominal();
+        let mut j = Joints::at([0.0, 0.3, 0.4, 0.0], &p);
+        j.blocked[2] = Some(0.4);
+        for _ in 0..500 {
+            j.step(&p, Drive::To([0.0, 0.3, 1.5, 0.0]), &[0.0; 4], 0.004);
+        }
+        assert_eq!(j.q[2], 0.4);
+        let diff = j.flexor_n[2] - j.extensor_n[2];
+        assert!(
+            (diff - p.max_torque_nm[2] / p.moment_arm_m).abs() < 1e-6,
+            "diff {diff}"
+        );
     }
 
     #[test]

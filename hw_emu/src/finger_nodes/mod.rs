@@ -9,7 +9,12 @@
 //!
 //! Faults can be injected through a [`Handle`] (tests in-process) or the
 //! `emu/control` service (`shm_layout::emu::EmuControl`): drop a fraction of
-//! frames, silence a node, fault a node, push a joint, corrupt datagrams.
+//! frames, silence a node, fault a node, push a joint, block a joint,
+//! corrupt datagrams.
+//!
+//! The bus is the same backend hand_ctl uses: on cannelloni UDP only the
+//! configured peer (hand_ctl's address and port) is heard; datagrams from
+//! anyone else are dropped and counted ([`Handle::foreign_datagrams`]).
 
 pub mod joint;
 pub mod node;
@@ -78,6 +83,7 @@ struct Injected {
     silent: [bool; 4],
     fault_bits: [Option<u8>; 4],
     pushes: Vec<(usize, usize, f64)>,
+    blocks: Vec<(usize, usize, bool)>,
     corrupt: u32,
 }
 
@@ -87,6 +93,7 @@ struct Shared {
     reports: Mutex<[NodeReport; 4]>,
     frames_dropped: std::sync::atomic::AtomicU64,
     commands_seen: std::sync::atomic::AtomicU64,
+    foreign: std::sync::atomic::AtomicU64,
 }
 
 /// Fault injection into, and observation of, a running [`serve`].
@@ -108,6 +115,9 @@ impl Handle {
                 i.pushes.push((f, usize::from(c.joint), c.value))
             }
             Ok(EmuControlKind::CorruptDatagrams) => i.corrupt += c.value.max(0.0) as u32,
+            Ok(EmuControlKind::BlockJoint) if f < 4 => {
+                i.blocks.push((f, usize::from(c.joint), c.value != 0.0))
+            }
             _ => {}
         }
     }
@@ -137,6 +147,12 @@ impl Handle {
     /// POSITION_CMD frames received.
     pub fn commands_seen(&self) -> u64 {
         self.0.commands_seen.load(Ordering::Relaxed)
+    }
+
+    /// Datagrams (or connections) from someone other than the configured
+    /// peer, dropped unread by the bus.
+    pub fn foreign_datagrams(&self) -> u64 {
+        self.0.foreign.load(Ordering::Relaxed)
     }
 }
 
@@ -271,6 +287,7 @@ pub fn serve<W: HandWorld + ?Sized>(
             injected.silent = i.silent;
             injected.fault_bits = core::mem::take(&mut i.fault_bits);
             injected.pushes.append(&mut i.pushes);
+            injected.blocks.append(&mut i.blocks);
             injected.corrupt = core::mem::take(&mut i.corrupt);
         }
         let (drop_p, silent) = (injected.drop_fraction, injected.silent);
@@ -284,6 +301,9 @@ pub fn serve<W: HandWorld + ?Sized>(
             if let Some(b) = bits {
                 nodes[f].inject(*b);
             }
+        }
+        for (f, j, on) in core::mem::take(&mut injected.blocks) {
+            nodes[f].block(j, on);
         }
         let pushed = !pushes.is_empty();
         for (f, j, d) in pushes {
@@ -381,6 +401,10 @@ pub fn serve<W: HandWorld + ?Sized>(
                 bus.send(&protocol::encode(&s).frame)?;
             }
         }
+        handle
+            .0
+            .foreign
+            .store(bus.stats().foreign, Ordering::Relaxed);
         if dropped > 0 {
             handle
                 .0

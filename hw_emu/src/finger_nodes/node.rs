@@ -185,6 +185,13 @@ impl Node {
         }
     }
 
+    /// Blocks joint `j` where it is now (`on`) or frees it.
+    pub fn block(&mut self, j: usize, on: bool) {
+        if j < 4 {
+            self.joints.blocked[j] = on.then_some(self.joints.q[j]);
+        }
+    }
+
     /// Sets or clears injected fault bits; a faulted node holds where it is.
     pub fn inject(&mut self, bits: u8) {
         if bits != 0 && self.injected == 0 {

@@ -94,6 +94,9 @@ pub struct HandRig {
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<Result<(), finger_nodes::FingerNodeError>>>,
     pub candump: PathBuf,
+    /// hand_ctl's and the finger nodes' UDP ports on loopback.
+    pub host_port: u16,
+    pub node_port: u16,
     _guard: PrefixGuard,
 }
 
@@ -107,6 +110,18 @@ impl HandRig {
     /// As [`HandRig::start`] at servo rate `rate_hz`. Tests with many contacts
     /// run at 100 Hz: a debug build's world step takes several ms with contacts.
     pub fn start_at(rate_hz: f64, world: World, initial: [[f64; 4]; 4], extra: &[&str]) -> HandRig {
+        Self::start_with(rate_hz, world, initial, extra, |_| {})
+    }
+
+    /// As [`HandRig::start_at`], with the finger nodes' configuration
+    /// changed by `tweak` first (nodes that disagree with the model).
+    pub fn start_with(
+        rate_hz: f64,
+        world: World,
+        initial: [[f64; 4]; 4],
+        extra: &[&str],
+        tweak: impl FnOnce(&mut finger_nodes::Config),
+    ) -> HandRig {
         let prefix = unique_prefix("hand");
         let guard = PrefixGuard(prefix.clone());
         let dir = tempfile::tempdir().expect("tmp");
@@ -116,6 +131,7 @@ impl HandRig {
         let world = Arc::new(Mutex::new(world));
         let mut config = finger_nodes::Config::new(rate_hz, Some(&robot()));
         config.initial_rad = initial;
+        tweak(&mut config);
         let nodes = config.handle.clone();
         let stop = Arc::new(AtomicBool::new(false));
         let bus: Box<dyn CanBus> = hand_ctl::bus::open(&node_bus).expect("node bus");
@@ -162,6 +178,8 @@ impl HandRig {
             stop,
             thread: Some(thread),
             candump,
+            host_port: a,
+            node_port: b,
             _guard: guard,
         };
         assert!(
