@@ -100,11 +100,23 @@ pub enum HandCmd {
     Clear,
 }
 
+/// A number as typed, short for huge ones (`1e300`).
+fn num(x: f64) -> String {
+    if x.is_finite() && x.abs() >= 1e6 {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
+}
+
 /// `value` as a duration option: a finite number of seconds, 0 up to the servo's limit.
 fn check_duration(name: &str, value: f64) -> anyhow::Result<()> {
     let max = crate::servo::MAX_DURATION_S;
     if !value.is_finite() || !(0.0..=max).contains(&value) {
-        bail!("{name} {value}: expected a number of seconds from 0 to {max}");
+        bail!(
+            "{name} {}: expected a number of seconds from 0 to {max}",
+            num(value)
+        );
     }
     Ok(())
 }
@@ -112,7 +124,10 @@ fn check_duration(name: &str, value: f64) -> anyhow::Result<()> {
 /// `value` as a threshold in `unit`: a finite number over 0, at most `max`.
 fn check_threshold(name: &str, value: f64, unit: &str, max: f64) -> anyhow::Result<()> {
     if !value.is_finite() || value <= 0.0 || value > max {
-        bail!("{name} {value}: expected a number of {unit} over 0, at most {max}");
+        bail!(
+            "{name} {}: expected a number of {unit} over 0, at most {max}",
+            num(value)
+        );
     }
     Ok(())
 }
