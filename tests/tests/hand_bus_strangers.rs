@@ -113,7 +113,7 @@ fn a_stranger_on_the_loopback_bus_moves_nothing_and_is_counted_on_both_sides() {
         .lines()
         .find_map(|l| {
             l.split(", ")
-                .find(|p| p.ends_with("from strangers dropped"))
+                .find(|p| p.contains(" from strangers dropped"))
                 .and_then(|p| p.split_whitespace().next())
                 .and_then(|n| n.parse().ok())
         })
