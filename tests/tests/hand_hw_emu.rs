@@ -416,12 +416,13 @@ fn hold_and_relax_succeed_and_a_failing_primitive_exits_non_zero_with_its_reason
         s.node.map(|n| n.state)
     );
     set.hand_ok(&["hold"], "reached");
+    // HOLD puts the nodes in hold mode (CONTROL mode 2): they report state 3.
     assert!(
         wait_until(Duration::from_secs(2), || {
             s = set.hand_state();
-            s.node.iter().all(|n| n.state == 2)
+            s.node.iter().all(|n| n.state == 3)
         }),
-        "nodes not servoing after HOLD: {:?}",
+        "nodes not holding after HOLD: {:?}",
         s.node.map(|n| n.state)
     );
     // HOLD keeps the measured position: a push on a held joint springs back.
