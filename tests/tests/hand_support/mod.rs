@@ -96,6 +96,9 @@ pub struct HandRig {
     pub candump: PathBuf,
     /// hand_ctl's arguments, for [`HandRig::restart_hand`].
     args: Vec<String>,
+    /// hand_ctl's and the finger nodes' UDP ports on loopback.
+    pub host_port: u16,
+    pub node_port: u16,
     _guard: PrefixGuard,
 }
 
@@ -109,6 +112,18 @@ impl HandRig {
     /// As [`HandRig::start`] at servo rate `rate_hz`. Tests with many contacts
     /// run at 100 Hz: a debug build's world step takes several ms with contacts.
     pub fn start_at(rate_hz: f64, world: World, initial: [[f64; 4]; 4], extra: &[&str]) -> HandRig {
+        Self::start_with(rate_hz, world, initial, extra, |_| {})
+    }
+
+    /// As [`HandRig::start_at`], with the finger nodes' configuration
+    /// changed by `tweak` first (nodes that disagree with the model).
+    pub fn start_with(
+        rate_hz: f64,
+        world: World,
+        initial: [[f64; 4]; 4],
+        extra: &[&str],
+        tweak: impl FnOnce(&mut finger_nodes::Config),
+    ) -> HandRig {
         let prefix = unique_prefix("hand");
         let guard = PrefixGuard(prefix.clone());
         let dir = tempfile::tempdir().expect("tmp");
@@ -118,6 +133,7 @@ impl HandRig {
         let world = Arc::new(Mutex::new(world));
         let mut config = finger_nodes::Config::new(rate_hz, Some(&robot()));
         config.initial_rad = initial;
+        tweak(&mut config);
         let nodes = config.handle.clone();
         let stop = Arc::new(AtomicBool::new(false));
         let bus: Box<dyn CanBus> = hand_ctl::bus::open(&node_bus).expect("node bus");
@@ -165,6 +181,8 @@ impl HandRig {
             thread: Some(thread),
             candump,
             args,
+            host_port: a,
+            node_port: b,
             _guard: guard,
         };
         assert!(
