@@ -752,7 +752,7 @@ impl Primitive {
                 });
                 let waited = cycle.saturating_sub(*since);
                 match left {
-                    None if waited >= s.cfg.contact_lag_cycles as u64 + 1 => {
+                    None if waited > s.cfg.contact_lag_cycles as u64 => {
                         Some((Outcome::Reached, msg(format_args!("fault bits cleared"))))
                     }
                     Some(f) if cycle >= *deadline => {
