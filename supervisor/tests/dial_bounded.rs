@@ -88,4 +88,3 @@ proptest! {
         prop_assert!(start.elapsed() < Duration::from_secs(5));
     }
 }
-

@@ -265,8 +265,13 @@ impl Controller {
 
     /// Publishes the loss of the link at once (and again every
     /// [`DOWN_REPEAT`] while it lasts): no contact, empty images,
-    /// `link_up == 0`; offsets for pads that were in contact.
+    /// `link_up == 0`; offsets for pads that were in contact. Only once a
+    /// scan was published (before that nobody was told of a link).
     pub fn on_link_down(&mut self, sink: &mut dyn Sink, now: Instant) {
+        // Nothing was published yet, so nothing can be stale.
+        if self.scans == 0 {
+            return;
+        }
         if self
             .down_since_publish
             .is_some_and(|t| now.duration_since(t) < DOWN_REPEAT)

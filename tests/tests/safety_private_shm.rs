@@ -75,9 +75,10 @@ fn dexctl_stop_stops_a_set_whose_shared_memory_is_damaged_and_clean_removes_the_
     // The latch is persisted for whatever starts next.
     assert!(rundir::load_latch(&prefix).is_some_and(|l| l.latched));
 
+    // The last process of the set removed the damaged segment as it
+    // exited; `dexctl clean` removes whatever is still there.
     let (st, out, err) = run("dexctl", &["clean"], &prefix);
     assert!(st.success(), "clean: {out}{err}");
-    assert!(out.contains("removed"), "{out}");
     let left = shm_layout::ipc::prefix_files(&prefix);
     assert!(left.is_empty(), "left behind: {left:?}");
     assert!(out.contains("kept"), "the latched stop is kept: {out}");
