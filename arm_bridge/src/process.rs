@@ -28,8 +28,8 @@ use std::time::{Duration, Instant};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::arm::{
-    ARM_REPLY_MAX_PARTS, ARM_REPLY_PART_BYTES, ArmCommand, ArmCommandKind, ArmOutcome,
-    ArmOutcomes, ArmReply, ArmRequestOutcome, ArmState, TouchSense,
+    ARM_REPLY_MAX_PARTS, ARM_REPLY_PART_BYTES, ArmCommand, ArmCommandKind, ArmOutcome, ArmOutcomes,
+    ArmReply, ArmRequestOutcome, ArmState, TouchSense,
 };
 use shm_layout::hand::HandState;
 use shm_layout::health::ProcessState;

@@ -217,7 +217,7 @@ pub fn cannelloni_records(data: &[u8]) {
     while pos < data.len() {
         match codec::take(&data[pos..]) {
             Record::Frame { frame, used } => {
-                assert!(used >= 5 && used <= 13 && usize::from(frame.len) + 5 == used);
+                assert!((5..=13).contains(&used) && usize::from(frame.len) + 5 == used);
                 pos += used;
             }
             Record::Fd { used } => {

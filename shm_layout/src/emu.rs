@@ -63,9 +63,8 @@ pub struct WorldState {
     /// where the robot really is, whatever its controllers report.
     pub joint_rad: [f64; ROBOT_JOINTS],
 }
-const _: () = assert!(
-    core::mem::size_of::<WorldState>() == 32 + 64 + MAX_OBJECTS * 120 + ROBOT_JOINTS * 8
-);
+const _: () =
+    assert!(core::mem::size_of::<WorldState>() == 32 + 64 + MAX_OBJECTS * 120 + ROBOT_JOINTS * 8);
 
 /// Joints of the whole robot in [`WorldState::joint_rad`]: the arm's, then the hand's.
 pub const ROBOT_JOINTS: usize = crate::ARM_JOINTS + crate::FINGERS * crate::JOINTS_PER_FINGER;

@@ -280,9 +280,8 @@ pub struct HandState {
     /// Per finger: what the safety rules and the fault reactions did this cycle.
     pub fingers: [FingerFlags; FINGERS],
 }
-const _: () = assert!(
-    core::mem::size_of::<HandState>() == 1000 + 8 + 8 + HAND_RECENT * 128 + FINGERS * 8
-);
+const _: () =
+    assert!(core::mem::size_of::<HandState>() == 1000 + 8 + 8 + HAND_RECENT * 128 + FINGERS * 8);
 
 /// One finger as the servo's safety rules saw it this cycle (bit j = joint j).
 #[repr(C)]

@@ -23,7 +23,9 @@ const SET: [&str; 4] = ["hw_emu", "tactile_ctl", "hand_ctl", "arm_bridge"];
 /// The world as `dexctl world --json` prints it, if the set answers.
 fn world(prefix: &str) -> Option<Value> {
     let (st, out, _) = run("dexctl", &["world", "--json"], prefix);
-    st.success().then(|| serde_json::from_str(&out).ok()).flatten()
+    st.success()
+        .then(|| serde_json::from_str(&out).ok())
+        .flatten()
 }
 
 /// The robot's joints as the world has them (arm 0..6, then the hand).
@@ -85,7 +87,10 @@ fn chaos(victim: &str) {
     let set = EmulatedSet::up("chaos", "models/worlds/pick_and_place.toml");
     let prefix = set.prefix.clone();
     let pids = healthy_pids(&prefix).expect("every process healthy at start");
-    let victim_pid = pids[SET.iter().position(|p| *p == victim).expect("a set process")];
+    let victim_pid = pids[SET
+        .iter()
+        .position(|p| *p == victim)
+        .expect("a set process")];
     let start = joints(&prefix).expect("the world's joints");
 
     let dir = tempfile::tempdir().expect("tmp");
@@ -105,7 +110,10 @@ fn chaos(victim: &str) {
         .wait_exit(Duration::from_secs(10))
         .unwrap_or_else(|| panic!("dexctl run still running 10 s after {victim} was killed"));
     let failed_after = killed.elapsed();
-    assert!(!status.success(), "the run succeeded although {victim} was killed");
+    assert!(
+        !status.success(),
+        "the run succeeded although {victim} was killed"
+    );
     let doc: Value = serde_json::from_str(&runner.stdout()).unwrap_or_else(|e| {
         panic!(
             "dexctl run printed no JSON ({e}):\n{}\n{}",
@@ -128,9 +136,11 @@ fn chaos(victim: &str) {
     assert!(
         wait_until(Duration::from_secs(20), || {
             restored = healthy_pids(&prefix);
-            restored
-                .as_ref()
-                .is_some_and(|p| p.iter().zip(&pids).all(|(n, o)| SET.len() == p.len() && (n != o) == (*o == victim_pid)))
+            restored.as_ref().is_some_and(|p| {
+                p.iter()
+                    .zip(&pids)
+                    .all(|(n, o)| SET.len() == p.len() && (n != o) == (*o == victim_pid))
+            })
         }),
         "the set was not restored after {victim} was killed; dexctl up stderr:\n{}",
         set.up.stderr()

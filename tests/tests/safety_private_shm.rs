@@ -29,10 +29,9 @@ fn every_file_of_a_running_set_is_private_to_its_user() {
     let dir = rundir::run_dir(&set.prefix);
     let mode = std::fs::metadata(&dir).expect("run dir").mode() & 0o777;
     assert_eq!(mode, 0o700, "{} is mode {mode:o}", dir.display());
-    for name in [rundir::PIDS_FILE] {
-        let mode = std::fs::metadata(dir.join(name)).expect("pids").mode() & 0o777;
-        assert_eq!(mode, 0o600, "{name} is mode {mode:o}");
-    }
+    let name = rundir::PIDS_FILE;
+    let mode = std::fs::metadata(dir.join(name)).expect("pids").mode() & 0o777;
+    assert_eq!(mode, 0o600, "{name} is mode {mode:o}");
 }
 
 #[test]

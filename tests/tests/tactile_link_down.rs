@@ -93,7 +93,7 @@ fn an_unplugged_board_is_published_at_once_as_link_down_without_contact() {
         .subscriber::<TactileScan>(&services::TACTILE_SCAN)
         .expect("subscriber");
     let mut last: Option<TactileScan> = None;
-    let mut poll = |last: &mut Option<TactileScan>| {
+    let poll = |last: &mut Option<TactileScan>| {
         while let Ok(Some(s)) = scans.receive() {
             *last = Some(*s);
         }

@@ -31,10 +31,10 @@ use std::time::{Duration, Instant};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState};
-use shm_layout::health::Health;
 use shm_layout::hand::{
     FingerJoints, HandCommand, HandCommandKind, HandState, Outcome as HandOutcome,
 };
+use shm_layout::health::Health;
 use shm_layout::ipc::{Ipc, Ipc2};
 use shm_layout::services;
 use shm_layout::tactile::TactileScan;

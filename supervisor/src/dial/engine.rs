@@ -349,7 +349,10 @@ impl Engine<'_> {
                         return Err(RunError::Set {
                             file: p.source.name.clone(),
                             tick,
-                            cause: format!("{set}; event `{}`: {cause}", p.events[active[i].event].name),
+                            cause: format!(
+                                "{set}; event `{}`: {cause}",
+                                p.events[active[i].event].name
+                            ),
                         });
                     }
                     return Err(self.fail(p, &active[i], tick, cause));
