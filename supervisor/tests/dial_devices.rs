@@ -345,7 +345,9 @@ fn a_hand_ctl_that_restarts_mid_run_fails_the_pending_request_at_once_naming_the
     let (result, _) = run_on_fakes(
         "curl_extend.dial",
         Fakes {
-            hand_restarts_after: Some(Duration::from_millis(250)),
+            // After the backend's open, which waits up to 250 ms for the
+            // set's heartbeats (the fakes publish none).
+            hand_restarts_after: Some(Duration::from_millis(450)),
             ..FAKES
         },
     );

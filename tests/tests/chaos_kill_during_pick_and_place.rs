@@ -110,6 +110,10 @@ fn chaos(victim: &str) {
         .wait_exit(Duration::from_secs(10))
         .unwrap_or_else(|| panic!("dexctl run still running 10 s after {victim} was killed"));
     let failed_after = killed.elapsed();
+    // Where the arm is as the run reports its failure: the run has sent
+    // its ABORT by now (through a bridge that is alive unless it was the
+    // victim; a killed hw_emu takes the whole world with it).
+    let at_failure = joints(&prefix);
     assert!(
         !status.success(),
         "the run succeeded although {victim} was killed"
@@ -158,6 +162,16 @@ fn chaos(victim: &str) {
         moved < 1e-3,
         "the robot moved {moved:.4} rad after the failed run, unasked ({victim} killed)"
     );
+
+    // The arm stopped as the run failed, not later: from the first reading
+    // after the failure on, it moved less than a controller cycle's worth.
+    if let Some(at_failure) = at_failure.filter(|_| matches!(victim, "tactile_ctl" | "hand_ctl")) {
+        let drift = largest_change(&at_failure[..6], &later[..6]);
+        assert!(
+            drift < 5e-3,
+            "the arm moved {drift:.4} rad after the run reported its failure ({victim} killed)"
+        );
+    }
 
     // Asked again, the task succeeds on the restored set.
     let (st, out, err) = run("dexctl", &["run", &script, "--json"], &prefix);
