@@ -47,9 +47,11 @@ use super::wire::{self, Wire};
 /// A device state older than this means its process is gone.
 pub const STALE: Duration = Duration::from_millis(500);
 
-/// A set process whose heartbeat (10 Hz) is older than this has died or
-/// hangs: the run fails naming it.
-pub const SET_SILENCE: Duration = Duration::from_millis(1000);
+/// A set process whose heartbeat (10 Hz) is older than this hangs: the run
+/// fails naming it. Twice the supervisor's heartbeat deadline, so a process
+/// the supervisor restarts for silence is reported as restarted (another
+/// pid); a death is seen at once in `/proc`, whatever this says.
+pub const SET_SILENCE: Duration = Duration::from_millis(2000);
 
 /// How long [`DeviceBackend::open`] waits for the heartbeats of the set:
 /// two heartbeat periods and some.
