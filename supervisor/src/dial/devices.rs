@@ -217,6 +217,16 @@ impl DeviceBackend {
                 continue;
             };
             let Some(seen) = self.set[i].as_mut() else {
+                // A process whose first beat came after the open's wait is
+                // watched from now on.
+                let fresh = shm_layout::monotonic_ns().saturating_sub(h.time_ns)
+                    < SET_SILENCE.as_nanos() as u64;
+                if fresh && alive(h.pid) {
+                    self.set[i] = Some(Beat {
+                        pid: h.pid,
+                        time_ns: h.time_ns,
+                    });
+                }
                 continue;
             };
             if h.time_ns <= seen.time_ns {

@@ -120,6 +120,10 @@ pub enum RunError {
     },
 }
 
+/// How long a failed occurrence waits for [`Backend::watch`] to name a
+/// process of the set that died as its cause.
+const CAUSE_GRACE: Duration = Duration::from_millis(200);
+
 /// Runs `program` to the end, or to the first failure. The report holds
 /// what ran either way.
 pub fn run(
@@ -344,16 +348,25 @@ impl Engine<'_> {
                 Status::Running => i += 1,
                 Status::Failed(cause) => {
                     // A process of the set that died is the cause to name,
-                    // not what its death did to this occurrence.
-                    if let Err(set) = self.backend.watch() {
-                        return Err(RunError::Set {
-                            file: p.source.name.clone(),
-                            tick,
-                            cause: format!(
-                                "{set}; event `{}`: {cause}",
-                                p.events[active[i].event].name
-                            ),
-                        });
+                    // not what its death did to this occurrence (a device
+                    // link can break a moment before the death is seen).
+                    let grace = self.clock.now() + CAUSE_GRACE;
+                    loop {
+                        if let Err(set) = self.backend.watch() {
+                            return Err(RunError::Set {
+                                file: p.source.name.clone(),
+                                tick,
+                                cause: format!(
+                                    "{set}; event `{}`: {cause}",
+                                    p.events[active[i].event].name
+                                ),
+                            });
+                        }
+                        let now = self.clock.now();
+                        if now >= grace {
+                            break;
+                        }
+                        self.clock.sleep_until((now + self.opts.poll).min(grace));
                     }
                     return Err(self.fail(p, &active[i], tick, cause));
                 }
