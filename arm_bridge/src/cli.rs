@@ -21,8 +21,8 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use dex_runtime::ipc::Ipc;
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmReply, ArmState, TouchSense};
-use shm_layout::ipc::Ipc;
 use shm_layout::{FixedText, monotonic_ns, services};
 
 /// `dexctl arm` arguments.
@@ -187,7 +187,7 @@ fn state_json(s: &ArmState) -> serde_json::Value {
 /// The full output of raw command `id` from `arm/reply`, if it came: the
 /// bridge publishes it just before the outcome, so it is waiting already.
 fn collect_reply(
-    replies: &iceoryx2::port::subscriber::Subscriber<shm_layout::ipc::Ipc2, ArmReply, ()>,
+    replies: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::Ipc2, ArmReply, ()>,
     id: u64,
 ) -> Option<String> {
     let mut parts: Vec<Option<String>> = Vec::new();
@@ -307,7 +307,7 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     let epoch = first_state(&states, prefix)?.epoch;
     // Ctrl-C or SIGTERM ends the wait in order: the request is cancelled
     // (or left running with --detach) and the user told which.
-    shm_layout::process::install_termination_handler();
+    dex_runtime::process::install_termination_handler();
     // Give the bridge's subscriber a moment to see the new publisher.
     std::thread::sleep(Duration::from_millis(50));
     publisher
@@ -350,7 +350,7 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
                 last_state.elapsed().as_secs_f64()
             );
         }
-        let signalled = shm_layout::process::terminate_requested();
+        let signalled = dex_runtime::process::terminate_requested();
         if signalled || Instant::now() > deadline {
             let why = if signalled {
                 "interrupted (SIGINT/SIGTERM)".to_string()
@@ -378,7 +378,7 @@ const CANCEL_WAIT: Duration = Duration::from_secs(2);
 
 /// The first `arm/state`, within 2 s.
 fn first_state(
-    states: &iceoryx2::port::subscriber::Subscriber<shm_layout::ipc::Ipc2, ArmState, ()>,
+    states: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::Ipc2, ArmState, ()>,
     prefix: &str,
 ) -> anyhow::Result<ArmState> {
     let t0 = Instant::now();
@@ -396,8 +396,8 @@ fn first_state(
 /// Cancels what the client started with an ABORT, confirmed in `arm/state`
 /// within [`CANCEL_WAIT`]. Returns what happened, for the user.
 fn cancel(
-    publisher: &iceoryx2::port::publisher::Publisher<shm_layout::ipc::Ipc2, ArmCommand, ()>,
-    states: &iceoryx2::port::subscriber::Subscriber<shm_layout::ipc::Ipc2, ArmState, ()>,
+    publisher: &iceoryx2::port::publisher::Publisher<dex_runtime::ipc::Ipc2, ArmCommand, ()>,
+    states: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::Ipc2, ArmState, ()>,
     epoch: u64,
 ) -> String {
     let id = (monotonic_ns() << 8) ^ u64::from(std::process::id()) | 1;

@@ -33,7 +33,7 @@ pub struct Args {
     #[arg(long, default_value_t = 9600)]
     pub baud: u32,
     /// iceoryx2 system prefix.
-    #[arg(long, env = shm_layout::ipc::PREFIX_ENV, default_value = shm_layout::ipc::DEFAULT_PREFIX)]
+    #[arg(long, env = dex_runtime::ipc::PREFIX_ENV, default_value = dex_runtime::ipc::DEFAULT_PREFIX)]
     pub prefix: String,
     /// `arm/state` publication rate, Hz.
     #[arg(long, default_value_t = 50.0)]

@@ -25,6 +25,8 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
+use dex_runtime::ipc::{Ipc, Ipc2};
+use dex_runtime::process::{EStopWatch, Heartbeat, terminate_requested};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::arm::{
@@ -33,8 +35,6 @@ use shm_layout::arm::{
 };
 use shm_layout::hand::HandState;
 use shm_layout::health::ProcessState;
-use shm_layout::ipc::{Ipc, Ipc2};
-use shm_layout::process::{EStopWatch, Heartbeat, terminate_requested};
 use shm_layout::tactile::TactileScan;
 use shm_layout::{FixedText, monotonic_ns, services};
 
@@ -126,7 +126,7 @@ const KINDS_KEPT: usize = QUEUE_LIMIT * 2;
 fn empty_state() -> ArmState {
     ArmState {
         time_ns: 0,
-        epoch: shm_layout::process::start_epoch(),
+        epoch: dex_runtime::process::start_epoch(),
         wrist_m: [f64::NAN; 3],
         wrist_oat_rad: [f64::NAN; 3],
         joint_rad: [f64::NAN; 6],
@@ -869,7 +869,7 @@ struct Ports {
 /// Runs the bridge until SIGINT/SIGTERM.
 pub fn run(cfg: BridgeConfig, prefix: &str) -> anyhow::Result<()> {
     use anyhow::Context;
-    shm_layout::process::install_termination_handler();
+    dex_runtime::process::install_termination_handler();
     let ipc = Ipc::open("arm_bridge", prefix).context("open shared memory")?;
     let mut hb = Heartbeat::new(&ipc, "arm_bridge")?;
     let mut estop = EStopWatch::new(&ipc)?;

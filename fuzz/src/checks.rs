@@ -123,7 +123,7 @@ pub fn tactile(input: &[u8]) {
 /// and, when it has a place, a line and column inside the text.
 pub fn manifest(data: &[u8]) {
     let text = String::from_utf8_lossy(data);
-    match supervisor::manifest::parse(&text, "fuzz.toml", Path::new("/nonexistent")) {
+    match supervisor::launch::manifest::parse(&text, "fuzz.toml", Path::new("/nonexistent")) {
         Ok(l) => {
             // Accepted values are in range (checked again here).
             let m = &l.manifest;

@@ -117,7 +117,7 @@ fn platform_stalls(seconds: f64) {
 
 fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>, cpu_time: bool) {
     let prefix = format!("bench{}x{}", std::process::id(), rate_hz as u32);
-    let ipc = shm_layout::ipc::Ipc::open("hand_ctl", &prefix).expect("ipc");
+    let ipc = dex_runtime::ipc::Ipc::open("hand_ctl", &prefix).expect("ipc");
     let ports = Ports::open(&ipc).expect("ports");
     let (a, b) = (port(), port());
     let host = CannelloniUdp::open(

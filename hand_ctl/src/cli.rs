@@ -13,10 +13,10 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
+use dex_runtime::ipc::Ipc;
 use shm_layout::hand::{
     ContactKind, HandCommand, HandCommandKind, HandState, Outcome, RequestStatus,
 };
-use shm_layout::ipc::Ipc;
 use shm_layout::services;
 
 /// `dexctl hand` arguments.
@@ -348,7 +348,7 @@ pub fn send_and_wait(
 /// Fails at once, naming the restart, when hand_ctl's epoch changes while
 /// the request is pending (the request is lost), and when `hand/state` is
 /// silent for [`SILENT`]. On the timeout, or SIGINT/SIGTERM once a handler
-/// is installed ([`shm_layout::process::install_termination_handler`]), it
+/// is installed ([`dex_runtime::process::install_termination_handler`]), it
 /// cancels the request with a `hold` unless `on_give_up` is
 /// [`OnGiveUp::Detach`], and says which in the error.
 pub fn send_and_wait_with(
@@ -414,7 +414,7 @@ pub fn send_and_wait_with(
                 last_state.elapsed().as_secs_f64()
             );
         }
-        let signalled = shm_layout::process::terminate_requested();
+        let signalled = dex_runtime::process::terminate_requested();
         if signalled || Instant::now() > deadline {
             let why = if signalled {
                 "interrupted (SIGINT/SIGTERM)".to_string()
@@ -435,8 +435,8 @@ pub fn send_and_wait_with(
 /// position, which preempts the request), confirmed in `hand/state` within
 /// [`CANCEL_WAIT`]. Returns what happened, for the user.
 fn cancel(
-    publisher: &iceoryx2::port::publisher::Publisher<shm_layout::ipc::Ipc2, HandCommand, ()>,
-    subscriber: &iceoryx2::port::subscriber::Subscriber<shm_layout::ipc::Ipc2, HandState, ()>,
+    publisher: &iceoryx2::port::publisher::Publisher<dex_runtime::ipc::Ipc2, HandCommand, ()>,
+    subscriber: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::Ipc2, HandState, ()>,
     epoch: u64,
 ) -> String {
     let mut hold = HandCommand::new(new_request_id(), HandCommandKind::Hold);
@@ -479,7 +479,7 @@ pub fn run(args: &HandArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     let cmd = build(&args.command)?;
     // Ctrl-C or SIGTERM ends the wait in order: the primitive is cancelled
     // (or left running with --detach) and the user told which.
-    shm_layout::process::install_termination_handler();
+    dex_runtime::process::install_termination_handler();
     let on_give_up = if args.detach {
         OnGiveUp::Detach
     } else {

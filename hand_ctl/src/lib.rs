@@ -27,8 +27,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context as _;
+use dex_runtime::process::{install_termination_handler, terminate_requested};
 use shm_layout::health::ProcessState;
-use shm_layout::process::{install_termination_handler, terminate_requested};
 
 use crate::bus::CanBus;
 use crate::poses::PoseLibrary;
@@ -124,7 +124,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.rate_hz
         );
     }
-    let ipc = shm_layout::ipc::Ipc::open("hand_ctl", &args.prefix)?;
+    let ipc = dex_runtime::ipc::Ipc::open("hand_ctl", &args.prefix)?;
     let mut ports = Ports::open(&ipc)?;
     ports.beat(ProcessState::Starting, "");
     let raw = bus::open(&args.bus)?;

@@ -20,12 +20,12 @@
 
 use std::time::Duration;
 
+use dex_runtime::ipc::{Ipc, Ipc2, IpcError};
+use dex_runtime::process::{EStopWatch, Heartbeat};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::hand::{HandCommand, HandState, NodeStatus};
 use shm_layout::health::ProcessState;
-use shm_layout::ipc::{Ipc, Ipc2, IpcError};
-use shm_layout::process::{EStopWatch, Heartbeat};
 use shm_layout::tactile::TactileScan;
 use shm_layout::{monotonic_ns, services};
 
@@ -168,7 +168,7 @@ fn empty_state() -> HandState {
     HandState {
         cycle: 0,
         time_ns: 0,
-        epoch: shm_layout::process::start_epoch(),
+        epoch: dex_runtime::process::start_epoch(),
         joint_rad: [[0.0; 4]; 4],
         desired_rad: [[0.0; 4]; 4],
         flexor_n: [[0.0; 4]; 4],

@@ -105,7 +105,7 @@ fn nodes(mut bus: loopback::Loopback, stop: Arc<AtomicBool>) {
 #[test]
 fn the_servo_loop_allocates_nothing_after_start_up() {
     let prefix = format!("tnoalloc{}", std::process::id());
-    let ipc = shm_layout::ipc::Ipc::open("hand_ctl", &prefix).expect("ipc");
+    let ipc = dex_runtime::ipc::Ipc::open("hand_ctl", &prefix).expect("ipc");
     let ports = Ports::open(&ipc).expect("ports");
     let (host, node) = loopback::pair();
     let stop = Arc::new(AtomicBool::new(false));

@@ -12,9 +12,9 @@
 use std::time::Instant;
 
 use arm_bridge::protocol::{CORRECTION_HEADER, PACKET_LEN, STATUS_HEADER};
+use dex_runtime::ipc::{Ipc, Ipc2, IpcError};
 use iceoryx2::port::publisher::Publisher;
 use shm_layout::emu::{EmuProbe, EmuProbeKind, PROBE_DATA};
-use shm_layout::ipc::{Ipc, Ipc2, IpcError};
 use shm_layout::{monotonic_ns, services};
 
 /// The device a record comes from ([`EmuProbe::source`]).

@@ -17,10 +17,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Parser;
+use dex_runtime::ipc::Ipc;
+use dex_runtime::process::{Heartbeat, install_termination_handler, terminate_requested};
 use shm_layout::emu::{MAX_OBJECTS, ObjectState, WorldState};
 use shm_layout::health::ProcessState;
-use shm_layout::ipc::Ipc;
-use shm_layout::process::{Heartbeat, install_termination_handler, terminate_requested};
 use shm_layout::{FixedText, services};
 
 use crate::pty::PtyLink;

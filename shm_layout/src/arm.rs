@@ -170,7 +170,7 @@ pub type ArmOutcomes = OutcomeRing<ArmRequestOutcome, ARM_RECENT>;
 pub struct ArmState {
     /// Monotonic time of the reading, ns.
     pub time_ns: u64,
-    /// The arm_bridge instance ([`crate::process::start_epoch`]): changes
+    /// The arm_bridge instance (`dex_runtime::process::start_epoch`): changes
     /// when arm_bridge restarts, and with it every pending request is lost.
     pub epoch: u64,
     /// Wrist (flange) position in the base frame, m.

@@ -248,7 +248,7 @@ pub struct HandState {
     pub cycle: u64,
     /// Monotonic time at publication, ns.
     pub time_ns: u64,
-    /// The hand_ctl instance ([`crate::process::start_epoch`]): changes when
+    /// The hand_ctl instance (`dex_runtime::process::start_epoch`): changes when
     /// hand_ctl restarts, and with it every pending request is lost.
     pub epoch: u64,
     /// Measured joint angles (GET JOINTS), rad.

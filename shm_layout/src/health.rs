@@ -52,7 +52,7 @@ pub struct Health {
     pub loop_rate_hz: f64,
     /// Main loop iterations since start.
     pub loop_count: u64,
-    /// This process instance ([`crate::process::start_epoch`]): a new value
+    /// This process instance (`dex_runtime::process::start_epoch`): a new value
     /// means the process restarted and what it was doing is lost.
     pub epoch: u64,
     /// The current fault, or empty.

@@ -1,5 +1,6 @@
-//! Shared-memory message types, service names and the iceoryx2 set-up that
-//! every process of the dexterous-hand system shares.
+//! Shared-memory message types and service names that every process of the
+//! dexterous-hand system shares (the iceoryx2 set-up and the process
+//! runtime are in `dex_runtime`).
 //!
 //! Everything that crosses a process boundary is defined here, once, as a
 //! plain `#[repr(C)]`, `Copy`, fixed-size type deriving iceoryx2's
@@ -18,11 +19,8 @@ pub mod arm;
 pub mod emu;
 pub mod hand;
 pub mod health;
-pub mod ipc;
 pub mod latency;
-pub mod process;
 pub mod ring;
-pub mod rundir;
 pub mod services;
 pub mod tactile;
 pub mod text;

@@ -1,17 +1,13 @@
-//! dexctl, the supervisor: launches and watches the process set, and the
-//! command-line tools that talk to a running set through shared memory.
-//! The DIAL engine and the teleoperation mapper will live here too.
+//! dexctl, the supervisor, as a library with one folder per part; the
+//! binary (`main.rs`) is a thin command-line shell over them:
+//!
+//! - [`launch`]: the manifest, the launch plan, starting, watching and
+//!   restarting the process set (`dexctl up`), and the tools that talk to a
+//!   running set (`status`, `stop`, `clean`, `world`);
+//! - [`dial`]: the DIAL timeline-script engine (`dexctl check`, `dexctl run`);
+//! - [`latency`]: end-to-end latency measurement (`dexctl latency`) and its
+//!   echo process.
 
-pub mod child;
-pub mod clean;
 pub mod dial;
-pub mod echo;
-pub mod health_board;
 pub mod latency;
-pub mod manifest;
-pub mod plan;
-pub mod restart;
-pub mod status;
-pub mod stop;
-pub mod up;
-pub mod world_cmd;
+pub mod launch;

@@ -6,7 +6,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use supervisor::{clean, echo, manifest, plan, status, stop, up, world_cmd};
+use supervisor::latency::echo;
+use supervisor::launch::{clean, manifest, plan, status, stop, up, world_cmd};
 
 /// Controller of a dextrous hand on a PUMA 560: start the process set,
 /// inspect it, stop it.
@@ -84,7 +85,7 @@ enum Command {
 fn prefix(cli: &Option<String>, loaded: Option<&manifest::Loaded>) -> String {
     cli.clone()
         .or_else(|| loaded.and_then(|l| l.manifest.prefix.as_ref().map(|p| p.get_ref().clone())))
-        .unwrap_or_else(|| shm_layout::ipc::DEFAULT_PREFIX.to_string())
+        .unwrap_or_else(|| dex_runtime::ipc::DEFAULT_PREFIX.to_string())
 }
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -108,7 +109,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 loaded.override_world(world, &cwd)?;
             }
             let prefix = prefix(&cli.prefix, Some(&loaded));
-            shm_layout::ipc::validate_prefix(&prefix)?;
+            dex_runtime::ipc::validate_prefix(&prefix)?;
             let plan = plan::plan(&loaded, &prefix)?;
             up::up(&loaded, plan).map(|()| ExitCode::SUCCESS)
         }
@@ -144,7 +145,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             // A tool that finds no set running must not leave the prefix's
             // shared memory behind (refused while any process of it lives).
-            let _ = shm_layout::ipc::retire_prefix(&prefix);
+            let _ = dex_runtime::ipc::retire_prefix(&prefix);
             result
         }
     }

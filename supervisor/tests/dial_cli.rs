@@ -167,5 +167,5 @@ fn run_on_a_prefix_with_no_set_says_which_processes_are_missing() {
         "{e}"
     );
     assert!(e.contains("dexctl up"), "{e}");
-    assert!(shm_layout::ipc::retire_prefix(&prefix).unwrap().is_empty());
+    assert!(dex_runtime::ipc::retire_prefix(&prefix).unwrap().is_empty());
 }

@@ -13,6 +13,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+use dex_runtime::ipc::{Ipc, retire_prefix};
 use dial_common::{library, script};
 use shm_layout::FixedText;
 use shm_layout::arm::{
@@ -22,7 +23,6 @@ use shm_layout::hand::{
     HandCommand, HandCommandKind, HandOutcomes, HandState, LoopTiming, NodeStatus, Outcome,
     RequestStatus,
 };
-use shm_layout::ipc::{Ipc, retire_prefix};
 use shm_layout::services;
 use supervisor::dial::devices::DeviceBackend;
 use supervisor::dial::engine::{self, Options, RealClock};

@@ -19,8 +19,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use dex_runtime::ipc::Ipc;
 use serialport::{SerialPort, TTYPort};
-use shm_layout::ipc::Ipc;
 use shm_layout::tactile::TactileScan;
 use shm_layout::{monotonic_ns, services};
 use tactile_ctl::protocol::{

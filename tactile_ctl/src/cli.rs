@@ -7,9 +7,9 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use dex_runtime::ipc::Ipc;
+use dex_runtime::process::{install_termination_handler, terminate_requested};
 use serde_json::json;
-use shm_layout::ipc::Ipc;
-use shm_layout::process::{install_termination_handler, terminate_requested};
 use shm_layout::services;
 use shm_layout::tactile::{PadFeatures, TactileScan};
 

@@ -18,12 +18,12 @@
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use dex_runtime::ipc::{Ipc, Ipc2};
+use dex_runtime::process::{Heartbeat, install_termination_handler, terminate_requested};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::EventId;
 use shm_layout::health::ProcessState;
-use shm_layout::ipc::{Ipc, Ipc2};
-use shm_layout::process::{Heartbeat, install_termination_handler, terminate_requested};
 use shm_layout::tactile::{TactileScan, contact_event_id};
 use shm_layout::{monotonic_ns, services};
 

@@ -180,12 +180,12 @@ pub fn run(name: &str, args: &[&str], prefix: &str) -> (std::process::ExitStatus
 /// test that killed processes on purpose), so test runs don't accumulate
 /// them. Returns what it removed.
 pub fn remove_prefix_files(prefix: &str) -> Vec<PathBuf> {
-    let files = shm_layout::ipc::prefix_files(prefix);
+    let files = dex_runtime::ipc::prefix_files(prefix);
     for f in &files {
         let _ = std::fs::remove_file(f);
     }
     // The run directory (persisted e-stop latch, pids) of the test's prefix.
-    let _ = std::fs::remove_dir_all(shm_layout::rundir::run_dir(prefix));
+    let _ = std::fs::remove_dir_all(dex_runtime::rundir::run_dir(prefix));
     files
 }
 

@@ -8,18 +8,18 @@ mod arm_common;
 use std::time::{Duration, Instant};
 
 use arm_common::{Client, Emu, bridge, command, outcome};
+use dex_runtime::ipc::Ipc;
 use dex_tests::{PrefixGuard, unique_prefix, wait_until};
 use shm_layout::arm::{ArmCommandKind, ArmOutcome};
 use shm_layout::health::{EStop, Health, ProcessState};
-use shm_layout::ipc::Ipc;
 use shm_layout::{FixedText, monotonic_ns, services};
 
 /// Publishes a change of the latch from a publisher that stays alive, so
 /// the sample stays readable until the bridge has taken it.
-/// (`shm_layout::process::publish_estop` drops its publisher on return.)
+/// (`dex_runtime::process::publish_estop` drops its publisher on return.)
 fn set_estop(
     ipc: &Ipc,
-    keep: &mut Vec<iceoryx2::port::publisher::Publisher<shm_layout::ipc::Ipc2, EStop, ()>>,
+    keep: &mut Vec<iceoryx2::port::publisher::Publisher<dex_runtime::ipc::Ipc2, EStop, ()>>,
     latched: bool,
 ) {
     let p = ipc.publisher::<EStop>(&services::SYSTEM_ESTOP).unwrap();

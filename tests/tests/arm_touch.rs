@@ -15,11 +15,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use arm_common::{Client, Emu, bridge, command, outcome};
+use dex_runtime::ipc::Ipc;
 use dex_tests::{PrefixGuard, unique_prefix};
 use kinematics::Robot;
 use shm_layout::arm::{ArmCommandKind, ArmOutcome, TouchSense};
 use shm_layout::hand::HandState;
-use shm_layout::ipc::Ipc;
 use shm_layout::services;
 use shm_layout::tactile::TactileScan;
 

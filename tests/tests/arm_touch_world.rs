@@ -12,6 +12,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use arm_common::{Client, bridge, command, outcome, root};
+use dex_runtime::ipc::Ipc;
 use dex_tests::{PrefixGuard, unique_prefix};
 use hw_emu::puma::PumaConfig;
 use hw_emu::world::{HandModel, World};
@@ -19,7 +20,6 @@ use kinematics::Robot;
 use serialport::{SerialPort, TTYPort};
 use shm_layout::arm::{ArmCommandKind, ArmOutcome, TouchSense};
 use shm_layout::hand::HandState;
-use shm_layout::ipc::Ipc;
 use shm_layout::services;
 
 /// `3_fing_preshape` of models/poses.toml, deg.

@@ -238,7 +238,7 @@ fn a_planned_hand_motion_pauses_while_a_slow_arm_program_stretches_the_clock() {
          park  #=\npose  #=========\n",
     )
     .expect("script");
-    let ipc = shm_layout::ipc::Ipc::open("e2e_watch", &set.prefix).expect("ipc");
+    let ipc = dex_runtime::ipc::Ipc::open("e2e_watch", &set.prefix).expect("ipc");
     let state = ipc
         .subscriber::<shm_layout::hand::HandState>(&shm_layout::services::HAND_STATE)
         .expect("hand/state");

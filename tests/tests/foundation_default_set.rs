@@ -117,7 +117,7 @@ fn default_set_comes_up_survives_a_kill_and_leaves_nothing_behind() {
             "child {pid} still alive after dexctl up exited"
         );
     }
-    let left = shm_layout::ipc::prefix_files(&prefix);
+    let left = dex_runtime::ipc::prefix_files(&prefix);
     assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
     assert!(
         !std::path::Path::new(&format!("/tmp/dex-{prefix}")).exists(),

@@ -73,6 +73,6 @@ fn standalone_hw_emu_links_its_ptys_publishes_the_world_and_cleans_up() {
     assert!(!tactile.exists() && !arm.exists(), "links left behind");
     // hw_emu leaves only iceoryx2's per-prefix segment, which the last tool retires.
     let _ = run("dexctl", &["status"], &prefix);
-    let left = shm_layout::ipc::prefix_files(&prefix);
+    let left = dex_runtime::ipc::prefix_files(&prefix);
     assert!(left.is_empty(), "left: {left:?}");
 }

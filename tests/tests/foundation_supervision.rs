@@ -93,7 +93,7 @@ fn killed_and_hung_processes_are_restarted_and_ctrl_c_leaves_nothing() {
     );
     // The killed node's shared memory was cleaned (by dexctl, or by any node
     // created since, which iceoryx2 also lets clean up).
-    assert_eq!(shm_layout::ipc::dead_nodes(&prefix).unwrap(), 0);
+    assert_eq!(dex_runtime::ipc::dead_nodes(&prefix).unwrap(), 0);
 
     // SIGSTOP: alive but silent, so it misses its heartbeat deadline.
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(second as i32), Signal::SIGSTOP).unwrap();
@@ -122,7 +122,7 @@ fn killed_and_hung_processes_are_restarted_and_ctrl_c_leaves_nothing() {
     for pid in [first, second, third] {
         assert!(!alive(pid), "process {pid} still alive");
     }
-    let left = shm_layout::ipc::prefix_files(&prefix);
+    let left = dex_runtime::ipc::prefix_files(&prefix);
     assert!(left.is_empty(), "iceoryx2 files left: {left:?}");
     assert!(
         up.stderr()
@@ -183,7 +183,7 @@ fn too_many_restarts_stop_the_set_naming_the_process_and_its_stderr() {
         err.contains("Its last stderr lines:\n    hw_emu: emulating tactile"),
         "{err}"
     );
-    let left = shm_layout::ipc::prefix_files(&prefix);
+    let left = dex_runtime::ipc::prefix_files(&prefix);
     assert!(left.is_empty(), "left {left:?}; stderr:\n{err}");
 }
 
@@ -202,7 +202,7 @@ fn bad_manifest_is_refused_before_anything_starts() {
     );
     assert!(err.contains(&want), "{err}");
     assert!(
-        shm_layout::ipc::prefix_files(&prefix).is_empty(),
+        dex_runtime::ipc::prefix_files(&prefix).is_empty(),
         "nothing may start"
     );
 

@@ -219,7 +219,7 @@ fn the_emergency_stop_holds_the_hand_within_a_cycle_and_refuses_requests_until_c
         wait_until(Duration::from_secs(3), || rig.emu()[1].q_rad[2] > 0.3),
         "the fingers move"
     );
-    shm_layout::process::publish_estop(&rig.ipc, true, "test").expect("estop");
+    dex_runtime::process::publish_estop(&rig.ipc, true, "test").expect("estop");
     let s = mover.join().expect("mover");
     assert_eq!(s.outcome, Outcome::Failed.as_u8());
     assert_eq!(s.message.as_str(), "emergency stop");
@@ -247,7 +247,7 @@ fn the_emergency_stop_holds_the_hand_within_a_cycle_and_refuses_requests_until_c
         "{:?}",
         refused.message
     );
-    shm_layout::process::publish_estop(&rig.ipc, false, "test").expect("clear");
+    dex_runtime::process::publish_estop(&rig.ipc, false, "test").expect("clear");
     assert!(wait_until(Duration::from_secs(2), || rig
         .next_state()
         .estop

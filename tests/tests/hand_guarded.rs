@@ -13,11 +13,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use dex_runtime::ipc::Ipc;
 use hand_support::{HandRig, arm_over, robot, world};
 use hw_emu::world::World;
 use nalgebra::Vector3;
 use shm_layout::hand::{ContactKind, HandCommand, HandCommandKind, Outcome, RequestStatus};
-use shm_layout::ipc::Ipc;
 use shm_layout::tactile::{HoughLine, MAX_LINES, PAD_SIDE, PadFeatures, TactileScan};
 
 fn hand_at_cylinder() -> World {

@@ -18,6 +18,7 @@ use std::path::PathBuf;
 use std::process::ExitStatus;
 use std::time::Duration;
 
+use dex_runtime::ipc::{Ipc, Ipc2};
 use dex_tests::{EmulatedSet, project_path, run, wait_until};
 use hand_ctl::poses::PoseLibrary;
 use iceoryx2::port::publisher::Publisher;
@@ -25,7 +26,6 @@ use iceoryx2::port::subscriber::Subscriber;
 use serde_json::Value;
 use shm_layout::emu::{EmuControl, EmuControlKind, ObjectState, WorldState};
 use shm_layout::hand::HandState;
-use shm_layout::ipc::{Ipc, Ipc2};
 use shm_layout::services;
 
 /// The post's radius in guarded.toml, m.

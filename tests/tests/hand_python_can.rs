@@ -97,7 +97,7 @@ fn python_can_cannelloni_client_acts_as_the_finger_nodes_on_hand_ctls_tcp_server
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("python3");
-    let ipc = shm_layout::ipc::Ipc::open("pycan_test", &prefix).expect("ipc");
+    let ipc = dex_runtime::ipc::Ipc::open("pycan_test", &prefix).expect("ipc");
     let sub = ipc
         .subscriber::<HandState>(&shm_layout::services::HAND_STATE)
         .expect("hand/state");

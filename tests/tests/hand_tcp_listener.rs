@@ -59,7 +59,7 @@ fn an_idle_client_cannot_hold_the_listener_and_a_second_connection_is_closed() {
         let stop = stop.clone();
         std::thread::spawn(move || finger_nodes::serve(bus, world, config, &stop))
     };
-    let ipc = shm_layout::ipc::Ipc::open("tcpl_test", &prefix).expect("ipc");
+    let ipc = dex_runtime::ipc::Ipc::open("tcpl_test", &prefix).expect("ipc");
     let sub = ipc
         .subscriber::<HandState>(&shm_layout::services::HAND_STATE)
         .expect("hand/state");

@@ -6,10 +6,10 @@
 
 use std::time::Duration;
 
+use dex_runtime::rundir;
 use dex_tests::{EmulatedSet, Proc, project_path, run, wait_until};
 use nix::sys::signal::Signal;
 use serde_json::Value;
-use shm_layout::rundir;
 
 fn status(prefix: &str) -> Vec<Value> {
     let (st, out, _) = run("dexctl", &["status", "--json"], prefix);

@@ -9,13 +9,13 @@ use std::io::Write;
 use std::os::unix::fs::MetadataExt;
 use std::time::Duration;
 
+use dex_runtime::rundir;
 use dex_tests::{EmulatedSet, run, wait_until};
-use shm_layout::rundir;
 
 #[test]
 fn every_file_of_a_running_set_is_private_to_its_user() {
     let set = EmulatedSet::up("privshm", "models/worlds/default.toml");
-    let files = shm_layout::ipc::prefix_files(&set.prefix);
+    let files = dex_runtime::ipc::prefix_files(&set.prefix);
     assert!(
         files
             .iter()
@@ -40,7 +40,7 @@ fn dexctl_stop_stops_a_set_whose_shared_memory_is_damaged_and_clean_removes_the_
     let prefix = set.prefix.clone();
     let pids = rundir::load_pids(&prefix);
     assert_eq!(pids.len(), 5, "{pids:?}");
-    let mgmt = shm_layout::ipc::prefix_files(&prefix)
+    let mgmt = dex_runtime::ipc::prefix_files(&prefix)
         .into_iter()
         .find(|f| f.to_string_lossy().ends_with("global_mgmt"))
         .expect("the management segment");
@@ -78,7 +78,7 @@ fn dexctl_stop_stops_a_set_whose_shared_memory_is_damaged_and_clean_removes_the_
     // exited; `dexctl clean` removes whatever is still there.
     let (st, out, err) = run("dexctl", &["clean"], &prefix);
     assert!(st.success(), "clean: {out}{err}");
-    let left = shm_layout::ipc::prefix_files(&prefix);
+    let left = dex_runtime::ipc::prefix_files(&prefix);
     assert!(left.is_empty(), "left behind: {left:?}");
     assert!(out.contains("kept"), "the latched stop is kept: {out}");
 }

@@ -6,9 +6,9 @@
 use std::path::Path;
 use std::time::Duration;
 
+use dex_runtime::rundir;
 use dex_tests::{PrefixGuard, Proc, bin_dir, run, unique_prefix, wait_until};
 use nix::sys::signal::Signal;
-use shm_layout::rundir;
 
 fn emu_only_manifest(dir: &Path) -> std::path::PathBuf {
     let m = bin_dir()
@@ -65,13 +65,13 @@ fn a_standalone_process_leaves_no_shared_memory_behind() {
         "{}",
         emu.stderr()
     );
-    assert!(!shm_layout::ipc::prefix_files(&prefix).is_empty());
+    assert!(!dex_runtime::ipc::prefix_files(&prefix).is_empty());
     emu.signal(Signal::SIGINT);
     let st = emu
         .wait_exit(Duration::from_secs(10))
         .expect("hw_emu exits");
     assert!(st.success(), "{st:?}: {}", emu.stderr());
-    let left = shm_layout::ipc::prefix_files(&prefix);
+    let left = dex_runtime::ipc::prefix_files(&prefix);
     assert!(left.is_empty(), "left behind: {left:?}");
 }
 
@@ -121,7 +121,7 @@ fn dexctl_clean_removes_what_a_kill_9_of_dexctl_up_left_and_says_so() {
         "{out}"
     );
     assert!(out.contains(&run_dir.display().to_string()), "{out}");
-    assert!(shm_layout::ipc::prefix_files(&prefix).is_empty());
+    assert!(dex_runtime::ipc::prefix_files(&prefix).is_empty());
     assert!(!run_dir.exists());
     let (st, out, _) = run("dexctl", &["clean"], &prefix);
     assert!(st.success());

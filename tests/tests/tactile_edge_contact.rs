@@ -9,6 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use dex_runtime::ipc::Ipc;
 use dex_tests::{PrefixGuard, Proc, unique_prefix, wait_until};
 use hw_emu::tactile_board::{self, BoardConfig};
 use hw_emu::world::{World, rig::rig_model};
@@ -16,7 +17,6 @@ use iceoryx2::prelude::EventActivation;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use nix::sys::signal::Signal;
 use serialport::SerialPort;
-use shm_layout::ipc::Ipc;
 use shm_layout::services;
 use shm_layout::tactile::{TactileScan, contact_event_id};
 

@@ -9,10 +9,10 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use dex_runtime::ipc::Ipc;
 use dex_tests::{PrefixGuard, Proc, unique_prefix, wait_until};
 use hw_emu::tactile_board::{self, BoardConfig, BoardError, PadImages, PadSource};
 use serialport::{SerialPort, TTYPort};
-use shm_layout::ipc::Ipc;
 use shm_layout::services;
 use shm_layout::tactile::TactileScan;
 

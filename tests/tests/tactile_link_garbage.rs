@@ -9,10 +9,10 @@ use std::io::{Read, Write};
 
 use std::time::{Duration, Instant};
 
+use dex_runtime::ipc::Ipc;
 use dex_tests::{PrefixGuard, Proc, unique_prefix, wait_until};
 use nix::sys::signal::Signal;
 use serialport::{SerialPort, TTYPort};
-use shm_layout::ipc::Ipc;
 use shm_layout::services;
 use shm_layout::tactile::TactileScan;
 use tactile_ctl::protocol::{BoardMsg, Decoder, Encoder, HostMsg, PAD_TAXELS, PADS, fault};

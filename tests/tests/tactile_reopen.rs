@@ -10,12 +10,12 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use dex_runtime::ipc::Ipc;
 use dex_tests::{PrefixGuard, Proc, unique_prefix, wait_until};
 use hw_emu::tactile_board::{self, BoardConfig, BoardError, PadImages, PadSource};
 use nix::sys::signal::Signal;
 use serialport::{SerialPort, TTYPort};
 use shm_layout::health::{Health, ProcessState};
-use shm_layout::ipc::Ipc;
 use shm_layout::services;
 use shm_layout::tactile::TactileScan;
 

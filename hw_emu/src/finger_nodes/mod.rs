@@ -199,7 +199,7 @@ pub enum FingerNodeError {
     Bus(#[from] BusError),
     /// `emu/control` could not be opened.
     #[error("finger nodes: emu/control: {0}")]
-    Ipc(#[from] shm_layout::ipc::IpcError),
+    Ipc(#[from] dex_runtime::ipc::IpcError),
     /// Another thread panicked while holding the world.
     #[error("finger nodes: the world's lock is poisoned (another emulator panicked)")]
     WorldPoisoned,
@@ -252,7 +252,7 @@ pub fn serve<W: HandWorld + ?Sized>(
         core::array::from_fn(|f| Node::new(f as u8, config.params[f], config.initial_rad[f]));
     let ipc_control = match &config.emu_control_prefix {
         Some(prefix) => {
-            let ipc = shm_layout::ipc::Ipc::open("hw_emu", prefix)?;
+            let ipc = dex_runtime::ipc::Ipc::open("hw_emu", prefix)?;
             let sub = ipc.subscriber::<EmuControl>(&shm_layout::services::EMU_CONTROL)?;
             Some((ipc, sub))
         }

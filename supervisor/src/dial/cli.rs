@@ -37,7 +37,7 @@ pub struct ModelArgs {
 
 impl ModelArgs {
     fn library(&self) -> anyhow::Result<Library> {
-        let root = crate::manifest::project_root();
+        let root = crate::launch::manifest::project_root();
         let defaults = LibraryPaths::under(&root);
         Library::load(&LibraryPaths {
             poses: self.poses.clone().unwrap_or(defaults.poses),
@@ -193,7 +193,7 @@ pub fn run(args: &RunArgs, prefix: &str) -> anyhow::Result<ExitCode> {
 /// real hardware, which has no world (not an error).
 fn world_after_run(prefix: &str) -> Option<WorldState> {
     std::thread::sleep(WORLD_SETTLE);
-    crate::world_cmd::latest_world(prefix, WORLD_WAIT).ok()
+    crate::launch::world_cmd::latest_world(prefix, WORLD_WAIT).ok()
 }
 
 fn finish(
@@ -219,7 +219,7 @@ fn finish(
     } else {
         print!("{}", report_table(report, elapsed, unit));
         if let Some(w) = world {
-            print!("{}", crate::world_cmd::render(w));
+            print!("{}", crate::launch::world_cmd::render(w));
         }
     }
     match result {

@@ -28,6 +28,7 @@
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
+use dex_runtime::ipc::{Ipc, Ipc2};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState};
@@ -35,7 +36,6 @@ use shm_layout::hand::{
     FingerJoints, HandCommand, HandCommandKind, HandState, Outcome as HandOutcome,
 };
 use shm_layout::health::Health;
-use shm_layout::ipc::{Ipc, Ipc2};
 use shm_layout::services;
 use shm_layout::tactile::TactileScan;
 

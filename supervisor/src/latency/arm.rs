@@ -14,11 +14,11 @@
 use std::time::{Duration, Instant};
 
 use anyhow::bail;
+use dex_runtime::ipc::{Ipc, Ipc2};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState};
 use shm_layout::emu::EmuProbeKind;
-use shm_layout::ipc::{Ipc, Ipc2};
 use shm_layout::{FixedText, monotonic_ns, services};
 
 use super::figure::{Figure, RunClock};

@@ -17,13 +17,13 @@ use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use dex_runtime::ipc::{Ipc, Ipc2};
 use hand_ctl::bus::CanFrame;
 use hand_ctl::protocol::{self, Message};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::emu::{EmuProbe, EmuProbeKind};
 use shm_layout::hand::{ContactKind, HandCommand, HandCommandKind, HandState, Outcome};
-use shm_layout::ipc::{Ipc, Ipc2};
 use shm_layout::tactile::TactileScan;
 use shm_layout::{FixedText, monotonic_ns, services};
 

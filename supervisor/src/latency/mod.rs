@@ -14,6 +14,7 @@
 //! because a figure is large.
 
 mod arm;
+pub mod echo;
 mod figure;
 mod hand;
 mod platform;
@@ -27,9 +28,9 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::ValueEnum;
+use dex_runtime::ipc::Ipc;
 use indicatif::{ProgressBar, ProgressStyle};
 use shm_layout::emu::{EmuProbeKind, WorldState};
-use shm_layout::ipc::Ipc;
 use shm_layout::services;
 
 pub use figure::Figure;

@@ -10,8 +10,8 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use anyhow::Context;
+use dex_runtime::ipc::Ipc;
 use shm_layout::emu::{EmuProbe, EmuProbeKind};
-use shm_layout::ipc::Ipc;
 use shm_layout::services;
 
 /// The log of `emu/probe` records since the listener started.

@@ -1,5 +1,5 @@
 //! The `shm` path: a sample published through the project's IPC layer
-//! (`shm_layout::ipc`, layout-checked services) and received by another
+//! (`dex_runtime::ipc`, layout-checked services) and received by another
 //! process, against the same payload on services made with iceoryx2 alone,
 //! pings of the two kinds interleaved in one run so both see the same
 //! machine. The other process is this binary again (`dexctl latency
@@ -10,10 +10,10 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use dex_runtime::ipc::{Ipc, Ipc2, config_for};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use shm_layout::ipc::{Ipc, Ipc2, config_for};
 use shm_layout::latency::LatencyPing;
 use shm_layout::{monotonic_ns, services};
 
@@ -208,7 +208,7 @@ fn run_pings(
     }
     let mut layer = Figure::new(
         "shm",
-        "publish through shm_layout::ipc → receipt in another process",
+        "publish through dex_runtime::ipc → receipt in another process",
     );
     let mut raw = Figure::new(
         "shm-raw",

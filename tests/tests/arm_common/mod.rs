@@ -10,13 +10,13 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use dex_runtime::ipc::{Ipc, Ipc2};
 use dex_tests::Proc;
 use hw_emu::puma::{ArmWorld, PumaConfig};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use serialport::{SerialPort, TTYPort};
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState};
-use shm_layout::ipc::{Ipc, Ipc2};
 use shm_layout::{FixedText, monotonic_ns, services};
 
 /// The workspace root.

@@ -12,6 +12,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use dex_runtime::ipc::Ipc;
 use dex_tests::{PrefixGuard, Proc, bin_dir, free_udp_port, unique_prefix, wait_until};
 use hand_ctl::bus::CanBus;
 use hw_emu::finger_nodes::{self, Handle, NodeReport};
@@ -19,7 +20,6 @@ use hw_emu::world::World;
 use kinematics::Robot;
 use nalgebra::{DMatrix, Isometry3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
 use shm_layout::hand::{HandCommand, HandState, RequestStatus};
-use shm_layout::ipc::Ipc;
 use shm_layout::services;
 
 /// The workspace's models directory.
@@ -90,7 +90,7 @@ pub struct HandRig {
     pub world: Arc<Mutex<World>>,
     pub nodes: Handle,
     pub ipc: Ipc,
-    state: iceoryx2::port::subscriber::Subscriber<shm_layout::ipc::Ipc2, HandState, ()>,
+    state: iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::Ipc2, HandState, ()>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<Result<(), finger_nodes::FingerNodeError>>>,
     pub candump: PathBuf,

@@ -5,9 +5,9 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
+use dex_runtime::ipc::{Ipc, Ipc2};
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::health::{Health, ProcessState};
-use shm_layout::ipc::{Ipc, Ipc2};
 use shm_layout::{monotonic_ns, services};
 
 /// The newest heartbeat of each process, by process name.

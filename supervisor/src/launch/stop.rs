@@ -12,10 +12,10 @@
 
 use std::time::{Duration, Instant};
 
-use shm_layout::ipc::Ipc;
-use shm_layout::process::EStopPublisher;
+use dex_runtime::ipc::Ipc;
+use dex_runtime::process::EStopPublisher;
 
-use crate::health_board::HealthBoard;
+use crate::launch::health_board::HealthBoard;
 
 /// Processes that must act on the latch.
 const ACTORS: &[&str] = &["hand_ctl", "arm_bridge"];
@@ -39,7 +39,7 @@ pub fn stop(prefix: &str, clear: bool) -> anyhow::Result<()> {
 
 /// Latches by signals: shared memory of `prefix` failed with `why`.
 fn stop_by_signals(prefix: &str, why: &anyhow::Error) -> anyhow::Result<()> {
-    use shm_layout::rundir;
+    use dex_runtime::rundir;
     eprintln!(
         "dexctl: shared memory of prefix {prefix:?} is unusable ({why:#}); stopping the set by signals"
     );

@@ -5,9 +5,9 @@
 use std::fmt::Debug;
 use std::time::{Duration, Instant};
 
+use dex_runtime::ipc::Ipc;
 use iceoryx2::prelude::ZeroCopySend;
 use serde::Serialize;
-use shm_layout::ipc::Ipc;
 use shm_layout::services::{self, PubSub};
 use shm_layout::{arm, emu, hand, health, tactile};
 
@@ -54,11 +54,11 @@ fn run<T: Debug + ZeroCopySend + Serialize + 'static>(
     spec: &PubSub,
     opts: &EchoOpts,
 ) -> anyhow::Result<()> {
-    shm_layout::process::install_termination_handler();
+    dex_runtime::process::install_termination_handler();
     let sub = ipc.subscriber::<T>(spec)?;
     let mut n = 0u64;
     let mut last = Instant::now();
-    while !shm_layout::process::terminate_requested() {
+    while !dex_runtime::process::terminate_requested() {
         match sub.receive() {
             Ok(Some(sample)) => {
                 let v = serde_json::to_value(&*sample)?;

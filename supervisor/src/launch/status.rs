@@ -3,9 +3,9 @@
 
 use std::time::{Duration, Instant};
 
-use shm_layout::ipc::Ipc;
+use dex_runtime::ipc::Ipc;
 
-use crate::health_board::{HealthBoard, render, row_of};
+use crate::launch::health_board::{HealthBoard, render, row_of};
 
 /// How long heartbeats are collected: a few heartbeat periods.
 const LISTEN: Duration = Duration::from_millis(350);

@@ -14,7 +14,7 @@ use anyhow::Context;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
-use crate::plan::ProcSpec;
+use crate::launch::plan::ProcSpec;
 
 /// Lines of stderr kept per child.
 const TAIL_LINES: usize = 20;
@@ -53,7 +53,7 @@ impl Running {
     pub fn start(spec: &ProcSpec, prefix: &str) -> anyhow::Result<Self> {
         let mut cmd = Command::new(&spec.program);
         cmd.args(&spec.args)
-            .env(shm_layout::ipc::PREFIX_ENV, prefix)
+            .env(dex_runtime::ipc::PREFIX_ENV, prefix)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())

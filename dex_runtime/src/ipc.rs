@@ -32,8 +32,8 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue, AttributeVerifier};
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
-use crate::LAYOUT_VERSION;
-use crate::services::{Event, MAX_NODES, PubSub};
+use shm_layout::LAYOUT_VERSION;
+use shm_layout::services::{Event, MAX_NODES, PubSub};
 
 /// The iceoryx2 service variant used everywhere (inter-process).
 pub type Ipc2 = ipc::Service;

@@ -6,7 +6,7 @@
 //! latches the emergency stop, stops the children in reverse order and
 //! leaves no shared-memory files of the prefix behind.
 //!
-//! The run directory of the prefix (`shm_layout::rundir`) holds what must
+//! The run directory of the prefix (`dex_runtime::rundir`) holds what must
 //! outlive `dexctl up`: the e-stop latch, persisted on every change and
 //! restored at start (so a set restarted after a crash of `dexctl up` comes
 //! up stopped if it was stopped), and the pids of the set, which `dexctl
@@ -15,19 +15,19 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use iceoryx2::port::publisher::Publisher;
-use shm_layout::health::{EStop, ProcessState};
-use shm_layout::ipc::{Ipc, Ipc2};
-use shm_layout::process::{
+use dex_runtime::ipc::{Ipc, Ipc2};
+use dex_runtime::process::{
     EStopWatch, Heartbeat, install_termination_handler, terminate_requested,
 };
+use iceoryx2::port::publisher::Publisher;
+use shm_layout::health::{EStop, ProcessState};
 use shm_layout::services;
 
-use crate::child::{Running, describe};
-use crate::health_board::{HealthBoard, Row, render, row_of};
-use crate::manifest::Loaded;
-use crate::plan::{Plan, ProcSpec};
-use crate::restart::{Decision, RestartPolicy};
+use crate::launch::child::{Running, describe};
+use crate::launch::health_board::{HealthBoard, Row, render, row_of};
+use crate::launch::manifest::Loaded;
+use crate::launch::plan::{Plan, ProcSpec};
+use crate::launch::restart::{Decision, RestartPolicy};
 
 /// Watch-loop period.
 const TICK: Duration = Duration::from_millis(50);
@@ -89,7 +89,7 @@ impl EStopRelay {
         if self.watch.seq() != seq_before {
             // Whoever changed it persisted it too; this covers a change by
             // a publisher that could not write the run directory.
-            shm_layout::process::persist(
+            dex_runtime::process::persist(
                 self.watch.prefix(),
                 &EStop {
                     seq: self.watch.seq(),
@@ -132,7 +132,7 @@ pub fn up(loaded: &Loaded, plan: Plan) -> anyhow::Result<()> {
                 .map(|p| p.name)
                 .collect::<Vec<_>>()
                 .join(", "),
-            crate::plan::bin_dir().display()
+            crate::launch::plan::bin_dir().display()
         );
     }
     install_termination_handler();
@@ -150,10 +150,10 @@ pub fn up(loaded: &Loaded, plan: Plan) -> anyhow::Result<()> {
             "a set with prefix {prefix:?} is already up (another `dexctl up` is running); stop it first or use --prefix"
         );
     }
-    let run_dir = shm_layout::rundir::ensure_run_dir(&prefix)
+    let run_dir = dex_runtime::rundir::ensure_run_dir(&prefix)
         .with_context(|| format!("create the run directory of prefix {prefix:?}"))?;
     if plan.link_dir == run_dir {
-        shm_layout::rundir::ensure_private_dir(&plan.link_dir)
+        dex_runtime::rundir::ensure_private_dir(&plan.link_dir)
     } else {
         std::fs::create_dir_all(&plan.link_dir)
     }
@@ -293,11 +293,11 @@ pub fn up(loaded: &Loaded, plan: Plan) -> anyhow::Result<()> {
     if plan.link_dir != run_dir {
         let _ = std::fs::remove_dir_all(&plan.link_dir);
     }
-    let _ = shm_layout::rundir::clean_run_dir(&prefix);
+    let _ = dex_runtime::rundir::clean_run_dir(&prefix);
     // Another terminal's `dexctl status` may hold a node for a moment: retry.
     let deadline = Instant::now() + Duration::from_secs(3);
     let outcome = loop {
-        match shm_layout::ipc::retire_prefix(&prefix) {
+        match dex_runtime::ipc::retire_prefix(&prefix) {
             Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(50)),
             other => break other,
         }
@@ -325,25 +325,25 @@ fn pids_of(slots: &[Slot]) -> Vec<u32> {
 /// Writes the pids file: this `dexctl up`, every running child and `extra`
 /// (a child being started). A failure is reported, not fatal.
 fn record_pids(prefix: &str, slots: &[Slot], extra: Option<(&str, u32)>) {
-    let mut pids = vec![shm_layout::rundir::SetPid {
+    let mut pids = vec![dex_runtime::rundir::SetPid {
         name: "dexctl".into(),
         pid: std::process::id(),
     }];
     for s in slots {
         if let Phase::Starting(r) | Phase::Up(r) = &s.phase {
-            pids.push(shm_layout::rundir::SetPid {
+            pids.push(dex_runtime::rundir::SetPid {
                 name: s.spec.name.into(),
                 pid: r.pid(),
             });
         }
     }
     if let Some((name, pid)) = extra {
-        pids.push(shm_layout::rundir::SetPid {
+        pids.push(dex_runtime::rundir::SetPid {
             name: name.into(),
             pid,
         });
     }
-    if let Err(e) = shm_layout::rundir::store_pids(prefix, &pids) {
+    if let Err(e) = dex_runtime::rundir::store_pids(prefix, &pids) {
         eprintln!("dexctl: could not record the pids of the set: {e}");
     }
 }

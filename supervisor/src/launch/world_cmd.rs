@@ -3,8 +3,8 @@
 
 use std::time::{Duration, Instant};
 
+use dex_runtime::ipc::Ipc;
 use shm_layout::emu::WorldState;
-use shm_layout::ipc::Ipc;
 use shm_layout::services;
 
 /// Waits up to `wait` for the newest world sample.

@@ -2,12 +2,12 @@
 //! created, and say which versions; services of one prefix are invisible to
 //! another; a clean shutdown leaves no files of the prefix behind.
 
+use dex_runtime::ipc::{Ipc, IpcError, LAYOUT_ATTRIBUTE, config_for, prefix_files, retire_prefix};
 use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::{AttributeKey, AttributeSpecifier, AttributeValue};
 use shm_layout::LAYOUT_VERSION;
 use shm_layout::hand::HandState;
 use shm_layout::health::Health;
-use shm_layout::ipc::{Ipc, IpcError, LAYOUT_ATTRIBUTE, config_for, prefix_files, retire_prefix};
 use shm_layout::services;
 
 fn prefix(tag: &str) -> String {
@@ -75,7 +75,7 @@ fn same_version_connects_and_prefixes_are_isolated() {
         let pubr = ia.publisher::<Health>(&services::SYSTEM_HEALTH).unwrap();
         let sub_a = ia.subscriber::<Health>(&services::SYSTEM_HEALTH).unwrap();
         let sub_b = ib.subscriber::<Health>(&services::SYSTEM_HEALTH).unwrap();
-        let mut hb = shm_layout::process::Heartbeat::new(&ia, "tester").unwrap();
+        let mut hb = dex_runtime::process::Heartbeat::new(&ia, "tester").unwrap();
         assert!(hb.beat_if_due(true).unwrap());
         drop(pubr);
         let got = sub_a

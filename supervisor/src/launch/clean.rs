@@ -6,11 +6,11 @@
 //! that still runs). A latched e-stop is kept: clear it with
 //! `dexctl stop --clear`.
 
-use shm_layout::rundir;
+use dex_runtime::rundir;
 
 /// Cleans prefix `prefix`; prints each removed path.
 pub fn clean(prefix: &str) -> anyhow::Result<()> {
-    shm_layout::ipc::validate_prefix(prefix)?;
+    dex_runtime::ipc::validate_prefix(prefix)?;
     let running: Vec<String> = rundir::load_pids(prefix)
         .into_iter()
         .filter(rundir::is_set_process)
@@ -23,11 +23,11 @@ pub fn clean(prefix: &str) -> anyhow::Result<()> {
             if running.len() == 1 { "s" } else { "" }
         );
     }
-    let before = shm_layout::ipc::prefix_files(prefix);
+    let before = dex_runtime::ipc::prefix_files(prefix);
     // Removes dead nodes and the management segment; refuses a live node.
-    match shm_layout::ipc::retire_prefix(prefix) {
+    match dex_runtime::ipc::retire_prefix(prefix) {
         Ok(_) => {}
-        Err(e @ shm_layout::ipc::IpcError::Iceoryx { .. })
+        Err(e @ dex_runtime::ipc::IpcError::Iceoryx { .. })
             if e.to_string().contains("nodes still alive") =>
         {
             anyhow::bail!("prefix {prefix:?} is in use: {e}")
@@ -37,7 +37,7 @@ pub fn clean(prefix: &str) -> anyhow::Result<()> {
     }
     // Whatever iceoryx2 could not remove (a damaged segment) goes by name:
     // no process of the prefix is alive, so nothing uses these files.
-    for f in shm_layout::ipc::prefix_files(prefix) {
+    for f in dex_runtime::ipc::prefix_files(prefix) {
         std::fs::remove_file(&f).map_err(|e| anyhow::anyhow!("remove {}: {e}", f.display()))?;
     }
     let mut removed: Vec<_> = before.into_iter().filter(|f| !f.exists()).collect();

@@ -11,7 +11,7 @@ use serde::Deserialize;
 use toml::Spanned;
 
 /// The built-in manifest: everything emulated, loopback transports.
-pub const DEFAULT_MANIFEST: &str = include_str!("../default_manifest.toml");
+pub const DEFAULT_MANIFEST: &str = include_str!("../../default_manifest.toml");
 
 /// A manifest that could not be used.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -404,7 +404,7 @@ impl Loaded {
     pub fn validate(&self) -> Result<(), ManifestError> {
         let m = &self.manifest;
         if let Some(p) = &m.prefix
-            && shm_layout::ipc::validate_prefix(p.get_ref()).is_err()
+            && dex_runtime::ipc::validate_prefix(p.get_ref()).is_err()
         {
             return Err(self.at(
                 "prefix",

@@ -15,9 +15,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 
-use crate::health::{EStop, HEARTBEAT_PERIOD_MS, Health, ProcessState};
 use crate::ipc::{Ipc, Ipc2, IpcError};
-use crate::{FixedText, LAYOUT_VERSION, monotonic_ns, services};
+use shm_layout::health::{EStop, HEARTBEAT_PERIOD_MS, Health, ProcessState};
+use shm_layout::{FixedText, LAYOUT_VERSION, monotonic_ns, services};
 
 static TERMINATE: AtomicBool = AtomicBool::new(false);
 

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
-use crate::manifest::Loaded;
+use crate::launch::manifest::Loaded;
 
 /// One process of the set.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -212,7 +212,7 @@ mod tests {
         let cwd = tempfile::tempdir().unwrap();
         let world = cwd.path().join("bulb.toml");
         std::fs::write(&world, "").unwrap();
-        let mut loaded = crate::manifest::builtin();
+        let mut loaded = crate::launch::manifest::builtin();
         loaded
             .override_world(Path::new("bulb.toml"), cwd.path())
             .unwrap();
