@@ -252,93 +252,105 @@ fn udp() -> &'static std::sync::Mutex<Udp> {
 /// The cannelloni UDP decoder of hand_ctl's bus, fed each input as one
 /// datagram from its configured peer over loopback: never panics, counts a
 /// datagram it refuses, and yields at most as many frames as fit in it.
+///
+/// Each input is followed by a marker datagram (one frame whose data are
+/// this execution's number), and the check reads until the marker: the
+/// loopback socket keeps the peer's order, so every frame of the input
+/// has been read by then, and no execution waits on a timeout.
 pub fn cannelloni_udp(data: &[u8]) {
+    static RUN: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let Ok(mut u) = udp().lock() else {
         return;
     };
     let data = &data[..data.len().min(65_000)];
+    let run = RUN.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let marker = hand_ctl::bus::CanFrame::new(MARKER_ID, &run.to_le_bytes());
+    // cannelloni v2 header (version 2, data, sequence, one frame), one record.
+    let mut datagram = [0u8; 5 + codec::MAX_RECORD];
+    datagram[..5].copy_from_slice(&[2, 0, 0, 0, 1]);
+    let len = 5 + codec::put(&marker, &mut datagram[5..]);
     let before = u.bus.stats();
-    if u.peer.send(data).is_err() {
+    if u.peer.send(data).is_err() || u.peer.send(&datagram[..len]).is_err() {
         return;
     }
     let mut frames = 0u64;
-    // Loopback delivery is immediate; allow a moment for a loaded machine.
-    while let Ok(Some(_)) =
-        u.bus
-            .recv_timeout(Duration::from_micros(if frames == 0 { 2000 } else { 0 }))
-    {
-        frames += 1;
+    loop {
+        match u.bus.recv_timeout(Duration::from_secs(2)) {
+            Ok(Some(f)) if f.id == MARKER_ID && f.data() == run.to_le_bytes() => break,
+            Ok(Some(f)) if f.id == MARKER_ID => {} // an earlier execution's marker
+            Ok(Some(_)) => frames += 1,
+            Ok(None) => panic!("the marker datagram of execution {run} never came"),
+            Err(_) => return,
+        }
     }
     let after = u.bus.stats();
     assert!(frames <= (data.len() / 5) as u64 + 1);
     assert!(after.corrupt >= before.corrupt);
 }
 
+/// CAN id of the marker frame that ends each UDP execution.
+const MARKER_ID: u32 = 0x7FF;
+
 struct Tcp {
     bus: CannelloniTcp,
     addr: SocketAddr,
-    client: Option<TcpStream>,
 }
 
 fn tcp() -> &'static std::sync::Mutex<Tcp> {
     static TCP: OnceLock<std::sync::Mutex<Tcp>> = OnceLock::new();
     TCP.get_or_init(|| {
+        // libFuzzer's own main does not ignore SIGPIPE as Rust's does: a
+        // write to a connection the server has dropped must be an error,
+        // not the end of the process.
+        // SAFETY: setting a signal's disposition to SIG_IGN has no preconditions.
+        unsafe { libc::signal(libc::SIGPIPE, libc::SIG_IGN) };
         let probe = TcpListener::bind("127.0.0.1:0").expect("probe");
         let addr = probe.local_addr().expect("address");
         drop(probe);
         let uri = format!("cannelloni-tcp-listen:{addr}");
         let bus = CannelloniTcp::listen(&uri, &addr.to_string()).expect("cannelloni TCP server");
-        std::sync::Mutex::new(Tcp {
-            bus,
-            addr,
-            client: None,
-        })
+        std::sync::Mutex::new(Tcp { bus, addr })
     })
 }
 
 /// The cannelloni TCP decoder of hand_ctl's bus (server side), fed each
-/// input as stream bytes after the banner on one long-lived connection
-/// (reconnected when the server drops it for corruption): never panics,
-/// never yields more frames than the bytes can hold.
+/// input as the stream of one connection after its banner: never panics,
+/// never yields more frames than the bytes can hold. The client shuts its
+/// side after the input, so the server has read everything once it has
+/// dropped the connection (end of stream, or corruption) and no execution
+/// waits on a timeout.
 pub fn cannelloni_tcp(data: &[u8]) {
-    use std::io::{Read, Write};
+    use std::io::Write;
     let Ok(mut t) = tcp().lock() else {
         return;
     };
-    if t.client.is_none() || !t.bus.connected() {
-        let Ok(mut c) = TcpStream::connect(t.addr) else {
-            return;
-        };
-        let _ = c.set_nodelay(true);
-        let _ = c.set_nonblocking(true);
-        if c.write_all(BANNER).is_err() {
-            return;
-        }
-        t.client = Some(c);
-        // Let the server accept and read the banner.
-        let _ = t.bus.recv_timeout(Duration::from_millis(5));
-    }
-    let Some(c) = t.client.as_mut() else {
+    let Ok(mut c) = TcpStream::connect(t.addr) else {
         return;
     };
-    // Drain what the server sent us (its banner), so our buffers never fill.
-    let mut sink = [0u8; 4096];
-    while let Ok(n) = c.read(&mut sink) {
-        if n == 0 {
-            break;
-        }
-    }
-    if c.write_all(data).is_err() {
-        t.client = None;
+    let _ = c.set_nodelay(true);
+    if c.write_all(BANNER).is_err() || c.write_all(data).is_err() {
         return;
     }
+    let _ = c.shutdown(std::net::Shutdown::Write);
+    let accepted = t.bus.connects() + 1;
     let mut frames = 0u64;
-    while let Ok(Some(_)) =
-        t.bus
-            .recv_timeout(Duration::from_micros(if frames == 0 { 500 } else { 0 }))
-    {
-        frames += 1;
-        // A record left incomplete by the previous input may end in this one.
-        assert!(frames <= (data.len() / 5) as u64 + 3);
+    let deadline = std::time::Instant::now() + Duration::from_secs(2);
+    // Polls without waiting: the handshake is done when `connect` returns,
+    // so the server accepts, reads and drops the connection within a few
+    // calls.
+    while t.bus.connects() < accepted || t.bus.connected() {
+        match t.bus.recv_timeout(Duration::ZERO) {
+            Ok(Some(_)) => frames += 1,
+            Ok(None) => assert!(
+                std::time::Instant::now() < deadline,
+                "the server never finished a {}-byte connection",
+                data.len()
+            ),
+            Err(_) => return,
+        }
     }
+    assert!(frames <= (data.len() / 5) as u64);
+    // The server's banner to us is left unread: closing after the server
+    // did cannot reset its side.
+    drop(c);
 }

@@ -14,6 +14,7 @@
 //! because a figure is large.
 
 mod arm;
+pub mod can_listener;
 pub mod echo;
 mod figure;
 mod hand;
@@ -111,6 +112,12 @@ pub struct LatencyArgs {
     /// Compare with an earlier run's JSON: ratio per figure.
     #[arg(long, value_name = "FILE")]
     pub baseline: Option<PathBuf>,
+    /// The listener on the hand's bus: `emu` (the emulated finger nodes
+    /// time-stamp what they receive; the default) or `socketcan:IFACE` (a
+    /// second socket on the interface with kernel receive timestamps, for a
+    /// set on real hardware or on vcan).
+    #[arg(long, value_name = "LISTENER", default_value = "emu")]
+    pub bus: String,
     /// A few seconds: only check that every path produces samples.
     #[arg(long)]
     pub quick: bool,
@@ -161,7 +168,19 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
     } else {
         None
     };
-    let log = probes::ProbeLog::start(prefix)?;
+    let can_iface = match args.bus.as_str() {
+        "emu" => None,
+        b => Some(
+            b.strip_prefix("socketcan:")
+                .filter(|i| !i.is_empty())
+                .with_context(|| {
+                    format!(
+                        "--bus {b:?}: expected `emu` or `socketcan:IFACE` (e.g. socketcan:can0)"
+                    )
+                })?,
+        ),
+    };
+    let log = probes::ProbeLog::start(prefix, can_iface)?;
     let wake = platform::WakeUp::start(clock).context("start the wake-up measurement thread")?;
 
     let units: u64 = paths.iter().map(|&p| count(p)).sum();
@@ -187,8 +206,9 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
         );
         if bus_paths && !wait_for_bus(&log, listen_mark) {
             bail!(
-                "{}: no bus listener: emu/probe carries no frames on prefix {prefix:?} (the hand bus is observed by hw_emu's finger nodes; on real hardware this tool has no bus listener yet)",
-                p.name()
+                "{}: the bus listener ({}) saw no frame of the hand within 2 s on prefix {prefix:?} (with `--bus emu` the bus is observed by hw_emu's finger nodes; on real hardware or vcan use `--bus socketcan:IFACE`)",
+                p.name(),
+                args.bus
             );
         }
         let h = hand.as_mut();

@@ -1,7 +1,10 @@
 //! The "on the bus" listener: a thread that drains `emu/probe` (what the
 //! emulated devices time-stamped as they received or sent it) into a log
 //! the paths read from, counting records it missed (gaps in each source's
-//! sequence numbers).
+//! sequence numbers). With a SocketCAN bus listener
+//! ([`super::can_listener`]) the hand's frames come from that second
+//! socket instead, and the finger emulator's CAN records (if any) are left
+//! out, so each frame is logged once, by the listener on the bus.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc;
@@ -21,15 +24,21 @@ pub struct ProbeLog {
     missed: Arc<AtomicU64>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
+    can: Option<super::can_listener::CanListener>,
 }
 
 impl ProbeLog {
-    /// Starts the listener on system `prefix`.
-    pub fn start(prefix: &str) -> anyhow::Result<Self> {
+    /// Starts the listener on system `prefix`; with `can_iface`, the hand's
+    /// frames are logged by a SocketCAN listener on that interface.
+    pub fn start(prefix: &str, can_iface: Option<&str>) -> anyhow::Result<Self> {
         let records = Arc::new(Mutex::new(Vec::with_capacity(1 << 16)));
         let missed = Arc::new(AtomicU64::new(0));
         let stop = Arc::new(AtomicBool::new(false));
         let (ready_tx, ready_rx) = mpsc::channel::<Result<(), String>>();
+        let can = can_iface
+            .map(|iface| super::can_listener::CanListener::start(iface, records.clone()))
+            .transpose()?;
+        let skip_emulated_can = can.is_some();
         let (r, m, s, p) = (
             records.clone(),
             missed.clone(),
@@ -38,7 +47,7 @@ impl ProbeLog {
         );
         let thread = std::thread::Builder::new()
             .name("latency-probe".into())
-            .spawn(move || listen(&p, &r, &m, &s, &ready_tx))
+            .spawn(move || listen(&p, &r, &m, &s, skip_emulated_can, &ready_tx))
             .context("start the emu/probe listener thread")?;
         match ready_rx.recv_timeout(Duration::from_secs(5)) {
             Ok(Ok(())) => {}
@@ -50,6 +59,7 @@ impl ProbeLog {
             missed,
             stop,
             thread: Some(thread),
+            can,
         })
     }
 
@@ -83,6 +93,7 @@ impl ProbeLog {
 
 impl Drop for ProbeLog {
     fn drop(&mut self) {
+        drop(self.can.take());
         self.stop.store(true, Ordering::Relaxed);
         if let Some(t) = self.thread.take() {
             let _ = t.join();
@@ -95,6 +106,7 @@ fn listen(
     records: &Mutex<Vec<EmuProbe>>,
     missed: &AtomicU64,
     stop: &AtomicBool,
+    skip_emulated_can: bool,
     ready: &mpsc::Sender<Result<(), String>>,
 ) {
     let opened = Ipc::open("dexctl_latency_probe", prefix).and_then(|ipc| {
@@ -123,6 +135,9 @@ fn listen(
                     missed.fetch_add(p.seq - n, Ordering::Relaxed);
                 }
                 *slot = Some(p.seq + 1);
+            }
+            if skip_emulated_can && p.kind == EmuProbeKind::CanRx.as_u8() {
+                continue;
             }
             if let Ok(mut r) = records.lock() {
                 r.push(p);
