@@ -1,4 +1,4 @@
-//! The host side of the real-time path mode (PROTOCOLS.md §3): after
+//! The host side of the real-time path mode (docs/protocols.md §3): after
 //! `ALTER ON` the controller sends a status packet every 28 ms and the host
 //! answers each with the pose increment for the next cycle.
 //!

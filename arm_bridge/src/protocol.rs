@@ -1,5 +1,5 @@
 //! The VAL-II link's wire formats, shared by the bridge and the emulated
-//! controller (PROTOCOLS.md §3): the monitor's error lines, the text of
+//! controller (docs/protocols.md §3): the monitor's error lines, the text of
 //! `WHERE` and `STATUS`, locations (`name X Y Z O A T`), and the binary
 //! packets of the real-time path mode with their checksums.
 //!

@@ -42,7 +42,7 @@ pub const FLOOR_RANGE_M: (f64, f64) = (-0.3, 1.6);
 pub struct TouchSpec {
     /// What senses the touch.
     pub sense: TouchSense,
-    /// Tendon mask (DIAL.md §7 layout).
+    /// Tendon mask (docs/dial.md §7 layout).
     pub mask: u16,
     /// Force threshold, N.
     pub threshold_n: f64,

@@ -1,6 +1,6 @@
 //! `dexctl hand …`: send one primitive to the running hand_ctl of a system
 //! and wait for its outcome. Angles are centidegrees and thresholds
-//! centinewtons, as in DIAL (DIAL.md §7); masks are 16-bit joint masks
+//! centinewtons, as in DIAL (docs/dial.md §7); masks are 16-bit joint masks
 //! (`0x0666`). Exits non-zero when the primitive failed or was preempted.
 //!
 //! The outcome is looked up by request id in `hand/state`'s ring of recent

@@ -1,3 +1,6 @@
+//! The `hand_ctl` process: parses the command line, runs the servo process
+//! of the hand library, and prints its error chain once if it fails.
+
 use std::process::ExitCode;
 
 use clap::Parser;

@@ -1,4 +1,4 @@
-//! The hand bus wire format (PROTOCOLS.md §1): every frame the host and the
+//! The hand bus wire format (docs/protocols.md §1): every frame the host and the
 //! four finger nodes exchange, encoded and decoded in one place. The finger
 //! node emulator in hw_emu uses this same code, so both sides of the bus are
 //! exercised by every test.

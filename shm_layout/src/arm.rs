@@ -58,7 +58,7 @@ pub struct ArmCommand {
     pub kind: u8,
     /// [`TouchSense`] byte.
     pub touch_sense: u8,
-    /// Tendon mask watched by a force touch (DIAL.md §7 mask layout).
+    /// Tendon mask watched by a force touch (docs/dial.md §7 mask layout).
     pub touch_tendon_mask: u16,
     /// Pad area that counts as a tactile touch, taxels.
     pub touch_area_taxels: u16,

@@ -34,7 +34,7 @@ wire_enum! {
         TrajectoryTip = 5 => "trajectory_tip",
         /// GUARDED MOVE: joint trajectory to `target_rad` that stops finger by finger on `contact`.
         Guarded = 6 => "guarded",
-        /// GRASP WITH FORCE (DIAL.md §7) with `joint_mask`, `tendon_mask`, `threshold_n`.
+        /// GRASP WITH FORCE (docs/dial.md §7) with `joint_mask`, `tendon_mask`, `threshold_n`.
         Grasp = 7 => "grasp",
         /// LIMP: joints in `joint_mask` follow an outside push; the others hold.
         Limp = 8 => "limp",
@@ -46,7 +46,7 @@ wire_enum! {
         /// moves) of requests driving a finger in `finger_mask` (0: any)
         /// stand where they are until `Resume` or any new motion request;
         /// everything else (grasps, LIMP, streams) goes on. DIAL sends it
-        /// while a tick stretches (DIAL.md §5).
+        /// while a tick stretches (docs/dial.md §5).
         Pause = 11 => "pause",
         /// Planned motions go on from where `Pause` stopped them.
         Resume = 12 => "resume",
@@ -87,7 +87,7 @@ pub struct HandCommand {
     pub finger_mask: u8,
     #[cfg_attr(feature = "serde", serde(skip))]
     pub _pad: u8,
-    /// Joint mask (DIAL.md §7): bit 4f + j = finger f joint j.
+    /// Joint mask (docs/dial.md §7): bit 4f + j = finger f joint j.
     pub joint_mask: u16,
     /// Tendon mask: the tendon pairs monitored by GRASP WITH FORCE.
     pub tendon_mask: u16,
@@ -197,7 +197,7 @@ impl RequestStatus {
     }
 }
 
-/// One finger node as the servo sees it (PROTOCOLS.md §1 STATUS, plus the
+/// One finger node as the servo sees it (docs/protocols.md §1 STATUS, plus the
 /// host's own bookkeeping).
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]

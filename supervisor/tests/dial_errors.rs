@@ -1,4 +1,4 @@
-//! Every load-time error that DIAL.md names, each found before anything
+//! Every load-time error that docs/dial.md names, each found before anything
 //! moves, with file:line:col, what was expected and what was found.
 
 #![allow(clippy::unwrap_used)] // test helpers too: a failed unwrap is a failed test with a location

@@ -1,7 +1,7 @@
-//! Golden schedules: for each reference script of DIAL.md §8, the start and
+//! Golden schedules: for each reference script of docs/dial.md §8, the start and
 //! end tick of every occurrence — as `dexctl check` computes them, and as a
 //! dry run on the simulated clock executes them — equal the timings of the
-//! paper's text (tests/golden/*.golden, written from DIAL.md §8).
+//! paper's text (tests/golden/*.golden, written from docs/dial.md §8).
 
 #![allow(clippy::unwrap_used)] // test helpers too: a failed unwrap is a failed test with a location
 

@@ -1,4 +1,4 @@
-//! The tactile link's wire format (PROTOCOLS.md §2), shared by tactile_ctl
+//! The tactile link's wire format (docs/protocols.md §2), shared by tactile_ctl
 //! and the board emulator in hw_emu: postcard-serialized messages followed by
 //! a CRC-16/IBM-3740 (little-endian) of the serialized bytes, COBS-encoded
 //! and ended by a 0x00 byte.

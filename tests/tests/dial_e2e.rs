@@ -228,7 +228,7 @@ fn the_guarded_moves_stop_each_finger_at_its_own_contact() {
 fn a_planned_hand_motion_pauses_while_a_slow_arm_program_stretches_the_clock() {
     // The arm's program needs seconds for its 2 ticks; the hand pose runs
     // ticks 1-10. Tick 2 stretches until the arm is done, the hand's motion
-    // stands meanwhile (DIAL.md §5), and it still arrives.
+    // stands meanwhile (docs/dial.md §5), and it still arrives.
     let set = Set::up("default.toml");
     let dir = tempfile::tempdir().expect("tmp");
     let script = dir.path().join("pause.dial");

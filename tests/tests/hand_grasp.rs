@@ -1,4 +1,4 @@
-//! GRASP WITH FORCE (DIAL.md §7) on the default world's cylinder, through
+//! GRASP WITH FORCE (docs/dial.md §7) on the default world's cylinder, through
 //! the real hand_ctl over cannelloni: thumb and index close until every
 //! monitored tendon pair is over the threshold, as the emulator measured it,
 //! and neither finger is pressed into the cylinder.

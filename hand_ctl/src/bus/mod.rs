@@ -1,5 +1,5 @@
-//! The CAN transport behind a small trait, and its backends (PROTOCOLS.md
-//! "CAN transports"), chosen once at start-up from a URI:
+//! The CAN transport behind a small trait, and its backends (docs/protocols.md
+//! §1, CAN transports), chosen once at start-up from a URI:
 //!
 //! | URI | backend |
 //! | --- | --- |
@@ -81,7 +81,7 @@ impl CanFrame {
     }
 
     /// Bits on the wire with worst-case stuffing, for bus-load figures
-    /// (8 data bytes: 135 bits; PROTOCOLS.md §1).
+    /// (8 data bytes: 135 bits; docs/protocols.md §1).
     pub fn worst_case_bits(&self) -> u32 {
         // 47 fixed bits + 8 per byte, of which 34 + 8n are stuffable (one stuff bit per 4).
         let n = u32::from(self.len.min(8));

@@ -74,7 +74,7 @@ pub(crate) enum Primitive {
         baseline: FingerJoints,
         clamped: Option<Clamp>,
     },
-    /// GRASP WITH FORCE (DIAL.md §7).
+    /// GRASP WITH FORCE (docs/dial.md §7).
     Grasp {
         jmask: u16,
         tmask: u16,

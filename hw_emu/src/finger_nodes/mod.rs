@@ -1,5 +1,5 @@
 //! The four emulated finger joint controllers on the hand bus
-//! (PROTOCOLS.md §1), over the shared world.
+//! (docs/protocols.md §1), over the shared world.
 //!
 //! [`serve`] answers the host's frames with [`node::Node`]s, using hand_ctl's
 //! own codec. Once per SYNC it sets the finger joints in the world, steps the

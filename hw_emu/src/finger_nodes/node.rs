@@ -1,4 +1,4 @@
-//! One emulated joint controller on the hand bus, exactly as PROTOCOLS.md §1
+//! One emulated joint controller on the hand bus, exactly as docs/protocols.md §1
 //! describes the real one: it latches its sensors and answers each SYNC with
 //! JOINT_STATE, FLEXOR_FORCE and EXTENSOR_FORCE, applies the newest
 //! POSITION_CMD on SYNC, follows CONTROL mode changes, holds its measured
@@ -10,7 +10,7 @@ use hand_ctl::protocol::{Message, NodeMode, fault_bit, node_state};
 
 use super::joint::{Drive, JointParams, Joints};
 
-/// The command watchdog (PROTOCOLS.md §1).
+/// The command watchdog (docs/protocols.md §1).
 pub const WATCHDOG_NS: u64 = 50_000_000;
 /// STATUS period.
 pub const STATUS_PERIOD_NS: u64 = 100_000_000;

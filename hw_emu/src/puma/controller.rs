@@ -1,5 +1,5 @@
 //! The emulated PUMA 560 controller, without its serial line: the VAL-II
-//! monitor (prompt, echo, error lines, the PROTOCOLS.md §3 command subset),
+//! monitor (prompt, echo, error lines, the docs/protocols.md §3 command subset),
 //! the program interpreter, motion in real time and the real-time path
 //! mode (ALTER). Bytes come in with [`Controller::input`], time advances
 //! with [`Controller::tick`], and what the controller sends is taken with

@@ -1,6 +1,6 @@
 //! The emulated tactile board: four 16×16 pads read from the world's pad
 //! images, streamed on a serial port (the master side of a PTY) in the
-//! tactile link's frames (PROTOCOLS.md §2, codec in `tactile_ctl::protocol`).
+//! tactile link's frames (docs/protocols.md §2, codec in `tactile_ctl::protocol`).
 //!
 //! It answers `Start { rate_hz }` (1..=1000 Hz; other rates are clamped and
 //! flagged), `Stop` and `Tare`, sends a `Status` after every command and once

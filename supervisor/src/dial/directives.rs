@@ -209,7 +209,7 @@ pub fn parse(
             r.pos = 0;
             return Err(r
                 .err("a directive: tick, stretch_limit, repeat, run or if")
-                .with_help("directives: @tick, @stretch_limit, @repeat, @run, @if (DIAL.md §6)"));
+                .with_help("directives: @tick, @stretch_limit, @repeat, @run, @if"));
         }
     };
     r.done()?;

@@ -1,6 +1,7 @@
-//! The DIAL engine (DIAL.md): task scripts for the hand and the arm, drawn
-//! as diagrams in plain text, loaded and checked before anything moves, then
-//! run tick by tick on a logical clock.
+//! The DIAL engine: task scripts for the hand and the arm, drawn as diagrams
+//! in plain text, loaded and checked before anything moves, then run tick by
+//! tick on a logical clock. The language is described in docs/dial.md; the
+//! § numbers in this engine's comments are that document's sections.
 //!
 //! The pipeline follows the data: [`lexer`] (lines, comments, tokens) →
 //! [`parse`] (definitions, execution lines, blocks, directive lines) →
@@ -11,7 +12,7 @@
 //! injected [`clock::Clock`]; [`sim`] is the simulated pair, [`progress`]
 //! what it reports as it goes) → [`cli`].
 //!
-//! Choices where DIAL.md is silent (written down as it asks):
+//! Choices the language leaves open, as made here (docs/dial.md lists them too):
 //! - Definitions may appear anywhere in a script; an execution line may name
 //!   an event defined further down.
 //! - An execution line needs at least one blank between the event name and

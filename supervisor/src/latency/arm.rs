@@ -24,7 +24,7 @@ use shm_layout::{FixedText, monotonic_ns, services};
 use super::figure::{Figure, RunClock};
 use super::probes::ProbeLog;
 
-/// The real-time path cycle, ns (PROTOCOLS.md: a status packet every 28 ms).
+/// The real-time path cycle, ns (docs/protocols.md §3: a status packet every 28 ms).
 const ALTER_CYCLE_NS: u64 = 28_000_000;
 
 /// The arm's ports.
