@@ -1,5 +1,5 @@
 //! `dexctl check FILE` and `dexctl run [--dry-run] FILE`: the DIAL engine's
-//! command line. The lead's dexctl wires these `Args` structs and `check`/
+//! command line. dexctl's `main.rs` wires these `Args` structs and `check`/
 //! `run` functions into its subcommands.
 //!
 //! `dexctl run` prints each start, end and stretch to stdout as it happens

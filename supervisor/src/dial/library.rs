@@ -1,6 +1,6 @@
 //! The names a script may refer to, gathered before it is checked: hand
-//! poses from the pose library (`models/poses.toml`, owned by hand_ctl) and
-//! VAL-II programs and locations from `models/val2/*.v2` (owned by
+//! poses from the pose library (`models/poses.toml`, read by hand_ctl) and
+//! VAL-II programs and locations from `models/val2/*.v2` (read by
 //! arm_bridge and the emulated controller).
 //!
 //! Only the names are read here; the values are the business of the
