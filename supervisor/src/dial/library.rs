@@ -1,7 +1,7 @@
 //! The names a script may refer to, gathered before it is checked: hand
 //! poses from the pose library (`models/poses.toml`, read by hand_ctl) and
-//! VAL-II programs and locations from `models/val2/*.v2` (read by
-//! arm_bridge and the emulated controller).
+//! VAL-II programs and locations from `models/val2/*.v2` (stored on the
+//! arm controller; hw_emu's emulated controller loads them).
 //!
 //! Only the names are read here; the values are the business of the
 //! processes that own the devices. The VAL-II reader follows the format of
