@@ -21,9 +21,9 @@
 //! the hand and stops the arm.
 //!
 //! On the devices, planned motions are run by hand_ctl over their ticks'
-//! real duration (TRAJECTORY MOVE with `duration_s`); they do not pause
-//! while another occurrence stretches a tick, as they do on the simulated
-//! backend. Streaming logical-time targets would fix that; it is not done.
+//! real duration (TRAJECTORY MOVE with `duration_s`); while a tick
+//! stretches, the hand's motions that go on past it are paused (`Pause`
+//! on the fingers they drive) and resumed when the clock runs again.
 
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
