@@ -54,7 +54,7 @@ pub fn dial(data: &[u8]) {
 
 fn tactile_stream<T>(data: &[u8], cuts: &[u8]) -> Vec<T>
 where
-    T: serde::de::DeserializeOwned + serde::Serialize + PartialEq + core::fmt::Debug,
+    T: tactile_ctl::protocol::LinkMessage + serde::Serialize + PartialEq + core::fmt::Debug,
 {
     let mut dec = Decoder::<T>::new();
     let mut out = Vec::new();

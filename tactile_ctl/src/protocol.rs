@@ -81,6 +81,23 @@ pub enum HostMsg {
     Tare,
 }
 
+/// A message type of the link: postcard writes an enum's variant index as
+/// its first byte, so a frame whose first decoded byte is not below
+/// [`LinkMessage::VARIANTS`] cannot be one, and the decoder's
+/// resynchronizing search skips it without decoding the frame.
+pub trait LinkMessage: DeserializeOwned {
+    /// Number of variants of the message enum.
+    const VARIANTS: u8;
+}
+
+impl LinkMessage for BoardMsg {
+    const VARIANTS: u8 = 2;
+}
+
+impl LinkMessage for HostMsg {
+    const VARIANTS: u8 = 3;
+}
+
 /// Largest serialized message plus CRC: a `Scan` with every u16 at its
 /// longest varint (3 bytes), the variant, seq and time varints, the CRC.
 pub const MAX_PAYLOAD: usize = 1 + 5 + 10 + 3 * PADS * PAD_TAXELS + 2;
@@ -193,13 +210,13 @@ pub struct Decoder<T> {
     _msg: core::marker::PhantomData<fn() -> T>,
 }
 
-impl<T: DeserializeOwned> Default for Decoder<T> {
+impl<T: LinkMessage> Default for Decoder<T> {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl<T: DeserializeOwned> Decoder<T> {
+impl<T: LinkMessage> Decoder<T> {
     /// A decoder with its buffers allocated.
     pub fn new() -> Self {
         Self {
@@ -280,7 +297,7 @@ impl<T: DeserializeOwned> Decoder<T> {
         }
         let from = n.saturating_sub(MAX_ENCODED).max(1);
         for p in from..n {
-            if !self.chain_ok[p] {
+            if !self.chain_ok[p] || !self.may_start_message(p) {
                 continue;
             }
             if let Ok(msg) = self.candidate(p, n) {
@@ -290,6 +307,18 @@ impl<T: DeserializeOwned> Decoder<T> {
             }
         }
         None
+    }
+
+    /// Whether a frame starting at `raw[p]` can decode to a message: its
+    /// first decoded byte (the variant index) is below `T::VARIANTS`. A
+    /// COBS code of 1 decodes to a zero first, variant 0. On line noise
+    /// this leaves about one start in a hundred to decode, which keeps the
+    /// search over a long corrupt frame from costing a decode per byte.
+    fn may_start_message(&self, p: usize) -> bool {
+        match self.raw[p] {
+            1 => true,
+            _ => self.raw.get(p + 1).is_some_and(|&b| b < T::VARIANTS),
+        }
     }
 
     /// Tries `raw[start..end]` as one whole frame.

@@ -27,7 +27,7 @@ fn frame_of(msg: &BoardMsg) -> Vec<u8> {
     Encoder::new().encode(msg).expect("encode").to_vec()
 }
 
-fn decode_all<T: DeserializeOwned>(dec: &mut Decoder<T>, mut bytes: &[u8]) -> Vec<T> {
+fn decode_all<T: LinkMessage>(dec: &mut Decoder<T>, mut bytes: &[u8]) -> Vec<T> {
     let mut out = Vec::new();
     while let Some(m) = dec.next(&mut bytes) {
         out.push(m);
@@ -224,4 +224,56 @@ fn a_taxel_over_4095_with_a_good_crc_is_a_bad_frame() {
         pads,
     });
     assert_eq!(seqs(&decode_all(&mut dec, &ok)), vec![7]);
+}
+
+/// The variant index of a board message (exhaustive: a new variant must be
+/// added here, and then to `LinkMessage::VARIANTS`).
+fn board_variant(m: &BoardMsg) -> u8 {
+    match m {
+        BoardMsg::Scan { .. } => 0,
+        BoardMsg::Status { .. } => 1,
+    }
+}
+
+/// The variant index of a host message (exhaustive, as above).
+fn host_variant(m: &HostMsg) -> u8 {
+    match m {
+        HostMsg::Start { .. } => 0,
+        HostMsg::Stop => 1,
+        HostMsg::Tare => 2,
+    }
+}
+
+#[test]
+fn every_message_starts_with_its_variant_index_below_the_variant_count() {
+    let board = [
+        BoardMsg::Scan {
+            seq: 1,
+            board_time_us: 2,
+            pads: [[7; PAD_TAXELS]; PADS],
+        },
+        BoardMsg::Status {
+            seq: 1,
+            rate_hz: 100,
+            overruns: 0,
+            fault: 0,
+        },
+    ];
+    for m in &board {
+        let bytes = postcard::to_allocvec(m).expect("serialize");
+        assert_eq!(bytes[0], board_variant(m));
+        assert!(bytes[0] < BoardMsg::VARIANTS);
+    }
+    assert_eq!(usize::from(BoardMsg::VARIANTS), board.len());
+    let host = [
+        HostMsg::Start { rate_hz: 100 },
+        HostMsg::Stop,
+        HostMsg::Tare,
+    ];
+    for m in &host {
+        let bytes = postcard::to_allocvec(m).expect("serialize");
+        assert_eq!(bytes[0], host_variant(m));
+        assert!(bytes[0] < HostMsg::VARIANTS);
+    }
+    assert_eq!(usize::from(HostMsg::VARIANTS), host.len());
 }
