@@ -19,37 +19,68 @@ use hand_ctl::bus::udp::CannelloniUdp;
 use supervisor::dial::{Library, load_str};
 use tactile_ctl::protocol::{BoardMsg, Decoder, Encoder, HostMsg, PAD_TAXELS, PADS};
 
-/// The DIAL loader (lexer, parser, checker, diagnostics): never panics,
-/// every report renders, and the reports stay bounded (at most
-/// `MAX_DIAGNOSTICS` diagnostics, output linear in the input).
-pub fn dial(data: &[u8]) {
-    fn library() -> &'static Library {
-        static LIB: OnceLock<Library> = OnceLock::new();
-        LIB.get_or_init(|| {
-            let mut lib = Library::default();
-            lib.poses.insert("open_hand".into());
-            lib.add_val2(".PROGRAM relocate_object()\n.END\nretract 400 0 700 0 180 0\n");
-            lib
-        })
-    }
-    let text = String::from_utf8_lossy(data);
-    // A directory that does not exist: `@run` must fail cleanly, never read the disk.
-    if let Err(d) = load_str(
+fn dial_library() -> &'static Library {
+    static LIB: OnceLock<Library> = OnceLock::new();
+    LIB.get_or_init(|| {
+        let mut lib = Library::default();
+        lib.poses.insert("open_hand".into());
+        lib.add_val2(".PROGRAM relocate_object()\n.END\nretract 400 0 700 0 180 0\n");
+        lib
+    })
+}
+
+/// Loads `data` as a DIAL script from a directory that does not exist
+/// (`@run` must fail cleanly, never read the disk).
+fn dial_load(data: &[u8]) -> (String, Option<supervisor::dial::diag::Diagnostics>) {
+    let text = String::from_utf8_lossy(data).into_owned();
+    let r = load_str(
         "fuzz.dial",
         &text,
         Path::new("/nonexistent/dial"),
-        library(),
-    ) {
-        assert!(d.0.len() <= supervisor::dial::diag::MAX_DIAGNOSTICS);
-        let out = d.render();
-        // Each diagnostic shows at most a few source lines and labels.
-        assert!(
-            out.len() <= 4096 + d.0.len() * (2048 + 8 * text.len().min(4096)),
-            "{} bytes of diagnostics for {} bytes of script",
-            out.len(),
-            text.len()
-        );
+        dial_library(),
+    );
+    (text, r.err())
+}
+
+/// The DIAL loader (lexer, parser, checker): never panics, reports at most
+/// `MAX_DIAGNOSTICS` diagnostics, and every place a diagnostic points at
+/// lies inside the script (so it can be shown).
+pub fn dial(data: &[u8]) {
+    let (text, diags) = dial_load(data);
+    let Some(d) = diags else {
+        return;
+    };
+    assert!(d.0.len() <= supervisor::dial::diag::MAX_DIAGNOSTICS);
+    for g in &d.0 {
+        let len = g.source.text.len();
+        for span in std::iter::once(&g.span).chain(g.others.iter().map(|(s, _)| s)) {
+            assert!(
+                span.start <= span.end && span.end <= len,
+                "{span:?} outside {} bytes of {} ({} bytes of input)",
+                len,
+                g.source.name,
+                text.len()
+            );
+        }
     }
+}
+
+/// The DIAL loader and its diagnostics' rendering: every report renders,
+/// and the output stays linear in the input.
+pub fn dial_render(data: &[u8]) {
+    let (text, diags) = dial_load(data);
+    let Some(d) = diags else {
+        return;
+    };
+    assert!(d.0.len() <= supervisor::dial::diag::MAX_DIAGNOSTICS);
+    let out = d.render();
+    // Each diagnostic shows at most a few source lines and labels.
+    assert!(
+        out.len() <= 4096 + d.0.len() * (2048 + 8 * text.len().min(4096)),
+        "{} bytes of diagnostics for {} bytes of script",
+        out.len(),
+        text.len()
+    );
 }
 
 fn tactile_stream<T>(data: &[u8], cuts: &[u8]) -> Vec<T>

@@ -43,6 +43,7 @@ macro_rules! target {
 }
 
 target!(dial_parser, "dial_parser", checks::dial, 2048);
+target!(dial_render, "dial_parser", checks::dial_render, 2048);
 target!(tactile_decoder, "tactile_decoder", checks::tactile, 4096);
 target!(manifest, "manifest", checks::manifest, 2048);
 target!(val2_lines, "val2_lines", checks::val2_lines, 1024);

@@ -176,6 +176,15 @@ pub struct DiagInfo {
     pub help: Option<String>,
 }
 
+/// `span` clamped to the text of `source`: a place "at the end of the
+/// line" is the character after it, which on a last line without a newline
+/// is past the end of the file; it becomes the empty place at the end.
+fn within(source: &Source, span: Range<usize>) -> Range<usize> {
+    let len = source.text.len();
+    let end = span.end.min(len);
+    span.start.min(end)..end
+}
+
 impl Diag {
     /// A diagnostic at `span` of `source`.
     pub fn new(
@@ -189,7 +198,7 @@ impl Diag {
             kind,
             message: message.into(),
             source: source.clone(),
-            span,
+            span: within(source, span),
             label: label.into(),
             others: Vec::new(),
             help: None,
@@ -198,6 +207,7 @@ impl Diag {
 
     /// Adds a further labelled place.
     pub fn with_other(mut self, span: Range<usize>, label: impl Into<String>) -> Self {
+        let span = within(&self.source, span);
         self.others.push((span, label.into()));
         self
     }
@@ -359,6 +369,30 @@ impl std::error::Error for Diagnostics {}
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_place_at_the_end_of_a_last_line_without_newline_stays_inside_the_file() {
+        let text = "% a";
+        let err = crate::dial::load_str(
+            "t.dial",
+            text,
+            std::path::Path::new("/nonexistent"),
+            &crate::dial::Library::default(),
+        )
+        .expect_err("an event without an instruction");
+        for d in &err.0 {
+            assert!(
+                d.span.end <= text.len(),
+                "{:?} past {} bytes",
+                d.span,
+                text.len()
+            );
+        }
+        assert!(err.render().contains("t.dial:1:"), "{}", err.render());
+        let s = Source::new("t.dial", "ab");
+        let d = Diag::new(ErrorKind::BadLine, &s, 2..3, "m", "l").with_other(5..9, "o");
+        assert_eq!((d.span.clone(), d.others[0].0.clone()), (2..2, 2..2));
+    }
 
     #[test]
     fn line_and_column_count_characters() {
