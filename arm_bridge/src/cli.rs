@@ -187,7 +187,7 @@ fn state_json(s: &ArmState) -> serde_json::Value {
 /// The full output of raw command `id` from `arm/reply`, if it came: the
 /// bridge publishes it just before the outcome, so it is waiting already.
 fn collect_reply(
-    replies: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::Ipc2, ArmReply, ()>,
+    replies: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::IpcService, ArmReply, ()>,
     id: u64,
 ) -> Option<String> {
     let mut parts: Vec<Option<String>> = Vec::new();
@@ -378,7 +378,7 @@ const CANCEL_WAIT: Duration = Duration::from_secs(2);
 
 /// The first `arm/state`, within 2 s.
 fn first_state(
-    states: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::Ipc2, ArmState, ()>,
+    states: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::IpcService, ArmState, ()>,
     prefix: &str,
 ) -> anyhow::Result<ArmState> {
     let t0 = Instant::now();
@@ -396,8 +396,8 @@ fn first_state(
 /// Cancels what the client started with an ABORT, confirmed in `arm/state`
 /// within [`CANCEL_WAIT`]. Returns what happened, for the user.
 fn cancel(
-    publisher: &iceoryx2::port::publisher::Publisher<dex_runtime::ipc::Ipc2, ArmCommand, ()>,
-    states: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::Ipc2, ArmState, ()>,
+    publisher: &iceoryx2::port::publisher::Publisher<dex_runtime::ipc::IpcService, ArmCommand, ()>,
+    states: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::IpcService, ArmState, ()>,
     epoch: u64,
 ) -> String {
     let id = (monotonic_ns() << 8) ^ u64::from(std::process::id()) | 1;

@@ -25,8 +25,8 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use dex_runtime::ipc::{Ipc, Ipc2};
-use dex_runtime::process::{EStopWatch, Heartbeat, terminate_requested};
+use dex_runtime::ipc::{Ipc, IpcService};
+use dex_runtime::runner::{Flow, Lifecycle, RunContext};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::arm::{
@@ -146,6 +146,30 @@ fn empty_state() -> ArmState {
 }
 
 impl Bridge {
+    fn new(cfg: BridgeConfig) -> Self {
+        Self {
+            client: None,
+            next_connect: Instant::now(),
+            link_error: "not connected yet".into(),
+            active: Active::Idle,
+            queue: VecDeque::new(),
+            state: empty_state(),
+            abort_request: None,
+            next_where: Instant::now(),
+            estop: false,
+            hand: None,
+            tactile: None,
+            hand_ns: 0,
+            tactile_ns: 0,
+            faults: 0,
+            kinds: VecDeque::with_capacity(KINDS_KEPT),
+            idle_known: false,
+            connect_aborts: 0,
+            replies: VecDeque::new(),
+            cfg,
+        }
+    }
+
     fn finish(&mut self, id: u64, outcome: ArmOutcome, message: &str) {
         if id == 0 {
             return;
@@ -379,100 +403,33 @@ impl Bridge {
         }
     }
 
+    /// Starts the next queued request: a monitor line, or the path mode.
     fn start_next(&mut self) {
         let Some(c) = self.queue.pop_front() else {
             return;
         };
         let id = c.request_id;
-        let Some(v) = self.client.as_mut() else {
+        if self.client.is_none() {
             self.finish(
                 id,
                 ArmOutcome::Failed,
                 &format!("serial link down: {}", self.link_error),
             );
             return;
-        };
+        }
         let Ok(kind) = ArmCommandKind::try_from(c.kind) else {
             return;
         };
         let text = c.text.as_str().trim().to_string();
         let (line, timeout) = match kind {
-            ArmCommandKind::Monitor => {
-                let upper = text.to_ascii_uppercase();
-                if upper.starts_with("ALTER") {
-                    self.finish(
-                        id,
-                        ArmOutcome::Failed,
-                        "use stream_start/stream_stop for the path mode, not a raw ALTER",
-                    );
-                    return;
-                }
-                let long = ["EX", "EXECUTE", "DO"]
-                    .iter()
-                    .any(|w| upper.split_whitespace().next() == Some(w));
-                (
-                    text,
-                    if long {
-                        self.cfg.motion_timeout
-                    } else {
-                        self.cfg.command_timeout
-                    },
-                )
-            }
+            ArmCommandKind::Monitor => match self.monitor_line(id, text) {
+                Some(line) => line,
+                None => return,
+            },
             ArmCommandKind::MoveTo => (format!("DO MOVE {text}"), self.cfg.motion_timeout),
             ArmCommandKind::Execute => (format!("EX {text}"), self.cfg.motion_timeout),
             ArmCommandKind::MoveUntilTouch | ArmCommandKind::StreamStart => {
-                let touch = if kind == ArmCommandKind::MoveUntilTouch {
-                    match TouchSpec::from_command(&c) {
-                        Ok(s) => Some(TouchWatch::new(s)),
-                        Err(e) => {
-                            self.finish(id, ArmOutcome::Failed, &e);
-                            return;
-                        }
-                    }
-                } else {
-                    None
-                };
-                match AlterSession::start(v, Duration::from_millis(500)) {
-                    Ok(mut session) => {
-                        let z0 = session
-                            .last
-                            .map_or(f64::NAN, |p| p.location().pos_mm[2] / 1000.0);
-                        let floor_m = match &touch {
-                            Some(t) => {
-                                session.set_increment(t.spec().increment_mm(), true);
-                                if t.spec().floor_m.is_nan() {
-                                    z0 - DEFAULT_DEPTH_M
-                                } else {
-                                    t.spec().floor_m
-                                }
-                            }
-                            None => f64::NAN,
-                        };
-                        self.state.alter_mode = 1;
-                        self.state.moving = u8::from(touch.is_some());
-                        self.state.touch_height_m = f64::NAN;
-                        self.finish(
-                            id,
-                            ArmOutcome::Running,
-                            if touch.is_some() {
-                                "descending until touch"
-                            } else {
-                                "real-time path mode on"
-                            },
-                        );
-                        if touch.is_none() {
-                            self.finish(id, ArmOutcome::Done, "real-time path mode on");
-                        }
-                        self.active = Active::Alter {
-                            id,
-                            session: Box::new(session),
-                            touch,
-                            floor_m,
-                        };
-                    }
-                    Err(e) => self.fail_request(id, e),
-                }
+                self.start_alter(id, kind, &c);
                 return;
             }
             ArmCommandKind::StreamStop => {
@@ -481,9 +438,47 @@ impl Bridge {
             }
             ArmCommandKind::Abort | ArmCommandKind::StreamIncrement => return,
         };
+        self.start_monitor(id, kind, &c, line, timeout);
+    }
+
+    /// The line and time limit of raw monitor request `id`, or `None` (the
+    /// request refused) for a raw ALTER, which would leave the bridge
+    /// blind to the path mode it starts.
+    fn monitor_line(&mut self, id: u64, text: String) -> Option<(String, Duration)> {
+        let upper = text.to_ascii_uppercase();
+        if upper.starts_with("ALTER") {
+            self.finish(
+                id,
+                ArmOutcome::Failed,
+                "use stream_start/stream_stop for the path mode, not a raw ALTER",
+            );
+            return None;
+        }
+        let long = ["EX", "EXECUTE", "DO"]
+            .iter()
+            .any(|w| upper.split_whitespace().next() == Some(w));
+        let timeout = if long {
+            self.cfg.motion_timeout
+        } else {
+            self.cfg.command_timeout
+        };
+        Some((text, timeout))
+    }
+
+    /// Sends monitor line `line` of request `id` and makes it the running one.
+    fn start_monitor(
+        &mut self,
+        id: u64,
+        kind: ArmCommandKind,
+        c: &ArmCommand,
+        line: String,
+        timeout: Duration,
+    ) {
+        let Some(v) = self.client.as_mut() else {
+            return;
+        };
         match v.start(&line, timeout) {
             Ok(()) => {
-                let sent = line.clone();
                 self.finish(id, ArmOutcome::Running, &line);
                 if kind == ArmCommandKind::Execute {
                     self.state.program.set(c.text.as_str());
@@ -493,14 +488,67 @@ impl Bridge {
                     kind,
                     ArmCommandKind::MoveTo | ArmCommandKind::Execute
                 ));
-                self.active = Active::Monitor {
-                    id,
-                    kind,
-                    line: sent,
-                };
+                self.active = Active::Monitor { id, kind, line };
             }
             Err(e) => self.fail_request(id, e),
         }
+    }
+
+    /// Enters the path mode for request `id`: streaming (StreamStart) or a
+    /// descent until touch (MoveUntilTouch).
+    fn start_alter(&mut self, id: u64, kind: ArmCommandKind, c: &ArmCommand) {
+        let touch = if kind == ArmCommandKind::MoveUntilTouch {
+            match TouchSpec::from_command(c) {
+                Ok(s) => Some(TouchWatch::new(s)),
+                Err(e) => {
+                    self.finish(id, ArmOutcome::Failed, &e);
+                    return;
+                }
+            }
+        } else {
+            None
+        };
+        let Some(v) = self.client.as_mut() else {
+            return;
+        };
+        match AlterSession::start(v, Duration::from_millis(500)) {
+            Ok(session) => self.enter_alter(id, session, touch),
+            Err(e) => self.fail_request(id, e),
+        }
+    }
+
+    /// The path mode is on: a descent gets its increment and floor, the
+    /// request its outcome so far (a stream start is done at once).
+    fn enter_alter(&mut self, id: u64, mut session: AlterSession, touch: Option<TouchWatch>) {
+        let z0 = session
+            .last
+            .map_or(f64::NAN, |p| p.location().pos_mm[2] / 1000.0);
+        let floor_m = match &touch {
+            Some(t) => {
+                session.set_increment(t.spec().increment_mm(), true);
+                if t.spec().floor_m.is_nan() {
+                    z0 - DEFAULT_DEPTH_M
+                } else {
+                    t.spec().floor_m
+                }
+            }
+            None => f64::NAN,
+        };
+        self.state.alter_mode = 1;
+        self.state.moving = u8::from(touch.is_some());
+        self.state.touch_height_m = f64::NAN;
+        if touch.is_some() {
+            self.finish(id, ArmOutcome::Running, "descending until touch");
+        } else {
+            self.finish(id, ArmOutcome::Running, "real-time path mode on");
+            self.finish(id, ArmOutcome::Done, "real-time path mode on");
+        }
+        self.active = Active::Alter {
+            id,
+            session: Box::new(session),
+            touch,
+            floor_m,
+        };
     }
 
     fn fail_request(&mut self, id: u64, e: Val2Error) {
@@ -513,7 +561,7 @@ impl Bridge {
 
     /// Advances whatever runs, for at most about `wait`.
     fn step(&mut self, wait: Duration) {
-        let Some(v) = self.client.as_mut() else {
+        if self.client.is_none() {
             // Link down: requests fail at once rather than wait.
             for c in std::mem::take(&mut self.queue) {
                 let m = format!("serial link down: {}", self.link_error);
@@ -521,155 +569,227 @@ impl Bridge {
             }
             std::thread::sleep(wait);
             return;
-        };
-        match &mut self.active {
-            Active::Idle => {
-                if !self.queue.is_empty() {
-                    self.start_next();
-                } else if Instant::now() >= self.next_where {
-                    match v.start("WHERE", Duration::from_millis(500)) {
-                        Ok(()) => self.active = Active::Where { then: None },
-                        Err(e) => self.link_down(&e.to_string()),
-                    }
-                } else {
-                    // Drain stray bytes (and notice a dead port) while idle.
-                    if let Err(e) = v.poll(wait) {
-                        self.link_down(&e.to_string());
-                    }
-                }
-            }
-            Active::Where { then } => {
-                let r = v.poll(wait);
-                if matches!(r, Ok(None)) {
-                    return;
-                }
-                let then = then.take();
-                self.active = Active::Idle;
-                self.next_where = Instant::now() + self.cfg.where_period;
-                match r {
-                    Ok(Some(reply)) => {
-                        if let Ok(w) = crate::protocol::parse_where(&reply.lines) {
-                            self.apply_where(&w);
-                        }
-                    }
-                    Ok(None) => {}
-                    Err(e) => {
-                        if e.breaks_link() {
-                            self.link_down(&e.to_string());
-                        }
-                    }
-                }
-                if let Some((id, outcome, msg)) = then {
-                    self.finish(id, outcome, &msg);
-                }
-                if let Some(a) = self.abort_request.take() {
-                    self.finish(a, ArmOutcome::Done, "aborted the running command");
-                }
-            }
-            Active::Monitor { id, kind, line } => {
-                let (id, kind) = (*id, *kind);
-                let (outcome, msg) = match v.poll(wait) {
-                    Ok(None) => return,
-                    Ok(Some(reply)) => {
-                        if kind == ArmCommandKind::Monitor {
-                            // arm/state keeps the monitor speed true after a raw SPEED.
-                            if let Some(sp) = speed_set_by(line) {
-                                self.state.speed_percent = sp;
-                            }
-                            self.replies.push_back((id, reply.lines.join("\n")));
-                        }
-                        (
-                            ArmOutcome::Done,
-                            if reply.lines.is_empty() {
-                                "done".to_string()
-                            } else {
-                                reply.lines.join(" | ")
-                            },
-                        )
-                    }
-                    Err(e) => {
-                        let m = e.to_string();
-                        if e.breaks_link() {
-                            self.finish(id, ArmOutcome::Failed, &m);
-                            self.link_down(&m);
-                            return;
-                        }
-                        (ArmOutcome::Failed, m)
-                    }
-                };
-                self.active = Active::Idle;
-                self.state.moving = 0;
-                self.state.program_running = 0;
-                self.state.program.set("");
-                let then = Some((id, outcome, msg));
-                // The outcome goes out with a fresh pose: WHERE first.
-                match v.start("WHERE", Duration::from_millis(500)) {
-                    Ok(()) => self.active = Active::Where { then },
-                    Err(e) => {
-                        if let Some((id, outcome, msg)) = then {
-                            self.finish(id, outcome, &msg);
-                        }
-                        if let Some(a) = self.abort_request.take() {
-                            self.finish(a, ArmOutcome::Done, "aborted the running command");
-                        }
-                        self.link_down(&e.to_string());
-                    }
+        }
+        match &self.active {
+            Active::Idle => self.step_idle(wait),
+            Active::Where { .. } => self.step_where(wait),
+            Active::Monitor { .. } => {
+                if let Some((id, outcome, msg)) = self.poll_monitor(wait) {
+                    self.monitor_ended(id, outcome, msg);
                 }
             }
             Active::Alter { .. } => self.step_alter(wait),
         }
     }
 
-    fn step_alter(&mut self, wait: Duration) {
-        let (
-            Some(v),
-            Active::Alter {
-                id,
-                session,
-                touch,
-                floor_m,
-            },
-        ) = (self.client.as_mut(), &mut self.active)
-        else {
+    /// Nothing runs: the next request, else a WHERE poll when due, else
+    /// the line drained (which notices a dead port).
+    fn step_idle(&mut self, wait: Duration) {
+        if !self.queue.is_empty() {
+            self.start_next();
+            return;
+        }
+        let Some(v) = self.client.as_mut() else {
             return;
         };
-        let id = *id;
-        // The touch check first: a contact seen now stops the next answer.
-        let mut touched = None;
-        let mut blind = None;
-        if let Some(t) = touch.as_mut() {
-            // Never descend blind: the sense must be published and fresh.
-            let (when, what) = match t.spec().sense {
-                TouchSense::Force => (self.hand_ns, "hand/state (is hand_ctl running?)"),
-                TouchSense::Tactile => (self.tactile_ns, "tactile/scan (is tactile_ctl running?)"),
-            };
-            if monotonic_ns().saturating_sub(when) > SENSE_STALE_NS {
-                session.stop_motion();
-                blind = Some(format!(
-                    "move until touch stopped: no {what} in the last {} ms",
-                    SENSE_STALE_NS / 1_000_000
-                ));
+        if Instant::now() >= self.next_where {
+            match v.start("WHERE", Duration::from_millis(500)) {
+                Ok(()) => self.active = Active::Where { then: None },
+                Err(e) => self.link_down(&e.to_string()),
             }
-            if let Some(h) = &self.hand
-                && let Some((f, j, change)) = t.hand(h)
-            {
-                touched = Some(format!(
-                    "tendon contact: finger {f} joint {j} changed {change:+.2} N"
-                ));
+        } else if let Err(e) = v.poll(wait) {
+            self.link_down(&e.to_string());
+        }
+    }
+
+    /// The bridge's WHERE: once answered, the pose is applied and the
+    /// outcome waiting for it reported (and a pending ABORT's).
+    fn step_where(&mut self, wait: Duration) {
+        let Some(v) = self.client.as_mut() else {
+            return;
+        };
+        let r = v.poll(wait);
+        if matches!(r, Ok(None)) {
+            return;
+        }
+        let then = match &mut self.active {
+            Active::Where { then } => then.take(),
+            _ => None,
+        };
+        self.active = Active::Idle;
+        self.next_where = Instant::now() + self.cfg.where_period;
+        match r {
+            Ok(Some(reply)) => {
+                if let Ok(w) = crate::protocol::parse_where(&reply.lines) {
+                    self.apply_where(&w);
+                }
             }
-            if let Some(s) = &self.tactile
-                && let Some(f) = t.tactile(s)
-            {
-                touched = Some(format!("tactile contact on finger {f}'s pad"));
-            }
-            self.hand = None;
-            self.tactile = None;
-            if touched.is_some() {
-                session.stop_motion();
+            Ok(None) => {}
+            Err(e) => {
+                if e.breaks_link() {
+                    self.link_down(&e.to_string());
+                }
             }
         }
-        let fresh = match session.poll(v, wait) {
-            Ok(f) => f,
+        if let Some((id, outcome, msg)) = then {
+            self.finish(id, outcome, &msg);
+        }
+        if let Some(a) = self.abort_request.take() {
+            self.finish(a, ArmOutcome::Done, "aborted the running command");
+        }
+    }
+
+    /// Polls the running monitor request: `Some` with its outcome once it
+    /// ended, `None` while it runs (or when it broke the link, which is
+    /// then handled).
+    fn poll_monitor(&mut self, wait: Duration) -> Option<(u64, ArmOutcome, String)> {
+        let (Some(v), Active::Monitor { id, kind, line }) = (self.client.as_mut(), &self.active)
+        else {
+            return None;
+        };
+        let (id, kind) = (*id, *kind);
+        match v.poll(wait) {
+            Ok(None) => None,
+            Ok(Some(reply)) => {
+                if kind == ArmCommandKind::Monitor {
+                    // arm/state keeps the monitor speed true after a raw SPEED.
+                    if let Some(sp) = speed_set_by(line) {
+                        self.state.speed_percent = sp;
+                    }
+                    self.replies.push_back((id, reply.lines.join("\n")));
+                }
+                let msg = if reply.lines.is_empty() {
+                    "done".to_string()
+                } else {
+                    reply.lines.join(" | ")
+                };
+                Some((id, ArmOutcome::Done, msg))
+            }
+            Err(e) => {
+                let m = e.to_string();
+                if e.breaks_link() {
+                    self.finish(id, ArmOutcome::Failed, &m);
+                    self.link_down(&m);
+                    return None;
+                }
+                Some((id, ArmOutcome::Failed, m))
+            }
+        }
+    }
+
+    /// A monitor request ended: its outcome goes out with a fresh pose, so
+    /// a WHERE first.
+    fn monitor_ended(&mut self, id: u64, outcome: ArmOutcome, msg: String) {
+        self.active = Active::Idle;
+        self.state.moving = 0;
+        self.state.program_running = 0;
+        self.state.program.set("");
+        let Some(v) = self.client.as_mut() else {
+            return;
+        };
+        match v.start("WHERE", Duration::from_millis(500)) {
+            Ok(()) => {
+                self.active = Active::Where {
+                    then: Some((id, outcome, msg)),
+                }
+            }
+            Err(e) => {
+                self.finish(id, outcome, &msg);
+                if let Some(a) = self.abort_request.take() {
+                    self.finish(a, ArmOutcome::Done, "aborted the running command");
+                }
+                self.link_down(&e.to_string());
+            }
+        }
+    }
+
+    /// The path mode: the touch check first (a contact seen now stops the
+    /// next answer), then the controller's answer, then the end of a descent.
+    fn step_alter(&mut self, wait: Duration) {
+        let Active::Alter { id, floor_m, .. } = &self.active else {
+            return;
+        };
+        let (id, floor_m) = (*id, *floor_m);
+        let (touched, blind) = self.check_touch();
+        let Some(()) = self.poll_alter(id, wait) else {
+            return;
+        };
+        let Active::Alter { session, touch, .. } = &self.active else {
+            return;
+        };
+        let below_floor = touch.is_some()
+            && session
+                .last
+                .is_some_and(|p| p.location().pos_mm[2] / 1000.0 <= floor_m);
+        if touched.is_none() && !below_floor && blind.is_none() {
+            return;
+        }
+        self.end_descent(id, floor_m, touched, blind);
+    }
+
+    /// A descent's sense: `(touched, blind)`, each the reason to stop if
+    /// any. Never descends blind: the sense must be published and fresh.
+    /// Either stops the motion at once.
+    fn check_touch(&mut self) -> (Option<String>, Option<String>) {
+        let Active::Alter {
+            session,
+            touch: Some(t),
+            ..
+        } = &mut self.active
+        else {
+            return (None, None);
+        };
+        let mut touched = None;
+        let mut blind = None;
+        let (when, what) = match t.spec().sense {
+            TouchSense::Force => (self.hand_ns, "hand/state (is hand_ctl running?)"),
+            TouchSense::Tactile => (self.tactile_ns, "tactile/scan (is tactile_ctl running?)"),
+        };
+        if monotonic_ns().saturating_sub(when) > SENSE_STALE_NS {
+            session.stop_motion();
+            blind = Some(format!(
+                "move until touch stopped: no {what} in the last {} ms",
+                SENSE_STALE_NS / 1_000_000
+            ));
+        }
+        if let Some(h) = &self.hand
+            && let Some((f, j, change)) = t.hand(h)
+        {
+            touched = Some(format!(
+                "tendon contact: finger {f} joint {j} changed {change:+.2} N"
+            ));
+        }
+        if let Some(s) = &self.tactile
+            && let Some(f) = t.tactile(s)
+        {
+            touched = Some(format!("tactile contact on finger {f}'s pad"));
+        }
+        self.hand = None;
+        self.tactile = None;
+        if touched.is_some() {
+            session.stop_motion();
+        }
+        (touched, blind)
+    }
+
+    /// Takes the controller's answer in the path mode of request `id`;
+    /// `None` when the mode ended with an error (handled: the request
+    /// failed, the link resynchronised or dropped).
+    fn poll_alter(&mut self, id: u64, wait: Duration) -> Option<()> {
+        let (Some(v), Active::Alter { session, .. }) = (self.client.as_mut(), &mut self.active)
+        else {
+            return None;
+        };
+        match session.poll(v, wait) {
+            Ok(fresh) => {
+                if fresh && let Some(p) = session.last {
+                    let loc = p.location();
+                    let t = loc.to_pose().translation.vector;
+                    self.state.wrist_m = [t.x, t.y, t.z];
+                    self.state.wrist_oat_rad = loc.oat_deg.map(f64::to_radians);
+                }
+                Some(())
+            }
             Err(e) => {
                 let m = e.to_string();
                 self.state.alter_mode = 0;
@@ -684,33 +804,30 @@ impl Bridge {
                     self.idle_known = false;
                     self.link_down(&m);
                 }
-                return;
+                None
             }
-        };
-        if fresh && let Some(p) = session.last {
-            let loc = p.location();
-            let pose = loc.to_pose();
-            let t = pose.translation.vector;
-            self.state.wrist_m = [t.x, t.y, t.z];
-            self.state.wrist_oat_rad = loc.oat_deg.map(f64::to_radians);
         }
-        let is_touch = touch.is_some();
-        let floor_m = *floor_m;
-        let below_floor = is_touch
-            && session
-                .last
-                .is_some_and(|p| p.location().pos_mm[2] / 1000.0 <= floor_m);
-        if touched.is_none() && !below_floor && blind.is_none() {
-            return;
-        }
+    }
+
+    /// Ends descent `id`: the path mode left, the exact stop height from
+    /// WHERE, the outcome (touched, blind, or the floor reached).
+    fn end_descent(
+        &mut self,
+        id: u64,
+        floor_m: f64,
+        touched: Option<String>,
+        blind: Option<String>,
+    ) {
         let Active::Alter { session, .. } = std::mem::replace(&mut self.active, Active::Idle)
         else {
+            return;
+        };
+        let Some(v) = self.client.as_mut() else {
             return;
         };
         let left = session.leave(v, Duration::from_millis(500));
         self.state.alter_mode = 0;
         self.state.moving = 0;
-        // The exact stop height from WHERE.
         let z = match left.and_then(|_| v.where_now()) {
             Ok(w) => {
                 self.apply_where(&w);
@@ -724,9 +841,9 @@ impl Bridge {
                 return;
             }
         };
+        self.next_where = Instant::now() + self.cfg.where_period;
         if let Some(why) = blind {
             self.finish(id, ArmOutcome::Failed, &why);
-            self.next_where = Instant::now() + self.cfg.where_period;
             return;
         }
         match touched {
@@ -747,9 +864,7 @@ impl Bridge {
                 ),
             ),
         }
-        self.next_where = Instant::now() + self.cfg.where_period;
     }
-
     /// Leaves the arm safe at shutdown or e-stop: path mode left, motion aborted.
     fn make_safe(&mut self, why: &str) {
         match &self.active {
@@ -859,59 +974,106 @@ pub fn reply_parts(id: u64, output: &str) -> Vec<ArmReply> {
 
 /// The services the bridge uses.
 struct Ports {
-    commands: Subscriber<Ipc2, ArmCommand, ()>,
-    state: Publisher<Ipc2, ArmState, ()>,
-    hand: Subscriber<Ipc2, HandState, ()>,
-    tactile: Subscriber<Ipc2, TactileScan, ()>,
-    replies: Publisher<Ipc2, ArmReply, ()>,
+    commands: Subscriber<IpcService, ArmCommand, ()>,
+    state: Publisher<IpcService, ArmState, ()>,
+    hand: Subscriber<IpcService, HandState, ()>,
+    tactile: Subscriber<IpcService, TactileScan, ()>,
+    replies: Publisher<IpcService, ArmReply, ()>,
 }
 
 /// Runs the bridge until SIGINT/SIGTERM.
 pub fn run(cfg: BridgeConfig, prefix: &str) -> anyhow::Result<()> {
-    use anyhow::Context;
-    dex_runtime::process::install_termination_handler();
-    let ipc = Ipc::open("arm_bridge", prefix).context("open shared memory")?;
-    let mut hb = Heartbeat::new(&ipc, "arm_bridge")?;
-    let mut estop = EStopWatch::new(&ipc)?;
-    let ports = Ports {
-        commands: ipc.subscriber::<ArmCommand>(&services::ARM_COMMAND)?,
-        state: ipc.publisher::<ArmState>(&services::ARM_STATE)?,
-        hand: ipc.subscriber::<HandState>(&services::HAND_STATE)?,
-        tactile: ipc.subscriber::<TactileScan>(&services::TACTILE_SCAN)?,
-        replies: ipc.publisher::<ArmReply>(&services::ARM_REPLY)?,
-    };
-    let period = Duration::from_secs_f64(1.0 / cfg.state_hz.clamp(1.0, 1000.0));
-    let mut b = Bridge {
-        client: None,
-        next_connect: Instant::now(),
-        link_error: "not connected yet".into(),
-        active: Active::Idle,
-        queue: VecDeque::new(),
-        state: empty_state(),
-        abort_request: None,
-        next_where: Instant::now(),
-        estop: false,
-        hand: None,
-        tactile: None,
-        hand_ns: 0,
-        tactile_ns: 0,
-        faults: 0,
-        kinds: VecDeque::with_capacity(KINDS_KEPT),
-        idle_known: false,
-        connect_aborts: 0,
-        replies: VecDeque::new(),
-        cfg,
-    };
-    let mut next_pub = Instant::now();
-    let mut published: u64 = 0;
-    let started = Instant::now();
-    while !terminate_requested() {
-        let latched = estop.poll();
+    dex_runtime::runner::run::<ArmProcess>(prefix, cfg)
+}
+
+/// The bridge process, as the runner drives it: one step takes the latch
+/// and the inputs, advances the running request, sends raw output and
+/// publishes `arm/state` at its rate.
+pub struct ArmProcess {
+    bridge: Bridge,
+    ports: Ports,
+    period: Duration,
+    next_pub: Instant,
+    published: u64,
+}
+
+impl std::fmt::Debug for ArmProcess {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ArmProcess")
+            .field("port", &self.bridge.cfg.port)
+            .field("published", &self.published)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Lifecycle for ArmProcess {
+    type Config = BridgeConfig;
+    type Error = anyhow::Error;
+    const NAME: &'static str = "arm_bridge";
+    const ACTS_ON_ESTOP: bool = true;
+
+    fn start(cfg: BridgeConfig, ipc: &Ipc, _cx: &mut RunContext) -> anyhow::Result<Self> {
+        let ports = Ports {
+            commands: ipc.subscriber::<ArmCommand>(&services::ARM_COMMAND)?,
+            state: ipc.publisher::<ArmState>(&services::ARM_STATE)?,
+            hand: ipc.subscriber::<HandState>(&services::HAND_STATE)?,
+            tactile: ipc.subscriber::<TactileScan>(&services::TACTILE_SCAN)?,
+            replies: ipc.publisher::<ArmReply>(&services::ARM_REPLY)?,
+        };
+        let period = Duration::from_secs_f64(1.0 / cfg.state_hz.clamp(1.0, 1000.0));
+        Ok(Self {
+            bridge: Bridge::new(cfg),
+            ports,
+            period,
+            next_pub: Instant::now(),
+            published: 0,
+        })
+    }
+
+    fn step(&mut self, _now: Instant, cx: &mut RunContext) -> anyhow::Result<Flow> {
+        let b = &mut self.bridge;
+        let latched = cx.estop();
         if latched && !b.estop {
             b.estop = true;
             b.make_safe("e-stop latched");
         }
         b.estop = latched;
+        self.take_inputs();
+        let b = &mut self.bridge;
+        if b.client.is_none() {
+            b.connect();
+        }
+        let wait = if matches!(b.active, Active::Alter { .. }) {
+            Duration::from_millis(1)
+        } else {
+            Duration::from_millis(4)
+        };
+        b.step(wait);
+        self.send_replies();
+        self.publish_state_if_due();
+        let b = &self.bridge;
+        if b.client.is_some() {
+            cx.report(ProcessState::Healthy, "");
+        } else {
+            let text = format!("VAL-II link down: {}", b.link_error);
+            cx.report(ProcessState::Degraded, &text);
+        }
+        cx.figures(self.published, b.faults);
+        Ok(Flow::Continue)
+    }
+
+    fn stop(mut self, _cx: &mut RunContext) -> anyhow::Result<()> {
+        self.bridge.make_safe("arm_bridge shutting down");
+        drop(self.ports);
+        Ok(())
+    }
+}
+
+impl ArmProcess {
+    /// Takes the requests, and the newest hand state and tactile scan (the
+    /// senses of a move until touch).
+    fn take_inputs(&mut self) {
+        let (b, ports) = (&mut self.bridge, &self.ports);
         while let Ok(Some(s)) = ports.commands.receive() {
             b.command(*s);
         }
@@ -923,17 +1085,12 @@ pub fn run(cfg: BridgeConfig, prefix: &str) -> anyhow::Result<()> {
             b.tactile_ns = t.publish_ns;
             b.tactile = Some(*t);
         }
-        if b.client.is_none() {
-            b.connect();
-        }
-        let wait = if matches!(b.active, Active::Alter { .. }) {
-            Duration::from_millis(1)
-        } else {
-            Duration::from_millis(4)
-        };
-        b.step(wait);
-        // A raw command's full output goes out before the outcome that
-        // arm/state reports next, so a client that sees the outcome has it.
+    }
+
+    /// A raw command's full output goes out before the outcome that
+    /// arm/state reports next, so a client that sees the outcome has it.
+    fn send_replies(&mut self) {
+        let (b, ports) = (&mut self.bridge, &self.ports);
         while let Some((id, out)) = b.replies.pop_front() {
             for r in reply_parts(id, &out) {
                 if ports.replies.send_copy(r).is_err() {
@@ -941,36 +1098,21 @@ pub fn run(cfg: BridgeConfig, prefix: &str) -> anyhow::Result<()> {
                 }
             }
         }
-        let now = Instant::now();
-        if now >= next_pub {
-            next_pub = (next_pub + period).max(now);
-            b.state.time_ns = monotonic_ns();
-            if b.state.outcome == ArmOutcome::Touched.as_u8() && b.state.touch_height_m.is_nan() {
-                b.state.touch_height_m = b.state.wrist_m[2];
-            }
-            let _ = ports.state.send_copy(b.state);
-            published += 1;
-        }
-        let link_ok = b.client.is_some();
-        let (st, text) = if link_ok {
-            (ProcessState::Healthy, String::new())
-        } else {
-            (
-                ProcessState::Degraded,
-                format!("VAL-II link down: {}", b.link_error),
-            )
-        };
-        hb.update(st, &text);
-        let secs = started.elapsed().as_secs_f64().max(1e-3);
-        hb.loop_figures(published as f64 / secs, published, b.faults);
-        hb.estop(latched);
-        if hb.beat_if_due(false).is_err() {
-            b.faults += 1;
-        }
     }
-    hb.update(ProcessState::Stopping, "");
-    let _ = hb.beat_if_due(true);
-    b.make_safe("arm_bridge shutting down");
-    drop(ports);
-    Ok(())
+
+    /// Publishes `arm/state` when its period has come.
+    fn publish_state_if_due(&mut self) {
+        let now = Instant::now();
+        if now < self.next_pub {
+            return;
+        }
+        self.next_pub = (self.next_pub + self.period).max(now);
+        let b = &mut self.bridge;
+        b.state.time_ns = monotonic_ns();
+        if b.state.outcome == ArmOutcome::Touched.as_u8() && b.state.touch_height_m.is_nan() {
+            b.state.touch_height_m = b.state.wrist_m[2];
+        }
+        let _ = self.ports.state.send_copy(b.state);
+        self.published += 1;
+    }
 }

@@ -35,8 +35,14 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use shm_layout::LAYOUT_VERSION;
 use shm_layout::services::{Event, MAX_NODES, PubSub};
 
-/// The iceoryx2 service variant used everywhere (inter-process).
-pub type Ipc2 = ipc::Service;
+/// The iceoryx2 service variant used everywhere: inter-process, shared
+/// memory in `/dev/shm` and `/tmp/iceoryx2`. Every port type of the system
+/// is parameterised by it (`Publisher<IpcService, T, ()>`).
+pub type IpcService = ipc::Service;
+
+/// The former name of [`IpcService`]; the latency tool still uses it.
+/// New code names [`IpcService`].
+pub type Ipc2 = IpcService;
 
 /// Environment variable naming the system prefix; `--prefix` flags override it.
 pub const PREFIX_ENV: &str = "DEX_PREFIX";
@@ -224,7 +230,7 @@ fn retire_on_exit(prefix: &str) {
 /// One process's connection to the shared memory of a system.
 #[derive(Debug)]
 pub struct Ipc {
-    node: Node<Ipc2>,
+    node: Node<IpcService>,
     config: Config,
     prefix: String,
 }
@@ -242,7 +248,7 @@ impl Ipc {
             .name(&node_name)
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Ipc2>()
+            .create::<IpcService>()
             .map_err(|e| ice("create node", name, e))?;
         secure_prefix_files(prefix)?;
         retire_on_exit(prefix);
@@ -259,7 +265,7 @@ impl Ipc {
     }
 
     /// The iceoryx2 node.
-    pub fn node(&self) -> &Node<Ipc2> {
+    pub fn node(&self) -> &Node<IpcService> {
         &self.node
     }
 
@@ -281,7 +287,9 @@ impl Ipc {
     /// The layout version recorded by the creator of service `name`, if the
     /// service exists and differs from ours.
     fn foreign_layout(&self, name: &ServiceName, pattern: MessagingPattern) -> Option<String> {
-        let details = Ipc2::details(name, &self.config, pattern).ok().flatten()?;
+        let details = IpcService::details(name, &self.config, pattern)
+            .ok()
+            .flatten()?;
         let key = AttributeKey::new(LAYOUT_ATTRIBUTE.as_bytes()).ok()?;
         let found = details
             .static_details
@@ -326,7 +334,7 @@ impl Ipc {
     pub fn pubsub<T: Debug + ZeroCopySend + 'static>(
         &self,
         spec: &PubSub,
-    ) -> Result<PortFactory<Ipc2, T, ()>, IpcError> {
+    ) -> Result<PortFactory<IpcService, T, ()>, IpcError> {
         let name = ServiceName::new(spec.name).map_err(|e| ice("name service", spec.name, e))?;
         self.refuse_foreign(&name, MessagingPattern::PublishSubscribe)?;
         self.node
@@ -352,7 +360,7 @@ impl Ipc {
     pub fn publisher<T: Debug + ZeroCopySend + 'static>(
         &self,
         spec: &PubSub,
-    ) -> Result<Publisher<Ipc2, T, ()>, IpcError> {
+    ) -> Result<Publisher<IpcService, T, ()>, IpcError> {
         self.pubsub::<T>(spec)?
             .publisher_builder()
             .max_loaned_samples(2)
@@ -364,7 +372,7 @@ impl Ipc {
     pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
         &self,
         spec: &PubSub,
-    ) -> Result<Subscriber<Ipc2, T, ()>, IpcError> {
+    ) -> Result<Subscriber<IpcService, T, ()>, IpcError> {
         self.pubsub::<T>(spec)?
             .subscriber_builder()
             .create()
@@ -374,7 +382,7 @@ impl Ipc {
     fn event_service(
         &self,
         spec: &Event,
-    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc2>, IpcError> {
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<IpcService>, IpcError> {
         let name = ServiceName::new(spec.name).map_err(|e| ice("name service", spec.name, e))?;
         self.refuse_foreign(&name, MessagingPattern::Event)?;
         self.node
@@ -393,7 +401,7 @@ impl Ipc {
     }
 
     /// A notifier on event service `spec`.
-    pub fn notifier(&self, spec: &Event) -> Result<Notifier<Ipc2>, IpcError> {
+    pub fn notifier(&self, spec: &Event) -> Result<Notifier<IpcService>, IpcError> {
         self.event_service(spec)?
             .notifier_builder()
             .create()
@@ -401,7 +409,7 @@ impl Ipc {
     }
 
     /// A listener on event service `spec`.
-    pub fn listener(&self, spec: &Event) -> Result<Listener<Ipc2>, IpcError> {
+    pub fn listener(&self, spec: &Event) -> Result<Listener<IpcService>, IpcError> {
         self.event_service(spec)?
             .listener_builder()
             .create()
@@ -413,7 +421,7 @@ impl Ipc {
     /// many dead nodes were cleaned.
     pub fn cleanup_dead_nodes(&self) -> usize {
         let mut cleaned = 0;
-        let _ = Node::<Ipc2>::list(&self.config, |state| {
+        let _ = Node::<IpcService>::list(&self.config, |state| {
             if let NodeState::Dead(view) = state
                 && view.try_remove_stale_resources().is_ok()
             {
@@ -427,7 +435,7 @@ impl Ipc {
     /// Names of the living nodes of this system.
     pub fn alive_nodes(&self) -> Vec<String> {
         let mut names = Vec::new();
-        let _ = Node::<Ipc2>::list(&self.config, |state| {
+        let _ = Node::<IpcService>::list(&self.config, |state| {
             if let NodeState::Alive(view) = state
                 && let Some(details) = view.details()
             {
@@ -447,7 +455,7 @@ impl Ipc {
 pub fn retire_prefix(prefix: &str) -> Result<Vec<PathBuf>, IpcError> {
     let config = config_for(prefix)?;
     let mut alive = Vec::new();
-    let _ = Node::<Ipc2>::list(&config, |state| {
+    let _ = Node::<IpcService>::list(&config, |state| {
         match state {
             NodeState::Alive(view) => alive.push(
                 view.details()
@@ -469,11 +477,32 @@ pub fn retire_prefix(prefix: &str) -> Result<Vec<PathBuf>, IpcError> {
             detail: format!("nodes still alive: {}", alive.join(", ")),
         });
     }
-    // SAFETY: no node of this prefix is alive (checked just above), so no
-    // process uses the management segment; a process starting right now would
-    // recreate it.
-    let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Ipc2>(&config) };
+    remove_management_segment(prefix, &config);
     Ok(prefix_files(prefix))
+}
+
+/// Removes iceoryx2's per-prefix management segment (a node counter that
+/// iceoryx2 keeps between runs on purpose). Call only when no node of the
+/// prefix is alive: a process starting at that moment recreates it.
+///
+/// iceoryx2 0.10 has no production API for this: its segment type is
+/// crate-private and the one public remover lives in `iceoryx2::testing`,
+/// which is not meant for production code. The segment is a file of the
+/// prefix like every other (in `/dev/shm`, named with the prefix's file
+/// prefix and the configuration's `global_mgmt_suffix`), found by the same
+/// scan that [`secure_prefix_files`] uses, and removing that file is what
+/// iceoryx2's own remover does for this storage.
+fn remove_management_segment(prefix: &str, config: &Config) {
+    let suffix = config.global.node.global_mgmt_suffix.to_string();
+    for path in prefix_files(prefix) {
+        let is_mgmt = path
+            .file_name()
+            .is_some_and(|n| n.to_string_lossy().ends_with(suffix.as_str()));
+        if is_mgmt {
+            // Gone already (another process retired the prefix) is fine.
+            let _ = std::fs::remove_file(&path);
+        }
+    }
 }
 
 /// Number of dead nodes of system `prefix` whose resources are still there
@@ -481,7 +510,7 @@ pub fn retire_prefix(prefix: &str) -> Result<Vec<PathBuf>, IpcError> {
 pub fn dead_nodes(prefix: &str) -> Result<usize, IpcError> {
     let config = config_for(prefix)?;
     let mut n = 0;
-    let _ = Node::<Ipc2>::list(&config, |state| {
+    let _ = Node::<IpcService>::list(&config, |state| {
         if let NodeState::Dead(_) = state {
             n += 1;
         }

@@ -7,8 +7,18 @@
 //! - [`process`]: signal handling, start epochs, heartbeats, the e-stop
 //!   publisher and watch;
 //! - [`rundir`]: the per-prefix run directory (`/tmp/dex-<prefix>/`) with
-//!   the persisted e-stop latch and the pids of the set.
+//!   the persisted e-stop latch and the pids of the set;
+//! - [`runner`]: the one shape of every process — a
+//!   [`Lifecycle`](runner::Lifecycle) (start, step with the time passed in,
+//!   stop) that supplies the process's own work, and
+//!   [`run`](runner::run), which owns the signals, the node, the heartbeat,
+//!   the loop figures, the e-stop watch and the shutdown order.
+//!
+//! A process crate's `run()` builds its configuration and calls
+//! `dex_runtime::runner::run::<TheProcess>(prefix, config)`; everything
+//! that is the same in every process lives here, once.
 
 pub mod ipc;
 pub mod process;
 pub mod rundir;
+pub mod runner;

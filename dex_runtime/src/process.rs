@@ -15,7 +15,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 
-use crate::ipc::{Ipc, Ipc2, IpcError};
+use crate::ipc::{Ipc, IpcError, IpcService};
 use shm_layout::health::{EStop, HEARTBEAT_PERIOD_MS, Health, ProcessState};
 use shm_layout::{FixedText, LAYOUT_VERSION, monotonic_ns, services};
 
@@ -61,7 +61,7 @@ pub fn start_epoch() -> u64 {
 /// [`HEARTBEAT_PERIOD_MS`] however often [`Heartbeat::beat`] is called.
 #[derive(Debug)]
 pub struct Heartbeat {
-    publisher: Publisher<Ipc2, Health, ()>,
+    publisher: Publisher<IpcService, Health, ()>,
     sample: Health,
     last_ns: u64,
 }
@@ -138,7 +138,7 @@ impl Heartbeat {
 /// newer change.
 #[derive(Debug)]
 pub struct EStopWatch {
-    subscriber: Subscriber<Ipc2, EStop, ()>,
+    subscriber: Subscriber<IpcService, EStop, ()>,
     seq: u64,
     latched: bool,
     prefix: String,
@@ -201,7 +201,7 @@ impl EStopWatch {
 /// gone are not delivered to subscribers that connect later.
 #[derive(Debug)]
 pub struct EStopPublisher {
-    publisher: Publisher<Ipc2, EStop, ()>,
+    publisher: Publisher<IpcService, EStop, ()>,
     watch: EStopWatch,
     last: Option<EStop>,
 }

@@ -119,6 +119,8 @@ fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>, cpu_time: bool) {
     let prefix = format!("bench{}x{}", std::process::id(), rate_hz as u32);
     let ipc = dex_runtime::ipc::Ipc::open("hand_ctl", &prefix).expect("ipc");
     let ports = Ports::open(&ipc).expect("ports");
+    // The heartbeat and e-stop watch the runner would lend the loop.
+    let mut cx = dex_runtime::runner::RunContext::new(&ipc, "hand_ctl", true).expect("context");
     let (a, b) = (port(), port());
     let host = CannelloniUdp::open(
         "bench-host",
@@ -180,7 +182,7 @@ fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>, cpu_time: bool) {
         .expect("publisher");
     let warm = (rate_hz * 0.5) as u64;
     for _ in 0..warm {
-        lp.cycle().expect("cycle");
+        lp.cycle(&mut cx).expect("cycle");
     }
     lp.reset_stats();
     let start_count = lp.stats().count();
@@ -199,7 +201,7 @@ fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>, cpu_time: bool) {
             id += 1;
             next_cmd += Duration::from_secs(1);
         }
-        lp.cycle().expect("cycle");
+        lp.cycle(&mut cx).expect("cycle");
     }
     let elapsed = t0.elapsed().as_secs_f64();
     let cycles = lp.stats().count() - start_count;

@@ -435,8 +435,12 @@ pub fn send_and_wait_with(
 /// position, which preempts the request), confirmed in `hand/state` within
 /// [`CANCEL_WAIT`]. Returns what happened, for the user.
 fn cancel(
-    publisher: &iceoryx2::port::publisher::Publisher<dex_runtime::ipc::Ipc2, HandCommand, ()>,
-    subscriber: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::Ipc2, HandState, ()>,
+    publisher: &iceoryx2::port::publisher::Publisher<dex_runtime::ipc::IpcService, HandCommand, ()>,
+    subscriber: &iceoryx2::port::subscriber::Subscriber<
+        dex_runtime::ipc::IpcService,
+        HandState,
+        (),
+    >,
     epoch: u64,
 ) -> String {
     let mut hold = HandCommand::new(new_request_id(), HandCommandKind::Hold);

@@ -8,6 +8,12 @@
 //! primitives and the safety rules, pure logic), [`process`] (the loop that
 //! ties them to the bus and shared memory), [`candump`] (the frame log off the
 //! hard loop), [`cli`] (`dexctl hand …`).
+//!
+//! The process runs under `dex_runtime::runner` as [`HandProcess`]: its
+//! start loads the model, opens the bus and brings the nodes up, each step
+//! is one servo cycle (the heartbeat and the e-stop latch reached through
+//! the runner's context at their place in the cycle), and its stop leaves
+//! every finger holding after the `Stopping` heartbeat.
 
 // Finger- and joint-indexed loops over parallel [f][j] arrays read better than
 // zipped iterators in servo code.
@@ -24,11 +30,10 @@ pub mod servo;
 pub mod timing;
 
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
-use dex_runtime::process::{install_termination_handler, terminate_requested};
-use shm_layout::health::ProcessState;
+use dex_runtime::runner::{Flow, Lifecycle, RunContext};
 
 use crate::bus::CanBus;
 use crate::poses::PoseLibrary;
@@ -102,14 +107,117 @@ pub fn load_model(
 
 /// Runs hand_ctl until SIGINT/SIGTERM (or `--cycles`).
 pub fn run(args: Args) -> anyhow::Result<()> {
-    install_termination_handler();
-    if !(args.rate_hz > 0.0 && args.rate_hz <= 2000.0) {
-        anyhow::bail!(
-            "--rate-hz {} is out of range: use 1..2000 (the bus carries about 435 at 1 Mbit/s)",
-            args.rate_hz
-        );
+    let prefix = args.prefix.clone();
+    dex_runtime::runner::run::<HandProcess>(&prefix, args)
+}
+
+/// The hand_ctl process, as the runner drives it: one step is one servo
+/// cycle of the hard loop ([`ServoLoop::cycle`]), which waits for its own
+/// period; the runner adds nothing to the cycle but a flag check and a
+/// heartbeat that is not yet due.
+pub struct HandProcess {
+    lp: ServoLoop<Box<dyn CanBus>>,
+    candump: Option<candump::Writer>,
+    /// Lives to the end of the run: its PM QoS request lasts while it does.
+    _realtime: Option<rt::RealTime>,
+    cycles: u64,
+    limit: u64,
+}
+
+impl std::fmt::Debug for HandProcess {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HandProcess")
+            .field("cycles", &self.cycles)
+            .field("limit", &self.limit)
+            .finish_non_exhaustive()
     }
-    let (robot, poses) = load_model(&args.model, &args.poses)?;
+}
+
+impl Lifecycle for HandProcess {
+    type Config = Args;
+    type Error = anyhow::Error;
+    const NAME: &'static str = "hand_ctl";
+    const ACTS_ON_ESTOP: bool = true;
+
+    fn start(
+        args: Args,
+        ipc: &dex_runtime::ipc::Ipc,
+        _cx: &mut RunContext,
+    ) -> anyhow::Result<Self> {
+        if !(args.rate_hz > 0.0 && args.rate_hz <= 2000.0) {
+            anyhow::bail!(
+                "--rate-hz {} is out of range: use 1..2000 (the bus carries about 435 at 1 Mbit/s)",
+                args.rate_hz
+            );
+        }
+        let (robot, poses) = load_model(&args.model, &args.poses)?;
+        announce_bus_load(&args);
+        let ports = Ports::open(ipc)?;
+        let (bus, candump) = open_bus(&args)?;
+        let servo_cfg = ServoConfig {
+            rate_hz: args.rate_hz,
+            tendon_limit_n: args.tendon_limit_n,
+            ..ServoConfig::default()
+        };
+        let mut lp = ServoLoop::start(
+            bus,
+            ports,
+            loop_config(&args),
+            Duration::from_secs(2),
+            |q| Servo::new(servo_cfg, robot, poses, q),
+        )?;
+        let realtime = (!args.no_realtime).then(|| {
+            let (guard, warning) = rt::make_realtime(args.rt_priority);
+            if let Some(w) = warning {
+                eprintln!("hand_ctl: warning: {w}");
+            }
+            guard
+        });
+        // Spinning (before the period and for the answers) buys an exact start
+        // and a warm wake-up only to a thread the scheduler does not preempt; at
+        // normal priority it would only take the CPU from the processes the loop
+        // talks to (on a small machine, the emulated nodes).
+        if args.spin_us.is_none() && !realtime.as_ref().is_some_and(rt::RealTime::fifo) {
+            lp.set_spin_ns(0, 0);
+        }
+        Ok(Self {
+            lp,
+            candump,
+            _realtime: realtime,
+            cycles: 0,
+            limit: args.cycles,
+        })
+    }
+
+    fn step(&mut self, _now: Instant, cx: &mut RunContext) -> anyhow::Result<Flow> {
+        self.lp.cycle(cx)?;
+        self.cycles += 1;
+        Ok(if self.limit != 0 && self.cycles >= self.limit {
+            Flow::Stop
+        } else {
+            Flow::Continue
+        })
+    }
+
+    fn stop(self, _cx: &mut RunContext) -> anyhow::Result<()> {
+        let Self {
+            mut lp,
+            candump,
+            _realtime,
+            ..
+        } = self;
+        lp.shut_down()?;
+        report_figures(&lp);
+        drop(lp);
+        if let Some(w) = candump {
+            w.finish().context("finish the candump log")?;
+        }
+        Ok(())
+    }
+}
+
+/// Says on stderr the bus load the rate implies (and warns if it is too much).
+fn announce_bus_load(args: &Args) {
     let load = timing::bus_load(args.rate_hz, f64::from(args.bitrate));
     eprintln!(
         "hand_ctl: {} Hz servo on {}: worst-case bus load {:.1}% of {} bit/s",
@@ -124,22 +232,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.rate_hz
         );
     }
-    let ipc = dex_runtime::ipc::Ipc::open("hand_ctl", &args.prefix)?;
-    let mut ports = Ports::open(&ipc)?;
-    ports.beat(ProcessState::Starting, "");
+}
+
+/// Opens the hand bus, wrapped in the candump log when one is asked for.
+fn open_bus(args: &Args) -> anyhow::Result<(Box<dyn CanBus>, Option<candump::Writer>)> {
     let raw = bus::open(&args.bus)?;
     let iface = match bus::BusUri::parse(&args.bus)? {
         bus::BusUri::SocketCan(i) => i,
         _ => "can0".to_string(),
     };
-    let (bus, writer): (Box<dyn CanBus>, _) = match &args.candump {
+    Ok(match &args.candump {
         Some(path) => {
             let (b, w) = candump::wrap(raw, path, &iface)
                 .with_context(|| format!("open the candump log {}", path.display()))?;
             (Box::new(b), Some(w))
         }
         None => (raw, None),
-    };
+    })
+}
+
+/// The loop's timing from the command line.
+fn loop_config(args: &Args) -> LoopConfig {
     let mut cfg = LoopConfig::at(args.rate_hz);
     if let Some(us) = args.gather_us {
         cfg.gather_ns = us * 1000;
@@ -147,35 +260,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(us) = args.spin_us {
         cfg.spin_ns = us * 1000;
     }
-    let servo_cfg = ServoConfig {
-        rate_hz: args.rate_hz,
-        tendon_limit_n: args.tendon_limit_n,
-        ..ServoConfig::default()
-    };
-    let mut lp = ServoLoop::start(bus, ports, cfg, Duration::from_secs(2), |q| {
-        Servo::new(servo_cfg, robot, poses, q)
-    })?;
-    let realtime = (!args.no_realtime).then(|| {
-        let (guard, warning) = rt::make_realtime(args.rt_priority);
-        if let Some(w) = warning {
-            eprintln!("hand_ctl: warning: {w}");
-        }
-        guard
-    });
-    // Spinning (before the period and for the answers) buys an exact start
-    // and a warm wake-up only to a thread the scheduler does not preempt; at
-    // normal priority it would only take the CPU from the processes the loop
-    // talks to (on a small machine, the emulated nodes). `realtime` lives to
-    // the end of the run: its PM QoS request lasts while it does.
-    if args.spin_us.is_none() && !realtime.as_ref().is_some_and(rt::RealTime::fifo) {
-        lp.set_spin_ns(0, 0);
-    }
-    let mut n = 0u64;
-    while !terminate_requested() && (args.cycles == 0 || n < args.cycles) {
-        lp.cycle()?;
-        n += 1;
-    }
-    lp.shut_down()?;
+    cfg
+}
+
+/// The run's timing and bus figures, on stderr at the end.
+fn report_figures(lp: &ServoLoop<Box<dyn CanBus>>) {
     let t = lp.stats();
     eprintln!(
         "hand_ctl: {} cycles; period error p50 {:.1} µs p99 {:.1} µs max {:.1} µs; execution p99 {:.1} µs",
@@ -191,10 +280,4 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "hand_ctl: bus: {} frames sent, {} received, {} corrupt datagrams, {} lost, {} not sent, {} from strangers dropped; {} state frames missed",
         b.tx_frames, b.rx_frames, b.corrupt, b.lost, b.tx_dropped, b.foreign, missed
     );
-    drop(lp);
-    if let Some(w) = writer {
-        w.finish().context("finish the candump log")?;
-    }
-    drop(ipc);
-    Ok(())
 }

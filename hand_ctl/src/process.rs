@@ -20,8 +20,8 @@
 
 use std::time::Duration;
 
-use dex_runtime::ipc::{Ipc, Ipc2, IpcError};
-use dex_runtime::process::{EStopWatch, Heartbeat};
+use dex_runtime::ipc::{Ipc, IpcError, IpcService};
+use dex_runtime::runner::RunContext;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::hand::{HandCommand, HandState, NodeStatus};
@@ -67,32 +67,24 @@ pub enum LoopError {
     NoPeer(Duration),
 }
 
-/// The shared-memory ports of the loop.
+/// The shared-memory ports of the loop. The heartbeat and the e-stop
+/// watch are the runner's: the loop reaches them through the
+/// [`RunContext`] each cycle is given.
 #[derive(Debug)]
 pub struct Ports {
-    state: Publisher<Ipc2, HandState, ()>,
-    commands: Subscriber<Ipc2, HandCommand, ()>,
-    tactile: Subscriber<Ipc2, TactileScan, ()>,
-    estop: EStopWatch,
-    heartbeat: Heartbeat,
+    state: Publisher<IpcService, HandState, ()>,
+    commands: Subscriber<IpcService, HandCommand, ()>,
+    tactile: Subscriber<IpcService, TactileScan, ()>,
 }
 
 impl Ports {
-    /// Opens every port hand_ctl uses, as process `hand_ctl`.
+    /// Opens every port of hand_ctl's own.
     pub fn open(ipc: &Ipc) -> Result<Self, IpcError> {
         Ok(Self {
             state: ipc.publisher::<HandState>(&services::HAND_STATE)?,
             commands: ipc.subscriber::<HandCommand>(&services::HAND_COMMAND)?,
             tactile: ipc.subscriber::<TactileScan>(&services::TACTILE_SCAN)?,
-            estop: EStopWatch::new(ipc)?,
-            heartbeat: Heartbeat::new(ipc, "hand_ctl")?,
         })
-    }
-
-    /// Publishes a heartbeat now.
-    pub fn beat(&mut self, state: ProcessState, text: &str) {
-        self.heartbeat.update(state, text);
-        let _ = self.heartbeat.beat_if_due(true);
     }
 }
 
@@ -419,13 +411,15 @@ impl<B: CanBus> ServoLoop<B> {
     /// costs tens of µs. Loaning a `hand/state` sample and dropping it
     /// unsent returns it to the pool; polling the stop latch is what the
     /// cycle does first anyway.
-    fn warm_up(&mut self) {
-        let _ = self.ports.estop.poll();
+    fn warm_up(&mut self, cx: &mut RunContext) {
+        let _ = cx.estop();
         drop(self.ports.state.loan_uninit());
     }
 
-    /// One servo cycle, starting with the wait for its scheduled time.
-    pub fn cycle(&mut self) -> Result<(), LoopError> {
+    /// One servo cycle, starting with the wait for its scheduled time. The
+    /// e-stop latch and the heartbeat are reached through `cx` (the
+    /// runner's, or one made by a benchmark).
+    pub fn cycle(&mut self, cx: &mut RunContext) -> Result<(), LoopError> {
         // Sleep on the bus until just before the period starts, then poll the
         // last stretch: a timed wake-up is late by tens of µs, a poll is not.
         self.pump_until(self.next_ns.saturating_sub(self.cfg.spin_ns), false)?;
@@ -433,7 +427,7 @@ impl<B: CanBus> ServoLoop<B> {
         while monotonic_ns() < self.next_ns {
             self.poll_once()?;
             if !warmed && monotonic_ns() + WARM_NS >= self.next_ns {
-                self.warm_up();
+                self.warm_up(cx);
                 warmed = true;
             }
         }
@@ -462,7 +456,7 @@ impl<B: CanBus> ServoLoop<B> {
         let cpu_gathered = self.thread_cpu_ns();
         self.m.account();
 
-        let estop = self.ports.estop.poll();
+        let estop = cx.estop();
         while let Ok(Some(s)) = self.ports.tactile.receive() {
             for f in 0..4 {
                 self.tactile[f] = s.pads[f].contact != 0;
@@ -543,7 +537,7 @@ impl<B: CanBus> ServoLoop<B> {
         }
         self.stats
             .record_bus(gathered.saturating_sub(sync_sent), write);
-        self.housekeeping(estop);
+        self.housekeeping(cx);
         self.stats
             .record_housekeeping(monotonic_ns().saturating_sub(end));
         Ok(())
@@ -585,8 +579,8 @@ impl<B: CanBus> ServoLoop<B> {
     /// What the cycle owes the rest of the system but no finger waits for,
     /// done after `hand/state` is out: the loop figures (walking the
     /// histograms, a few times a second; the next `hand/state` carries
-    /// them) and the heartbeat (10 Hz).
-    fn housekeeping(&mut self, estop: bool) {
+    /// them) and the heartbeat (10 Hz), through the runner's `cx`.
+    fn housekeeping(&mut self, cx: &mut RunContext) {
         if self.servo.cycle() % 25 == 1 {
             self.state.timing = self.stats.refresh();
         }
@@ -637,22 +631,20 @@ impl<B: CanBus> ServoLoop<B> {
                 ps = ProcessState::Degraded;
             }
         }
-        let hb = &mut self.ports.heartbeat;
-        hb.update(ps, &self.fault_text);
+        cx.report(ps, &self.fault_text);
         let missed: u64 = self.m.node.iter().map(|n| n.frames_missed).sum();
         let bus = self.bus.stats();
-        hb.loop_figures(
-            s.timing.rate_hz,
+        cx.measured_rate(s.timing.rate_hz);
+        cx.figures(
             s.cycle,
             missed + bus.corrupt + bus.lost + bus.foreign + self.m.decode_errors,
         );
-        hb.estop(estop);
-        let _ = hb.beat_if_due(false);
+        cx.beat();
     }
 
     /// Leaves the nodes safe: every finger holds its measured position.
+    /// (The runner has sent the `Stopping` heartbeat before.)
     pub fn shut_down(&mut self) -> Result<(), BusError> {
-        self.ports.beat(ProcessState::Stopping, "");
         for f in 0..4u8 {
             let m = Message::Control {
                 finger: f,

@@ -107,6 +107,8 @@ fn the_servo_loop_allocates_nothing_after_start_up() {
     let prefix = format!("tnoalloc{}", std::process::id());
     let ipc = dex_runtime::ipc::Ipc::open("hand_ctl", &prefix).expect("ipc");
     let ports = Ports::open(&ipc).expect("ports");
+    // The heartbeat and e-stop watch the runner would lend the loop.
+    let mut cx = dex_runtime::runner::RunContext::new(&ipc, "hand_ctl", true).expect("context");
     let (host, node) = loopback::pair();
     let stop = Arc::new(AtomicBool::new(false));
     let t = {
@@ -136,7 +138,7 @@ fn the_servo_loop_allocates_nothing_after_start_up() {
         .publisher::<HandCommand>(&shm_layout::services::HAND_COMMAND)
         .expect("command publisher");
     for _ in 0..300 {
-        lp.cycle().expect("warm-up cycle");
+        lp.cycle(&mut cx).expect("warm-up cycle");
     }
     let tip = lp.servo().tip(1, &[0.1, 0.5, 0.5, 0.3]);
     let mut requests = Vec::new();
@@ -164,7 +166,7 @@ fn the_servo_loop_allocates_nothing_after_start_up() {
         commands.send_copy(*c).expect("publish");
         COUNTING.with(|x| x.set(true));
         for _ in 0..150 {
-            lp.cycle().expect("cycle");
+            lp.cycle(&mut cx).expect("cycle");
             cycles += 1;
         }
         COUNTING.with(|x| x.set(false));

@@ -12,7 +12,7 @@
 use std::time::Instant;
 
 use arm_bridge::protocol::{CORRECTION_HEADER, PACKET_LEN, STATUS_HEADER};
-use dex_runtime::ipc::{Ipc, Ipc2, IpcError};
+use dex_runtime::ipc::{Ipc, IpcError, IpcService};
 use iceoryx2::port::publisher::Publisher;
 use shm_layout::emu::{EmuProbe, EmuProbeKind, PROBE_DATA};
 use shm_layout::{monotonic_ns, services};
@@ -32,7 +32,7 @@ pub enum Source {
 /// One device thread's publisher on `emu/probe`.
 #[derive(Debug)]
 pub struct ProbePub {
-    publisher: Publisher<Ipc2, EmuProbe, ()>,
+    publisher: Publisher<IpcService, EmuProbe, ()>,
     // Kept alive for the publisher (its node).
     _ipc: Ipc,
     source: Source,

@@ -1,8 +1,10 @@
 //! The hw_emu process: loads the robot model and the world, opens the
 //! emulated devices' transports (the hand bus, and PTYs linked at the paths
 //! given on the command line), runs each device emulator in its own thread
-//! over a shared world, publishes the world on `emu/world` and its heartbeat
-//! on `system/health`, and shuts everything down in order on SIGINT/SIGTERM.
+//! over a shared world and publishes the world on `emu/world`. It runs under
+//! `dex_runtime::runner` ([`EmuProcess`]), which owns its heartbeat on
+//! `system/health`, the signals and the shutdown order (the `Stopping` beat,
+//! then the devices stopped and joined, then the PTYs closed).
 //!
 //! The world advances with the hand bus's SYNC frames (the finger-node
 //! emulator steps it with a fixed dt per SYNC, so a run at a fixed servo rate
@@ -17,8 +19,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Parser;
-use dex_runtime::ipc::Ipc;
-use dex_runtime::process::{Heartbeat, install_termination_handler, terminate_requested};
+use dex_runtime::ipc::{Ipc, IpcService};
+use dex_runtime::runner::{Flow, Lifecycle, RunContext};
+use iceoryx2::port::publisher::Publisher;
 use shm_layout::emu::{MAX_OBJECTS, ObjectState, WorldState};
 use shm_layout::health::ProcessState;
 use shm_layout::{FixedText, services};
@@ -138,37 +141,171 @@ fn spawn_device(
 
 /// Runs the emulators until SIGINT/SIGTERM.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    install_termination_handler();
-    for d in &args.emulate {
-        if !["hand", "tactile", "arm"].contains(&d.as_str()) {
-            anyhow::bail!("--emulate: expected hand, tactile or arm, found {d:?}");
+    let prefix = args.prefix.clone();
+    dex_runtime::runner::run::<EmuProcess>(&prefix, args)
+}
+
+/// How often the world is looked at (and free-run when nothing drives it).
+const TICK: Duration = Duration::from_millis(10);
+/// How long the world may stand still before it free-runs (no SYNC driving it).
+const FREE_RUN_AFTER: Duration = Duration::from_millis(100);
+/// The world's step when it free-runs, s.
+const FREE_RUN_DT_S: f64 = 0.01;
+/// `emu/world` publication period.
+const WORLD_PERIOD: Duration = Duration::from_millis(50);
+
+/// The hw_emu process, as the runner drives it: the device emulators run
+/// in their own threads; each step watches them, free-runs the world when
+/// no SYNC drives it, and publishes `emu/world`.
+pub struct EmuProcess {
+    world: Arc<Mutex<World>>,
+    world_pub: Publisher<IpcService, WorldState, ()>,
+    stop: Arc<AtomicBool>,
+    links: Vec<PtyLink>,
+    devices: Vec<Device>,
+    hand_nodes: Option<crate::finger_nodes::Handle>,
+    file: String,
+    last_time: f64,
+    last_advance: Instant,
+    last_publish: Instant,
+    step: u64,
+    loops: u64,
+    fault: String,
+}
+
+impl std::fmt::Debug for EmuProcess {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EmuProcess")
+            .field("file", &self.file)
+            .field("step", &self.step)
+            .field("fault", &self.fault)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Lifecycle for EmuProcess {
+    type Config = Args;
+    type Error = anyhow::Error;
+    const NAME: &'static str = "hw_emu";
+
+    fn start(args: Args, ipc: &Ipc, _cx: &mut RunContext) -> anyhow::Result<Self> {
+        for d in &args.emulate {
+            if !["hand", "tactile", "arm"].contains(&d.as_str()) {
+                anyhow::bail!("--emulate: expected hand, tactile or arm, found {d:?}");
+            }
         }
+        let world_pub = ipc.publisher::<WorldState>(&services::EMU_WORLD)?;
+        let world = Arc::new(Mutex::new(load_world(&args.world, &args.model)?));
+        let stop = Arc::new(AtomicBool::new(false));
+        let emulate = |d: &str| args.emulate.iter().any(|x| x == d);
+        let mut links: Vec<PtyLink> = Vec::new();
+        let mut devices: Vec<Device> = Vec::new();
+        let mut hand_nodes: Option<crate::finger_nodes::Handle> = None;
+        let started = start_devices(
+            &args,
+            &world,
+            &stop,
+            &mut links,
+            &mut devices,
+            &mut hand_nodes,
+            &emulate,
+        );
+        if let Err(e) = started {
+            stop.store(true, Ordering::SeqCst);
+            return Err(e);
+        }
+        announce(&args, &emulate);
+        Ok(Self {
+            world,
+            world_pub,
+            stop,
+            links,
+            devices,
+            hand_nodes,
+            file: args
+                .world
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            last_time: -1.0,
+            last_advance: Instant::now(),
+            last_publish: Instant::now() - Duration::from_secs(1),
+            step: 0,
+            loops: 0,
+            fault: String::new(),
+        })
     }
-    let ipc = Ipc::open("hw_emu", &args.prefix)?;
-    let mut hb = Heartbeat::new(&ipc, "hw_emu")?;
-    hb.beat_if_due(true)?;
-    let world_pub = ipc.publisher::<WorldState>(&services::EMU_WORLD)?;
-    let world = Arc::new(Mutex::new(load_world(&args.world, &args.model)?));
-    let stop = Arc::new(AtomicBool::new(false));
-    let emulate = |d: &str| args.emulate.iter().any(|x| x == d);
 
-    let mut links: Vec<PtyLink> = Vec::new();
-    let mut devices: Vec<Device> = Vec::new();
-    let mut hand_nodes: Option<crate::finger_nodes::Handle> = None;
-    let started = start_devices(
-        &args,
-        &world,
-        &stop,
-        &mut links,
-        &mut devices,
-        &mut hand_nodes,
-        &emulate,
-    );
-    if let Err(e) = started {
-        stop.store(true, Ordering::SeqCst);
-        return Err(e);
+    fn step(&mut self, _now: Instant, cx: &mut RunContext) -> anyhow::Result<Flow> {
+        std::thread::sleep(TICK);
+        self.loops += 1;
+        for d in &self.devices {
+            if d.handle.is_finished() && self.fault.is_empty() {
+                self.fault = format!("the {} emulator stopped (see stderr)", d.name);
+            }
+        }
+        if let Some(s) = self.advance_world()? {
+            let _ = self.world_pub.send_copy(s);
+            self.last_publish = Instant::now();
+        }
+        let ps = if self.fault.is_empty() {
+            ProcessState::Healthy
+        } else {
+            ProcessState::Degraded
+        };
+        cx.report(ps, &self.fault);
+        // Datagrams from strangers on the hand bus are dropped and counted here.
+        let foreign = self
+            .hand_nodes
+            .as_ref()
+            .map_or(0, |h| h.foreign_datagrams());
+        cx.figures(self.loops, u64::from(!self.fault.is_empty()) + foreign);
+        Ok(Flow::Continue)
     }
 
+    fn stop(self, _cx: &mut RunContext) -> anyhow::Result<()> {
+        self.stop.store(true, Ordering::SeqCst);
+        let deadline = Instant::now() + Duration::from_secs(2);
+        for d in self.devices {
+            while !d.handle.is_finished() && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            if d.handle.is_finished() {
+                let _ = d.handle.join();
+            } else {
+                eprintln!("hw_emu: the {} emulator did not stop within 2 s", d.name);
+            }
+        }
+        drop(self.links);
+        Ok(())
+    }
+}
+
+impl EmuProcess {
+    /// Notices whether the world advanced (SYNC drives it) and free-runs it
+    /// if it has not for a while; returns the world to publish when the
+    /// publication is due.
+    fn advance_world(&mut self) -> anyhow::Result<Option<WorldState>> {
+        let mut w = self
+            .world
+            .lock()
+            .map_err(|_| anyhow::anyhow!("a device emulator panicked holding the world"))?;
+        if w.time() != self.last_time {
+            self.last_time = w.time();
+            self.last_advance = Instant::now();
+        } else if self.last_advance.elapsed() > FREE_RUN_AFTER {
+            // No SYNC driving the world: free-run so the arm and falling objects move.
+            w.step(FREE_RUN_DT_S);
+            self.last_time = w.time();
+        }
+        self.step += 1;
+        Ok((self.last_publish.elapsed() >= WORLD_PERIOD)
+            .then(|| world_state(&w, &self.file, self.step)))
+    }
+}
+
+/// Says on stderr what is emulated where.
+fn announce(args: &Args, emulate: &dyn Fn(&str) -> bool) {
     eprintln!(
         "hw_emu: emulating {} over world {}{}{}",
         args.emulate.join(", "),
@@ -184,78 +321,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             String::new()
         },
     );
-    let file = args
-        .world
-        .file_name()
-        .map(|f| f.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let mut last_time = -1.0;
-    let mut last_advance = Instant::now();
-    let mut last_publish = Instant::now() - Duration::from_secs(1);
-    let mut step: u64 = 0;
-    let mut loops: u64 = 0;
-    let mut fault = String::new();
-    let (mut rate_hz, mut rate_window, mut rate_loops) = (0.0, Instant::now(), 0u64);
-    while !terminate_requested() {
-        std::thread::sleep(Duration::from_millis(10));
-        loops += 1;
-        if rate_window.elapsed() >= Duration::from_secs(1) {
-            rate_hz = (loops - rate_loops) as f64 / rate_window.elapsed().as_secs_f64();
-            (rate_window, rate_loops) = (Instant::now(), loops);
-        }
-        for d in &devices {
-            if d.handle.is_finished() && fault.is_empty() {
-                fault = format!("the {} emulator stopped (see stderr)", d.name);
-            }
-        }
-        let state = {
-            let mut w = world
-                .lock()
-                .map_err(|_| anyhow::anyhow!("a device emulator panicked holding the world"))?;
-            if w.time() != last_time {
-                last_time = w.time();
-                last_advance = Instant::now();
-            } else if last_advance.elapsed() > Duration::from_millis(100) {
-                // No SYNC driving the world: free-run so the arm and falling objects move.
-                w.step(0.01);
-                last_time = w.time();
-            }
-            step += 1;
-            (last_publish.elapsed() >= Duration::from_millis(50))
-                .then(|| world_state(&w, &file, step))
-        };
-        if let Some(s) = state {
-            let _ = world_pub.send_copy(s);
-            last_publish = Instant::now();
-        }
-        let ps = if fault.is_empty() {
-            ProcessState::Healthy
-        } else {
-            ProcessState::Degraded
-        };
-        hb.update(ps, &fault);
-        // Datagrams from strangers on the hand bus are dropped and counted here.
-        let foreign = hand_nodes.as_ref().map_or(0, |h| h.foreign_datagrams());
-        hb.loop_figures(rate_hz, loops, u64::from(!fault.is_empty()) + foreign);
-        hb.beat_if_due(false)?;
-    }
-
-    hb.update(ProcessState::Stopping, "");
-    let _ = hb.beat_if_due(true);
-    stop.store(true, Ordering::SeqCst);
-    let deadline = Instant::now() + Duration::from_secs(2);
-    for d in devices {
-        while !d.handle.is_finished() && Instant::now() < deadline {
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        if d.handle.is_finished() {
-            let _ = d.handle.join();
-        } else {
-            eprintln!("hw_emu: the {} emulator did not stop within 2 s", d.name);
-        }
-    }
-    drop(links);
-    Ok(())
 }
 
 fn start_devices(

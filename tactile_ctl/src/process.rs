@@ -17,9 +17,9 @@
 
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
-use dex_runtime::ipc::{Ipc, Ipc2};
-use dex_runtime::process::{Heartbeat, install_termination_handler, terminate_requested};
+use anyhow::Context as _;
+use dex_runtime::ipc::{Ipc, IpcService};
+use dex_runtime::runner::{Flow, Lifecycle, RunContext};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::EventId;
@@ -355,8 +355,8 @@ impl Controller {
 /// The iceoryx2 side: `tactile/scan` and `tactile/contact`.
 #[derive(Debug)]
 struct IpcSink {
-    publisher: Publisher<Ipc2, TactileScan, ()>,
-    notifier: Notifier<Ipc2>,
+    publisher: Publisher<IpcService, TactileScan, ()>,
+    notifier: Notifier<IpcService>,
     failures: u64,
 }
 
@@ -382,109 +382,154 @@ impl Sink for IpcSink {
 
 /// Runs tactile_ctl until SIGINT/SIGTERM.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let calibration = match &args.calibration {
-        Some(path) => Calibration::from_file(path)?,
-        None => Calibration::unity(),
-    };
-    let config = ChainConfig {
-        filter: args.filter,
-        threshold: args.threshold,
-        ..ChainConfig::default()
-    };
-    install_termination_handler();
-    let ipc = Ipc::open("tactile_ctl", &args.prefix).context("tactile_ctl: shared memory")?;
-    let mut hb = Heartbeat::new(&ipc, "tactile_ctl")?;
-    let mut sink = IpcSink {
-        publisher: ipc.publisher::<TactileScan>(&services::TACTILE_SCAN)?,
-        notifier: ipc.notifier(&services::TACTILE_CONTACT)?,
-        failures: 0,
-    };
-    let mut ctl = Controller::new(args.rate, config, calibration);
-    let mut link: Option<SerialLink> = None;
-    let mut next_open = Instant::now();
-    let mut buf = [0u8; 4096];
-    let mut fault_text = String::with_capacity(256);
-    let (mut rate_window, mut rate_count, mut rate_hz) = (Instant::now(), ctl.scans(), 0.0);
-    hb.update(ProcessState::Starting, "");
-    while !terminate_requested() {
-        let now = Instant::now();
-        let mut state = ProcessState::Healthy;
-        fault_text.clear();
-        match link.as_mut() {
-            None => {
-                state = ProcessState::Degraded;
-                ctl.on_link_down(&mut sink, now);
-                if now >= next_open {
-                    next_open = now + Duration::from_millis(200);
-                    match SerialLink::open(&args.port) {
-                        Ok(mut l) => match ctl.on_open(&mut l, &mut sink, now) {
-                            Ok(()) => link = Some(l),
-                            Err(e) => fault_text.push_str(&format!("tactile link: {e}")),
-                        },
-                        Err(e) => fault_text.push_str(&e.to_string()),
-                    }
-                } else {
-                    std::thread::sleep((next_open - now).min(DOWN_REPEAT));
-                }
-                if link.is_none() && fault_text.is_empty() {
-                    fault_text.push_str("tactile link: waiting for the serial device");
-                }
-            }
-            Some(l) => match l.read(&mut buf, Duration::from_millis(20)) {
-                Ok(n) => {
-                    let rx_ns = monotonic_ns();
-                    ctl.on_bytes(&buf[..n], rx_ns, Instant::now(), &mut sink);
-                    if ctl.link_silent(Instant::now()) {
-                        ctl.on_link_down(&mut sink, Instant::now());
-                    }
-                    match ctl.on_tick(l, Instant::now()) {
-                        Ok(false) => {}
-                        Ok(true) => {
-                            state = ProcessState::Degraded;
-                            fault_text
-                                .push_str("tactile link: no scans from the board for over 1 s");
-                        }
-                        Err(_) => {
-                            link = None;
-                            ctl.on_link_down(&mut sink, Instant::now());
-                        }
-                    }
-                }
-                Err(_) => {
-                    link = None;
-                    ctl.on_link_down(&mut sink, Instant::now());
-                    next_open = Instant::now() + Duration::from_millis(200);
-                }
-            },
-        }
-        if link.is_some() && !ctl.running() {
+    let prefix = args.prefix.clone();
+    dex_runtime::runner::run::<TactileProcess>(&prefix, args)
+}
+
+/// The tactile_ctl process, as the runner drives it: the link's life cycle
+/// around the [`Controller`].
+#[derive(Debug)]
+pub struct TactileProcess {
+    port: std::path::PathBuf,
+    sink: IpcSink,
+    ctl: Controller,
+    link: Option<SerialLink>,
+    next_open: Instant,
+    buf: Box<[u8; 4096]>,
+    fault_text: String,
+}
+
+/// How long a failed open waits before the device is opened again.
+const REOPEN: Duration = Duration::from_millis(200);
+
+impl Lifecycle for TactileProcess {
+    type Config = Args;
+    type Error = anyhow::Error;
+    const NAME: &'static str = "tactile_ctl";
+
+    fn start(args: Args, ipc: &Ipc, _cx: &mut RunContext) -> anyhow::Result<Self> {
+        let calibration = match &args.calibration {
+            Some(path) => Calibration::from_file(path)?,
+            None => Calibration::unity(),
+        };
+        let config = ChainConfig {
+            filter: args.filter,
+            threshold: args.threshold,
+            ..ChainConfig::default()
+        };
+        let sink = IpcSink {
+            publisher: ipc
+                .publisher::<TactileScan>(&services::TACTILE_SCAN)
+                .context("tactile_ctl: shared memory")?,
+            notifier: ipc
+                .notifier(&services::TACTILE_CONTACT)
+                .context("tactile_ctl: shared memory")?,
+            failures: 0,
+        };
+        Ok(Self {
+            port: args.port,
+            sink,
+            ctl: Controller::new(args.rate, config, calibration),
+            link: None,
+            next_open: Instant::now(),
+            buf: Box::new([0u8; 4096]),
+            fault_text: String::with_capacity(256),
+        })
+    }
+
+    fn step(&mut self, now: Instant, cx: &mut RunContext) -> anyhow::Result<Flow> {
+        self.fault_text.clear();
+        let mut state = match self.link {
+            None => self.step_link_down(now),
+            Some(_) => self.step_link_up(),
+        };
+        if self.link.is_some() && !self.ctl.running() {
             state = ProcessState::Starting;
         }
-        let (board_fault, overruns) = ctl.board_health();
+        let (board_fault, overruns) = self.ctl.board_health();
         if board_fault != fault::NONE && state == ProcessState::Healthy {
             state = ProcessState::Degraded;
-            fault_text.push_str(match board_fault {
+            self.fault_text.push_str(match board_fault {
                 fault::RATE_CLAMPED => "tactile board: rate out of range, clamped",
                 fault::OVERRUN => "tactile board: scan overruns",
                 _ => "tactile board: fault",
             });
         }
-        let elapsed = rate_window.elapsed();
-        if elapsed >= Duration::from_secs(1) {
-            rate_hz = (ctl.scans() - rate_count) as f64 / elapsed.as_secs_f64();
-            rate_count = ctl.scans();
-            rate_window = Instant::now();
+        cx.report(state, &self.fault_text);
+        let faults = self.ctl.link_stats().dropped() + u64::from(overruns) + self.sink.failures;
+        cx.figures(self.ctl.scans(), faults);
+        Ok(Flow::Continue)
+    }
+
+    fn stop(self, _cx: &mut RunContext) -> anyhow::Result<()> {
+        let Self { mut ctl, link, .. } = self;
+        if let Some(mut l) = link {
+            // Leave the board quiet; it may not be there any more.
+            let _ = ctl.send(&mut l, HostMsg::Stop);
         }
-        hb.update(state, &fault_text);
-        let faults = ctl.link_stats().dropped() + u64::from(overruns) + sink.failures;
-        hb.loop_figures(rate_hz, ctl.scans(), faults);
-        let _ = hb.beat_if_due(false);
+        Ok(())
     }
-    if let Some(mut l) = link {
-        // Leave the board quiet; it may not be there any more.
-        let _ = ctl.send(&mut l, HostMsg::Stop);
+}
+
+impl TactileProcess {
+    /// No device: publishes the loss, opens the device when it is time
+    /// (else sleeps towards it).
+    fn step_link_down(&mut self, now: Instant) -> ProcessState {
+        self.ctl.on_link_down(&mut self.sink, now);
+        if now >= self.next_open {
+            self.next_open = now + REOPEN;
+            match SerialLink::open(&self.port) {
+                Ok(mut l) => match self.ctl.on_open(&mut l, &mut self.sink, now) {
+                    Ok(()) => self.link = Some(l),
+                    Err(e) => self.fault_text.push_str(&format!("tactile link: {e}")),
+                },
+                Err(e) => self.fault_text.push_str(&e.to_string()),
+            }
+        } else {
+            std::thread::sleep((self.next_open - now).min(DOWN_REPEAT));
+        }
+        if self.link.is_none() && self.fault_text.is_empty() {
+            self.fault_text
+                .push_str("tactile link: waiting for the serial device");
+        }
+        ProcessState::Degraded
     }
-    Ok(())
+
+    /// A device: reads what came (20 ms at most), feeds it to the
+    /// controller, notices silence and loss.
+    fn step_link_up(&mut self) -> ProcessState {
+        let Some(l) = self.link.as_mut() else {
+            return ProcessState::Degraded;
+        };
+        match l.read(&mut self.buf[..], Duration::from_millis(20)) {
+            Ok(n) => {
+                let rx_ns = monotonic_ns();
+                self.ctl
+                    .on_bytes(&self.buf[..n], rx_ns, Instant::now(), &mut self.sink);
+                if self.ctl.link_silent(Instant::now()) {
+                    self.ctl.on_link_down(&mut self.sink, Instant::now());
+                }
+                match self.ctl.on_tick(l, Instant::now()) {
+                    Ok(false) => {}
+                    Ok(true) => {
+                        self.fault_text
+                            .push_str("tactile link: no scans from the board for over 1 s");
+                        return ProcessState::Degraded;
+                    }
+                    Err(_) => {
+                        self.link = None;
+                        self.ctl.on_link_down(&mut self.sink, Instant::now());
+                    }
+                }
+            }
+            Err(_) => {
+                self.link = None;
+                self.ctl.on_link_down(&mut self.sink, Instant::now());
+                self.next_open = Instant::now() + REOPEN;
+            }
+        }
+        ProcessState::Healthy
+    }
 }
 
 #[cfg(test)]

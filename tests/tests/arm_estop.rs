@@ -19,7 +19,7 @@ use shm_layout::{FixedText, monotonic_ns, services};
 /// (`dex_runtime::process::publish_estop` drops its publisher on return.)
 fn set_estop(
     ipc: &Ipc,
-    keep: &mut Vec<iceoryx2::port::publisher::Publisher<dex_runtime::ipc::Ipc2, EStop, ()>>,
+    keep: &mut Vec<iceoryx2::port::publisher::Publisher<dex_runtime::ipc::IpcService, EStop, ()>>,
     latched: bool,
 ) {
     let p = ipc.publisher::<EStop>(&services::SYSTEM_ESTOP).unwrap();

@@ -18,7 +18,7 @@ use std::path::PathBuf;
 use std::process::ExitStatus;
 use std::time::Duration;
 
-use dex_runtime::ipc::{Ipc, Ipc2};
+use dex_runtime::ipc::{Ipc, IpcService};
 use dex_tests::{EmulatedSet, project_path, run, wait_until};
 use hand_ctl::poses::PoseLibrary;
 use iceoryx2::port::publisher::Publisher;
@@ -46,9 +46,9 @@ fn deg(rad: f64) -> f64 {
 /// stopped (SIGINT to `dexctl up`) when dropped.
 struct Set {
     prefix: String,
-    state: Subscriber<Ipc2, HandState, ()>,
-    world: Subscriber<Ipc2, WorldState, ()>,
-    control: Publisher<Ipc2, EmuControl, ()>,
+    state: Subscriber<IpcService, HandState, ()>,
+    world: Subscriber<IpcService, WorldState, ()>,
+    control: Publisher<IpcService, EmuControl, ()>,
     _ipc: Ipc,
     /// Last: the set stops after this test's ports are closed.
     set: EmulatedSet,

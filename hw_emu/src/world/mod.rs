@@ -35,6 +35,9 @@ pub mod objects;
 pub mod outcome;
 pub mod pads;
 pub use pads::PadScene;
+/// The test rig (a simple gripper with the hand's joint numbering): for
+/// tests only, so the emulator itself carries no test fixture.
+#[cfg(any(test, feature = "test-rig"))]
 pub mod rig;
 pub mod robot;
 #[cfg(test)]

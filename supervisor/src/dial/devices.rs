@@ -28,7 +28,7 @@
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
-use dex_runtime::ipc::{Ipc, Ipc2};
+use dex_runtime::ipc::{Ipc, IpcService};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState};
@@ -106,12 +106,12 @@ struct Pending {
 /// The devices of a running set, reached over shared memory.
 pub struct DeviceBackend {
     _ipc: Ipc,
-    hand_cmd: Publisher<Ipc2, HandCommand, ()>,
-    arm_cmd: Publisher<Ipc2, ArmCommand, ()>,
-    hand_state: Subscriber<Ipc2, HandState, ()>,
-    arm_state: Subscriber<Ipc2, ArmState, ()>,
-    tactile: Subscriber<Ipc2, TactileScan, ()>,
-    health: Subscriber<Ipc2, Health, ()>,
+    hand_cmd: Publisher<IpcService, HandCommand, ()>,
+    arm_cmd: Publisher<IpcService, ArmCommand, ()>,
+    hand_state: Subscriber<IpcService, HandState, ()>,
+    arm_state: Subscriber<IpcService, ArmState, ()>,
+    tactile: Subscriber<IpcService, TactileScan, ()>,
+    health: Subscriber<IpcService, Health, ()>,
     /// The set's processes seen at open, by [`WATCHED`] index.
     set: [Option<Beat>; WATCHED.len()],
     hand: Option<(HandState, Instant)>,

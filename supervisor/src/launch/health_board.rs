@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use dex_runtime::ipc::{Ipc, Ipc2};
+use dex_runtime::ipc::{Ipc, IpcService};
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::health::{Health, ProcessState};
 use shm_layout::{monotonic_ns, services};
@@ -13,7 +13,7 @@ use shm_layout::{monotonic_ns, services};
 /// The newest heartbeat of each process, by process name.
 #[derive(Debug)]
 pub struct HealthBoard {
-    subscriber: Subscriber<Ipc2, Health, ()>,
+    subscriber: Subscriber<IpcService, Health, ()>,
     latest: BTreeMap<String, Health>,
 }
 

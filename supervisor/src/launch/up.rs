@@ -15,7 +15,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use dex_runtime::ipc::{Ipc, Ipc2};
+use dex_runtime::ipc::{Ipc, IpcService};
 use dex_runtime::process::{
     EStopWatch, Heartbeat, install_termination_handler, terminate_requested,
 };
@@ -56,7 +56,7 @@ struct Slot {
 /// number, so it never overrides a newer change.
 struct EStopRelay {
     watch: EStopWatch,
-    publisher: Publisher<Ipc2, EStop, ()>,
+    publisher: Publisher<IpcService, EStop, ()>,
     last: Option<EStop>,
     last_sent: Instant,
 }

@@ -10,7 +10,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use dex_runtime::ipc::{Ipc, Ipc2};
+use dex_runtime::ipc::{Ipc, IpcService};
 use dex_tests::Proc;
 use hw_emu::puma::{ArmWorld, PumaConfig};
 use iceoryx2::port::publisher::Publisher;
@@ -120,8 +120,8 @@ pub fn bridge(prefix: &str, link: &Path, dir: &Path) -> Proc {
 /// A shared-memory client of the bridge.
 pub struct Client {
     pub ipc: Ipc,
-    publisher: Publisher<Ipc2, ArmCommand, ()>,
-    states: Subscriber<Ipc2, ArmState, ()>,
+    publisher: Publisher<IpcService, ArmCommand, ()>,
+    states: Subscriber<IpcService, ArmState, ()>,
     pub last: Option<ArmState>,
     next_id: u64,
 }
@@ -236,7 +236,7 @@ pub fn outcome(s: &ArmState) -> ArmOutcome {
 /// `keep`, so the sample stays readable until every process has taken it.
 pub fn set_estop(
     ipc: &Ipc,
-    keep: &mut Vec<Publisher<Ipc2, shm_layout::health::EStop, ()>>,
+    keep: &mut Vec<Publisher<IpcService, shm_layout::health::EStop, ()>>,
     latched: bool,
 ) {
     let p = ipc

@@ -90,7 +90,7 @@ pub struct HandRig {
     pub world: Arc<Mutex<World>>,
     pub nodes: Handle,
     pub ipc: Ipc,
-    state: iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::Ipc2, HandState, ()>,
+    state: iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::IpcService, HandState, ()>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<Result<(), finger_nodes::FingerNodeError>>>,
     pub candump: PathBuf,
