@@ -711,9 +711,9 @@ impl Bridge {
         };
         let (id, floor_m) = (*id, *floor_m);
         let (touched, blind) = self.check_touch();
-        let Some(()) = self.poll_alter(id, wait) else {
+        if !self.poll_alter(id, wait) {
             return;
-        };
+        }
         let Active::Alter { session, touch, .. } = &self.active else {
             return;
         };
@@ -773,12 +773,12 @@ impl Bridge {
     }
 
     /// Takes the controller's answer in the path mode of request `id`;
-    /// `None` when the mode ended with an error (handled: the request
+    /// false when the mode ended with an error (handled: the request
     /// failed, the link resynchronised or dropped).
-    fn poll_alter(&mut self, id: u64, wait: Duration) -> Option<()> {
+    fn poll_alter(&mut self, id: u64, wait: Duration) -> bool {
         let (Some(v), Active::Alter { session, .. }) = (self.client.as_mut(), &mut self.active)
         else {
-            return None;
+            return false;
         };
         match session.poll(v, wait) {
             Ok(fresh) => {
@@ -788,7 +788,7 @@ impl Bridge {
                     self.state.wrist_m = [t.x, t.y, t.z];
                     self.state.wrist_oat_rad = loc.oat_deg.map(f64::to_radians);
                 }
-                Some(())
+                true
             }
             Err(e) => {
                 let m = e.to_string();
@@ -804,7 +804,7 @@ impl Bridge {
                     self.idle_known = false;
                     self.link_down(&m);
                 }
-                None
+                false
             }
         }
     }
