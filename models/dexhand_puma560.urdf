@@ -2,7 +2,9 @@
 <!--
   Utah-MIT-style four-finger hand on a Unimation PUMA 560.  SI units (m, rad, kg, N·m).
 
-  Arm: standard Denavit-Hartenberg parameters of Corke's Robotics Toolbox `Puma560`
+  Arm: the joints (DH origins, limits, speeds, efforts) are generated from the
+  constants of `arm_bridge::puma560`, the arm's one source of geometry (see the
+  generated block).  Standard Denavit-Hartenberg parameters of Corke's Robotics Toolbox `Puma560`
   (a = [0, 0.4318, 0.0203, 0, 0, 0], d = [0, 0, 0.15005, 0.4318, 0, 0],
   alpha = [pi/2, 0, -pi/2, pi/2, -pi/2, 0]), shoulder 0.6718 m above `base_link`.
   Joint limits are the toolbox's qlim (Wang & Chen 1991): j1 -160..160, j2 -45..225,
@@ -141,6 +143,7 @@
       <geometry><cylinder radius="0.032" length="0.02"/></geometry>
     </collision>
   </link>
+  <!-- BEGIN arm joints: generated from arm_bridge::puma560 by its arm_urdf example; do not edit -->
   <joint name="puma_j1" type="revolute">
     <parent link="base_link"/>
     <child link="puma_link1"/>
@@ -189,6 +192,7 @@
     <child link="puma_flange"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
   </joint>
+  <!-- END arm joints -->
 
   <link name="palm">
     <inertial>

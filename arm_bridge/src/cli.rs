@@ -23,7 +23,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use dex_runtime::ipc::Ipc;
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmReply, ArmState, TouchSense};
-use shm_layout::{FixedText, monotonic_ns, services};
+use shm_layout::{FixedText, services};
 
 /// `dexctl arm` arguments.
 #[derive(Debug, Clone, clap::Args)]
@@ -273,7 +273,7 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     let ipc = Ipc::open("dexctl", prefix).context("open shared memory")?;
     let states = ipc.subscriber::<ArmState>(&services::ARM_STATE)?;
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout_s.max(0.1));
-    let id = (monotonic_ns() << 8) ^ u64::from(std::process::id());
+    let id = shm_layout::RequestId::fresh();
     let Some(cmd) = request(args, id)? else {
         // `where`: the newest state.
         let t = Instant::now() + Duration::from_secs(2).min(deadline - Instant::now());
@@ -400,7 +400,7 @@ fn cancel(
     states: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::Ipc2, ArmState, ()>,
     epoch: u64,
 ) -> String {
-    let id = (monotonic_ns() << 8) ^ u64::from(std::process::id()) | 1;
+    let id = shm_layout::RequestId::fresh();
     if let Err(e) = publisher.send_copy(ArmCommand::new(id, ArmCommandKind::Abort)) {
         return format!("cancelling it failed: send ABORT on arm/command: {e:?}");
     }

@@ -5,6 +5,8 @@
 //! - [`puma560`]: the arm's kinematics (standard DH, closed-form IK);
 //! - [`link`]: the serial port behind a small trait;
 //! - [`val2`]: the monitor client; [`alter`]: the real-time path mode;
+//! - [`val2_files`]: the stored program and location files, read the same
+//!   way by the emulated controller and the DIAL checker;
 //! - [`touch`]: move until touch; [`process`]: the bridge loop;
 //! - [`cli`]: `dexctl arm …`.
 
@@ -16,6 +18,7 @@ pub mod protocol;
 pub mod puma560;
 pub mod touch;
 pub mod val2;
+pub mod val2_files;
 
 use std::time::Duration;
 

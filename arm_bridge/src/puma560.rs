@@ -11,6 +11,11 @@
 //! shoulder [`SHOULDER_HEIGHT_M`] above it). The flange frame is DH frame 6
 //! (d6 = 0), whose origin is the wrist centre and whose z axis is the tool
 //! approach direction (out of the flange, along the fingers).
+//!
+//! The constants here are the arm's one source of geometry: the arm joints
+//! of the project's URDF (`models/dexhand_puma560.urdf`, which the hand, the
+//! world and the supervisor load through `kinematics`) are generated from
+//! them by [`urdf::arm_joints`] (see there for how to regenerate).
 
 use core::f64::consts::{FRAC_PI_2, PI};
 
@@ -33,8 +38,11 @@ pub const LIMITS_DEG: [(f64, f64); 6] = [
     (-100.0, 100.0),
     (-266.0, 266.0),
 ];
-/// Largest joint speeds at 100 % SPEED, rad/s (the URDF's nominal figures).
+/// Largest joint speeds at 100 % SPEED, rad/s (nominal figures for a PUMA
+/// 560, not datasheet values).
 pub const MAX_JOINT_SPEED_RAD_S: [f64; 6] = [2.0, 2.0, 2.0, 4.0, 4.0, 4.0];
+/// Joint effort limits, N·m (nominal, written into the model's `<limit>`).
+pub const EFFORT_LIMIT_NM: [f64; 6] = [97.6, 186.4, 89.4, 24.2, 20.1, 21.3];
 
 /// Joint angles, rad.
 pub type Joints = [f64; 6];
@@ -322,6 +330,8 @@ pub fn pose_from(pos_m: [f64; 3], oat: [f64; 3]) -> Isometry3<f64> {
         oat_to_rotation(oat),
     )
 }
+
+pub mod urdf;
 
 #[cfg(test)]
 mod tests;

@@ -254,8 +254,7 @@ mod tests {
     #[test]
     fn only_a_change_on_a_monitored_tendon_counts() {
         let mut w = TouchWatch::new(TouchSpec::from_command(&cmd()).unwrap());
-        // SAFETY-free zeroed state: every field of HandState is plain data.
-        let mut h: HandState = unsafe { core::mem::zeroed() };
+        let mut h = HandState::EMPTY;
         h.flexor_n[1][0] = 3.0; // preload on the monitored tendon (finger 1, joint 0)
         assert_eq!(w.hand(&h), None, "the first sample is the baseline");
         h.flexor_n[2][1] = 10.0; // not monitored

@@ -223,8 +223,18 @@ impl EStopPublisher {
         })
     }
 
-    /// Latches (`true`) or clears the stop.
+    /// Latches (`true`) or clears the stop, and persists the change in the
+    /// run directory.
     pub fn send(&mut self, latched: bool, origin: &str) -> Result<EStop, IpcError> {
+        let sample = self.send_unpersisted(latched, origin)?;
+        persist(self.watch.prefix(), &sample);
+        Ok(sample)
+    }
+
+    /// Latches or clears the stop without persisting it: for a latch that
+    /// must not outlive the set (the stop `dexctl up` latches while it shuts
+    /// the set down).
+    pub fn send_unpersisted(&mut self, latched: bool, origin: &str) -> Result<EStop, IpcError> {
         self.watch.poll();
         let sample = EStop {
             seq: self.watch.seq().max(monotonic_ns() / 1000) + 1,
@@ -235,8 +245,31 @@ impl EStopPublisher {
         };
         self.last = Some(sample);
         self.resend()?;
-        persist(self.watch.prefix(), &sample);
         Ok(sample)
+    }
+
+    /// Takes the changes others published: the newest becomes the change
+    /// [`EStopPublisher::resend`] repeats (same sequence number, origin
+    /// `relay`), and is persisted (which covers a publisher that could not
+    /// write the run directory). Returns whether the stop is latched.
+    pub fn follow(&mut self, relay: &str) -> bool {
+        let seq_before = self.watch.seq();
+        let latched = self.watch.poll();
+        let changed = self.watch.seq() != seq_before;
+        if changed || (self.last.is_none() && self.watch.seq() > 0) {
+            let seen = EStop {
+                seq: self.watch.seq(),
+                time_ns: monotonic_ns(),
+                latched: u8::from(latched),
+                _pad: [0; 7],
+                origin: FixedText::new(relay),
+            };
+            if changed {
+                persist(self.watch.prefix(), &seen);
+            }
+            self.last = Some(seen);
+        }
+        latched || self.last.is_some_and(|s| s.latched != 0)
     }
 
     /// Sends the last change again (same sequence number: idempotent).

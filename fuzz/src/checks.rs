@@ -28,7 +28,8 @@ pub fn dial(data: &[u8]) {
         LIB.get_or_init(|| {
             let mut lib = Library::default();
             lib.poses.insert("open_hand".into());
-            lib.add_val2(".PROGRAM relocate_object()\n.END\nretract 400 0 700 0 180 0\n");
+            lib.add_val2(".PROGRAM relocate_object()\n.END\nretract 400 0 700 0 180 0\n")
+                .expect("the fuzz library's VAL-II text is valid");
             lib
         })
     }

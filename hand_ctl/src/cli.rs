@@ -326,7 +326,7 @@ pub const SILENT: Duration = Duration::from_secs(2);
 const CANCEL_WAIT: Duration = Duration::from_secs(1);
 
 fn new_request_id() -> u64 {
-    (shm_layout::monotonic_ns() << 8) ^ (u64::from(std::process::id()) << 40) | 1
+    shm_layout::RequestId::fresh()
 }
 
 /// Sends `cmd` (id set here) to the hand_ctl of `prefix` and waits for how

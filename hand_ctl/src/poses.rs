@@ -70,9 +70,10 @@ pub struct PoseLibrary {
 }
 
 impl PoseLibrary {
-    /// The library this project ships: `<workspace>/models/poses.toml`.
+    /// The library this project ships: `models/poses.toml` under the
+    /// project's root ([`kinematics::project_root`], which honours `DEX_HOME`).
     pub fn default_path() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/poses.toml")
+        kinematics::project_path("models/poses.toml")
     }
 
     /// Loads a library file; `limits(f, j)` gives each joint's (lower, upper) in rad.

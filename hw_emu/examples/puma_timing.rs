@@ -56,7 +56,7 @@ fn stats(name: &str, mut v: Vec<f64>, unit: &str) {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let baud: u32 = std::env::args().nth(1).map_or(Ok(9600), |s| s.parse())?;
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let root = kinematics::project_root();
     let (master, slave) = TTYPort::pair()?;
     let world = Arc::new(Mutex::new(Recorder::default()));
     let stop = Arc::new(AtomicBool::new(false));

@@ -65,10 +65,7 @@ pub struct Args {
 }
 
 fn default_path(rel: &str) -> PathBuf {
-    let root = std::env::var_os("DEX_HOME")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/..")));
-    root.join(rel)
+    kinematics::project_path(rel)
 }
 
 /// Loads the robot model and a world file into a world.

@@ -46,6 +46,7 @@
 mod error;
 mod fk;
 mod hand;
+pub mod home;
 mod ik;
 mod jacobian;
 mod load;
@@ -54,6 +55,7 @@ mod shape;
 
 pub use error::{IkError, ModelError};
 pub use fk::Frames;
+pub use home::{project_path, project_root};
 pub use ik::IkOptions;
 pub use model::{JointKind, JointLimit, Robot};
 pub use shape::{LinkShape, Shape};

@@ -46,13 +46,46 @@ struct Edge<'a> {
     limit: JointLimit,
 }
 
-/// Parses and checks `xml`, then builds the model.
+/// Parses and checks `xml`, then builds the model: links indexed, joints
+/// checked, the tree ordered from `base_link`, the actuated joints put in
+/// their `q` slots, then the links, shapes and named frames laid out.
 pub(crate) fn build(xml: &str) -> Result<Robot, ModelError> {
     let urdf = urdf_rs::read_from_string(xml).map_err(|e| ModelError::Parse {
         message: e.to_string(),
     })?;
+    let link_by_name = index_links(&urdf)?;
+    let edge_of_child = index_joints(&urdf, &link_by_name)?;
+    let order = tree_order(&urdf, &link_by_name, &edge_of_child)?;
+    let mut new_index = vec![0usize; urdf.links.len()];
+    for (new, &old) in order.iter().enumerate() {
+        new_index[old] = new;
+    }
+    let (joints, q_of_link) = actuated_joints(&order, &edge_of_child, &new_index)?;
+    let links = link_nodes(&urdf, &order, &edge_of_child, &new_index, &q_of_link);
+    let mut shapes = Vec::new();
+    for &old in &order {
+        let link = &urdf.links[old];
+        for c in &link.collision {
+            shapes.push(crate::shape::from_urdf(new_index[old], &link.name, c)?);
+        }
+    }
+    let frames = NamedFrames::find(&links, &joints)?;
+    Ok(Robot {
+        name: urdf.name.clone(),
+        links,
+        joints,
+        shapes,
+        flange: frames.flange,
+        palm: frames.palm,
+        tips: frames.tips,
+        pads: frames.pads,
+        tip_chains: frames.tip_chains,
+        pad_chains: frames.pad_chains,
+    })
+}
 
-    // Links by name, in document order.
+/// Links by name (URDF index), refusing a name given twice.
+fn index_links(urdf: &urdf_rs::Robot) -> Result<HashMap<&str, usize>, ModelError> {
     let mut link_by_name: HashMap<&str, usize> = HashMap::new();
     for (i, link) in urdf.links.iter().enumerate() {
         if link_by_name.insert(link.name.as_str(), i).is_some() {
@@ -61,8 +94,15 @@ pub(crate) fn build(xml: &str) -> Result<Robot, ModelError> {
             });
         }
     }
+    Ok(link_by_name)
+}
 
-    // Joints: check each, and index them by child link (URDF index).
+/// Checks each joint and indexes it by its child link (URDF index): one
+/// parent per link, no duplicate names, no mimic joints.
+fn index_joints<'a>(
+    urdf: &'a urdf_rs::Robot,
+    link_by_name: &HashMap<&str, usize>,
+) -> Result<Vec<Option<Edge<'a>>>, ModelError> {
     let mut joint_names: HashSet<&str> = HashSet::new();
     let mut edge_of_child: Vec<Option<Edge<'_>>> = (0..urdf.links.len()).map(|_| None).collect();
     for joint in &urdf.joints {
@@ -71,7 +111,7 @@ pub(crate) fn build(xml: &str) -> Result<Robot, ModelError> {
                 joint: joint.name.clone(),
             });
         }
-        let edge = check_joint(joint, &link_by_name)?;
+        let edge = check_joint(joint, link_by_name)?;
         let child = *link_by_name.get(joint.child.link.as_str()).ok_or_else(|| {
             ModelError::UnknownChildLink {
                 joint: joint.name.clone(),
@@ -87,16 +127,27 @@ pub(crate) fn build(xml: &str) -> Result<Robot, ModelError> {
         }
         edge_of_child[child] = Some(edge);
     }
-    for joint in &urdf.joints {
-        if let Some(mimic) = &joint.mimic {
-            return Err(ModelError::UnsupportedMimic {
-                joint: joint.name.clone(),
-                mimicked: mimic.joint.clone(),
-            });
-        }
+    if let Some((joint, mimic)) = urdf
+        .joints
+        .iter()
+        .find_map(|j| j.mimic.as_ref().map(|m| (j, m)))
+    {
+        return Err(ModelError::UnsupportedMimic {
+            joint: joint.name.clone(),
+            mimicked: mimic.joint.clone(),
+        });
     }
+    Ok(edge_of_child)
+}
 
-    // One tree rooted at base_link.
+/// The links (URDF indices) breadth-first from `base_link`, children in
+/// document order of their joints; refuses a second root, a link off the
+/// tree and a cycle.
+fn tree_order(
+    urdf: &urdf_rs::Robot,
+    link_by_name: &HashMap<&str, usize>,
+    edge_of_child: &[Option<Edge<'_>>],
+) -> Result<Vec<usize>, ModelError> {
     let root = *link_by_name
         .get("base_link")
         .ok_or_else(|| missing_link("base_link"))?;
@@ -110,7 +161,6 @@ pub(crate) fn build(xml: &str) -> Result<Robot, ModelError> {
             link: urdf.links[other].name.clone(),
         });
     }
-    // Breadth-first from the root; children in document order of their joints.
     let mut children: Vec<Vec<usize>> = vec![Vec::new(); urdf.links.len()];
     for joint in &urdf.joints {
         let (Some(&p), Some(&c)) = (
@@ -136,17 +186,21 @@ pub(crate) fn build(xml: &str) -> Result<Robot, ModelError> {
             link: urdf.links[on_loop].name.clone(),
         });
     }
-    let mut new_index = vec![0usize; urdf.links.len()];
-    for (new, &old) in order.iter().enumerate() {
-        new_index[old] = new;
-    }
+    Ok(order)
+}
 
-    // Actuated joints: the conventional 22 in their slots, then the rest in
-    // tree order.
+/// The actuated joints: the conventional 22 in their slots, then the rest
+/// in tree order; and the `q` index of each link's joint (URDF index,
+/// `usize::MAX` for a fixed one).
+fn actuated_joints(
+    order: &[usize],
+    edge_of_child: &[Option<Edge<'_>>],
+    new_index: &[usize],
+) -> Result<(Vec<ActuatedJoint>, Vec<usize>), ModelError> {
     let mut slots: Vec<Option<ActuatedJoint>> = (0..CONVENTIONAL_DOF).map(|_| None).collect();
     let mut extra = Vec::new();
-    let mut q_of_link = vec![usize::MAX; urdf.links.len()];
-    for &old in &order {
+    let mut q_of_link = vec![usize::MAX; edge_of_child.len()];
+    for &old in order {
         let Some(edge) = &edge_of_child[old] else {
             continue;
         };
@@ -183,8 +237,18 @@ pub(crate) fn build(xml: &str) -> Result<Robot, ModelError> {
         })?);
     }
     joints.extend(extra);
+    Ok((joints, q_of_link))
+}
 
-    let links: Vec<LinkNode> = order
+/// The links in tree order, each with its parent, origin and motion.
+fn link_nodes(
+    urdf: &urdf_rs::Robot,
+    order: &[usize],
+    edge_of_child: &[Option<Edge<'_>>],
+    new_index: &[usize],
+    q_of_link: &[usize],
+) -> Vec<LinkNode> {
+    order
         .iter()
         .map(|&old| {
             let name = urdf.links[old].name.clone();
@@ -213,56 +277,58 @@ pub(crate) fn build(xml: &str) -> Result<Robot, ModelError> {
                 },
             }
         })
-        .collect();
+        .collect()
+}
 
-    let mut shapes = Vec::new();
-    for &old in &order {
-        let link = &urdf.links[old];
-        for c in &link.collision {
-            shapes.push(crate::shape::from_urdf(new_index[old], &link.name, c)?);
+/// The frames the convention requires (flange, palm, each finger's tip and
+/// pad) and the fingers' chains to them.
+struct NamedFrames {
+    flange: usize,
+    palm: usize,
+    tips: [usize; FINGERS],
+    pads: [usize; FINGERS],
+    tip_chains: [FingerChain; FINGERS],
+    pad_chains: [FingerChain; FINGERS],
+}
+
+impl NamedFrames {
+    fn find(links: &[LinkNode], joints: &[ActuatedJoint]) -> Result<Self, ModelError> {
+        let find = |name: &str| -> Result<usize, ModelError> {
+            links
+                .iter()
+                .position(|l| l.name == name)
+                .ok_or_else(|| missing_link(name))
+        };
+        let flange = find("puma_flange")?;
+        let palm = find("palm")?;
+        let mut tips = [0; FINGERS];
+        let mut pads = [0; FINGERS];
+        for f in 0..FINGERS {
+            tips[f] = find(&format!("f{f}_tip"))?;
+            pads[f] = find(&format!("f{f}_pad"))?;
         }
+        let chain = |f: usize, link: usize| FingerChain::build(links, joints, palm, f, link);
+        let tip_chains = [
+            chain(0, tips[0])?,
+            chain(1, tips[1])?,
+            chain(2, tips[2])?,
+            chain(3, tips[3])?,
+        ];
+        let pad_chains = [
+            chain(0, pads[0])?,
+            chain(1, pads[1])?,
+            chain(2, pads[2])?,
+            chain(3, pads[3])?,
+        ];
+        Ok(Self {
+            flange,
+            palm,
+            tips,
+            pads,
+            tip_chains,
+            pad_chains,
+        })
     }
-
-    let find = |name: &str| -> Result<usize, ModelError> {
-        links
-            .iter()
-            .position(|l| l.name == name)
-            .ok_or_else(|| missing_link(name))
-    };
-    let flange = find("puma_flange")?;
-    let palm = find("palm")?;
-    let mut tips = [0; FINGERS];
-    let mut pads = [0; FINGERS];
-    for f in 0..FINGERS {
-        tips[f] = find(&format!("f{f}_tip"))?;
-        pads[f] = find(&format!("f{f}_pad"))?;
-    }
-    let chain = |f: usize, link: usize| FingerChain::build(&links, &joints, palm, f, link);
-    let tip_chains = [
-        chain(0, tips[0])?,
-        chain(1, tips[1])?,
-        chain(2, tips[2])?,
-        chain(3, tips[3])?,
-    ];
-    let pad_chains = [
-        chain(0, pads[0])?,
-        chain(1, pads[1])?,
-        chain(2, pads[2])?,
-        chain(3, pads[3])?,
-    ];
-
-    Ok(Robot {
-        name: urdf.name.clone(),
-        links,
-        joints,
-        shapes,
-        flange,
-        palm,
-        tips,
-        pads,
-        tip_chains,
-        pad_chains,
-    })
 }
 
 fn missing_link(name: &str) -> ModelError {

@@ -136,9 +136,10 @@ impl Robot {
         crate::load::build(xml)
     }
 
-    /// The model this project ships: `<workspace>/models/dexhand_puma560.urdf`.
+    /// The model this project ships: `models/dexhand_puma560.urdf` under the
+    /// project's root ([`crate::project_root`], which honours `DEX_HOME`).
     pub fn default_model_path() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/dexhand_puma560.urdf")
+        crate::project_path("models/dexhand_puma560.urdf")
     }
 
     /// The `<robot name=…>` of the model.

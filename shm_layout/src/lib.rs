@@ -16,16 +16,19 @@
 //! `TryFrom<u8>` conversion.
 
 pub mod arm;
+mod empty;
 pub mod emu;
 pub mod hand;
 pub mod health;
 pub mod latency;
+pub mod request_id;
 pub mod ring;
 pub mod services;
 pub mod tactile;
 pub mod text;
 pub mod wire_enum;
 
+pub use request_id::RequestId;
 pub use text::FixedText;
 
 /// Version of every layout in this crate. Bump it on any change of a shared

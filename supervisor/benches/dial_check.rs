@@ -49,7 +49,8 @@ fn bench(c: &mut Criterion) {
     let text = generated(10_000);
     assert_eq!(text.lines().count(), 10_000);
     let mut lib = Library::default();
-    lib.add_val2(".PROGRAM relocate_object()\n.END\n");
+    lib.add_val2(".PROGRAM relocate_object()\n.END\n")
+        .expect("the bench's VAL-II text is valid");
     if let Err(d) = load_str("gen.dial", &text, Path::new("."), &lib) {
         panic!("the generated script does not check:\n{}", d.render());
     }

@@ -15,14 +15,8 @@ use std::time::{Duration, Instant};
 
 use dex_runtime::ipc::{Ipc, retire_prefix};
 use dial_common::{library, script};
-use shm_layout::FixedText;
-use shm_layout::arm::{
-    ArmCommand, ArmCommandKind, ArmOutcome, ArmOutcomes, ArmRequestOutcome, ArmState,
-};
-use shm_layout::hand::{
-    HandCommand, HandCommandKind, HandOutcomes, HandState, LoopTiming, NodeStatus, Outcome,
-    RequestStatus,
-};
+use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmRequestOutcome, ArmState};
+use shm_layout::hand::{HandCommand, HandCommandKind, HandState, Outcome, RequestStatus};
 use shm_layout::services;
 use supervisor::dial::devices::DeviceBackend;
 use supervisor::dial::engine::{self, Options, RealClock};
@@ -43,19 +37,7 @@ fn hand_state(cycle: u64) -> HandState {
         cycle,
         time_ns: shm_layout::monotonic_ns(),
         epoch: 1,
-        joint_rad: [[0.0; 4]; 4],
-        desired_rad: [[0.0; 4]; 4],
-        flexor_n: [[0.0; 4]; 4],
-        extensor_n: [[0.0; 4]; 4],
-        tip_m: [[0.0; 3]; 4],
-        node: [NodeStatus::default(); 4],
-        active: RequestStatus::none(),
-        last_done: RequestStatus::none(),
-        recent: HandOutcomes::new(RequestStatus::none()),
-        timing: LoopTiming::default(),
-        estop: 0,
-        _pad: [0; 7],
-        fingers: Default::default(),
+        ..HandState::EMPTY
     }
 }
 
@@ -66,18 +48,9 @@ fn arm_state() -> ArmState {
         wrist_m: [0.45, -0.15, 0.6],
         wrist_oat_rad: [0.0; 3],
         joint_rad: [0.0; 6],
-        moving: 0,
-        program_running: 0,
         link_ok: 1,
-        alter_mode: 0,
-        outcome: 0,
-        _pad: [0; 3],
-        last_request_id: 0,
-        touch_height_m: f64::NAN,
         speed_percent: 100.0,
-        message: FixedText::empty(),
-        program: FixedText::empty(),
-        recent: ArmOutcomes::new(ArmRequestOutcome::none()),
+        ..ArmState::EMPTY
     }
 }
 

@@ -15,7 +15,8 @@ use supervisor::dial::{Library, load_str};
 fn lib() -> Library {
     let mut lib = Library::default();
     lib.poses.insert("open_hand".into());
-    lib.add_val2(".PROGRAM p()\n.END\nhome 1 2 3 4 5 6\n");
+    lib.add_val2(".PROGRAM p()\n.END\nhome 1 2 3 4 5 6\n")
+        .expect("the test's VAL-II text is valid");
     lib
 }
 

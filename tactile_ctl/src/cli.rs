@@ -232,7 +232,7 @@ mod tests {
             publish_ns: 21000,
             pads,
             link_up: 1,
-            _pad2: [0; 7],
+            ..TactileScan::EMPTY
         }
     }
 

@@ -199,10 +199,10 @@ impl Drop for PrefixGuard {
     }
 }
 
-/// A path in the project (`models/…`, `scripts/…`), resolved from where
-/// cargo put the binaries; panics naming it if it does not exist.
+/// A path in the project (`models/…`, `scripts/…`), under
+/// [`kinematics::project_root`]; panics naming it if it does not exist.
 pub fn project_path(rel: &str) -> PathBuf {
-    let p = bin_dir().join("../..").join(rel);
+    let p = kinematics::project_path(rel);
     p.canonicalize()
         .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
@@ -249,4 +249,17 @@ impl Drop for EmulatedSet {
         self.up.signal(nix::sys::signal::Signal::SIGINT);
         let _ = self.up.wait_exit(Duration::from_secs(10));
     }
+}
+
+/// A test that cannot run on this machine for `why` (a package or device
+/// it needs is missing). Where that thing is provided — `CI` or
+/// `require_var` is set (to anything but `0`), as `.ci/run` does — this is a
+/// failure, so CI cannot go green without running the test; elsewhere it
+/// prints `SKIPPED: why` for the run's output and the caller returns.
+pub fn skip_unless_required(require_var: &str, why: &str) {
+    let set = |v: &str| std::env::var_os(v).is_some_and(|x| !x.is_empty() && x != "0");
+    if set(require_var) || set("CI") {
+        panic!("{why}; {require_var} or CI is set, so this test must run here");
+    }
+    println!("SKIPPED: {why} (set {require_var}=1 to make this a failure)");
 }

@@ -53,10 +53,8 @@ fn sensing(prefix: String, emu: Arc<std::sync::Mutex<arm_common::Joints>>, stop:
     let tactile = ipc
         .publisher::<TactileScan>(&services::TACTILE_SCAN)
         .unwrap();
-    // SAFETY: HandState and TactileScan are plain numbers and byte arrays,
-    // for which all-zero bytes are valid values.
-    let mut h: HandState = unsafe { std::mem::zeroed() };
-    let mut scan: TactileScan = unsafe { std::mem::zeroed() };
+    let mut h = HandState::EMPTY;
+    let mut scan = TactileScan::EMPTY;
     // A preload that is not contact: the bridge watches the change.
     h.flexor_n[1][1] = 1.0;
     while !stop.load(Ordering::Relaxed) {

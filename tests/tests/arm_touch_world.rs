@@ -73,8 +73,7 @@ fn move_until_touch_stops_on_the_world_table() {
         std::thread::spawn(move || {
             let ipc = Ipc::open("handsim", &p).unwrap();
             let publisher = ipc.publisher::<HandState>(&services::HAND_STATE).unwrap();
-            // SAFETY: HandState is plain numbers; all-zero bytes are a valid value.
-            let mut h: HandState = unsafe { std::mem::zeroed() };
+            let mut h = HandState::EMPTY;
             while !s.load(Ordering::Relaxed) {
                 let torques = {
                     let mut w = w.lock().unwrap();

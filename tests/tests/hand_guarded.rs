@@ -18,7 +18,7 @@ use hand_support::{HandRig, arm_over, robot, world};
 use hw_emu::world::World;
 use nalgebra::Vector3;
 use shm_layout::hand::{ContactKind, HandCommand, HandCommandKind, Outcome, RequestStatus};
-use shm_layout::tactile::{HoughLine, MAX_LINES, PAD_SIDE, PadFeatures, TactileScan};
+use shm_layout::tactile::TactileScan;
 
 fn hand_at_cylinder() -> World {
     let mut w = world("default.toml");
@@ -29,25 +29,6 @@ fn hand_at_cylinder() -> World {
 }
 
 const OPEN: [[f64; 4]; 4] = [[0.0, -0.17, 0.0, 0.0]; 4];
-
-fn pad() -> PadFeatures {
-    PadFeatures {
-        image: [[0.0; PAD_SIDE]; PAD_SIDE],
-        contact: 0,
-        n_lines: 0,
-        area_taxels: 0,
-        edge_taxels: 0,
-        _pad: 0,
-        total_force: 0.0,
-        area_mm2: 0.0,
-        centroid_taxel: [0.0; 2],
-        centroid_mm: [0.0; 2],
-        second_moments: [0.0; 3],
-        principal_axis_rad: 0.0,
-        eccentricity: 0.0,
-        lines: [HoughLine::default(); MAX_LINES],
-    }
-}
 
 /// Publishes `tactile/scan` every 5 ms from the emulated pads until dropped.
 struct PadPublisher {
@@ -68,13 +49,10 @@ impl PadPublisher {
             while !s.load(Ordering::SeqCst) {
                 let mut scan = TactileScan {
                     seq,
-                    frames_dropped: 0,
-                    board_time_us: 0,
                     host_rx_ns: shm_layout::monotonic_ns(),
                     publish_ns: shm_layout::monotonic_ns(),
-                    pads: [pad(); 4],
                     link_up: 1,
-                    _pad2: [0; 7],
+                    ..TactileScan::EMPTY
                 };
                 {
                     let w = world.lock().expect("world");

@@ -1,13 +1,15 @@
 //! python-can's `can-cannelloni` backend (a cannelloni TCP client) connects
 //! to hand_ctl's `cannelloni-tcp-listen:` server and acts as the four finger
 //! nodes: it answers each SYNC with the three state frames and follows the
-//! POSITION_CMDs. Skipped, saying why, when the Python package is missing
-//! (`pip install can-cannelloni`, which brings python-can).
+//! POSITION_CMDs. Without the Python package (`pip install can-cannelloni`,
+//! which brings python-can) it prints `SKIPPED: …`; where `CI` or
+//! `DEX_REQUIRE_PYTHON_CAN` is set (`.ci/run` sets it) a missing package is
+//! a failure.
 
 use std::process::Command;
 use std::time::Duration;
 
-use dex_tests::{PrefixGuard, Proc, bin_dir, free_tcp_port, unique_prefix, wait_until};
+use dex_tests::{PrefixGuard, Proc, free_tcp_port, unique_prefix, wait_until};
 use shm_layout::hand::{HandCommand, HandCommandKind, HandState, Outcome};
 
 const NODES_PY: &str = r#"
@@ -57,17 +59,14 @@ fn python_can_available() -> Result<(), String> {
 #[test]
 fn python_can_cannelloni_client_acts_as_the_finger_nodes_on_hand_ctls_tcp_server() {
     if let Err(why) = python_can_available() {
-        println!("skipped: {why}");
+        dex_tests::skip_unless_required("DEX_REQUIRE_PYTHON_CAN", &why);
         return;
     }
     let prefix = unique_prefix("pycan");
     let _guard = PrefixGuard(prefix.clone());
     let dir = tempfile::tempdir().expect("tmp");
     let port = free_tcp_port();
-    let models = bin_dir()
-        .join("../../models")
-        .canonicalize()
-        .expect("models");
+    let models = dex_tests::project_path("models");
     let bus = format!("cannelloni-tcp-listen:127.0.0.1:{port}");
     let model = models.join("dexhand_puma560.urdf").display().to_string();
     let poses = models.join("poses.toml").display().to_string();

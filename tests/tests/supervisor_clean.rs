@@ -7,14 +7,11 @@ use std::path::Path;
 use std::time::Duration;
 
 use dex_runtime::rundir;
-use dex_tests::{PrefixGuard, Proc, bin_dir, run, unique_prefix, wait_until};
+use dex_tests::{PrefixGuard, Proc, run, unique_prefix, wait_until};
 use nix::sys::signal::Signal;
 
 fn emu_only_manifest(dir: &Path) -> std::path::PathBuf {
-    let m = bin_dir()
-        .join("../../models")
-        .canonicalize()
-        .expect("models/ beside target/");
+    let m = dex_tests::project_path("models");
     let text = format!(
         "[hand_ctl]\nenabled = false\n[tactile_ctl]\nenabled = false\n[arm_bridge]\nenabled = false\n\
          [hw_emu]\nemulate = [\"tactile\"]\nworld = \"{}\"\nmodel = \"{}\"\n",
@@ -41,10 +38,7 @@ fn a_standalone_process_leaves_no_shared_memory_behind() {
     let _guard = PrefixGuard(prefix.clone());
     let dir = tempfile::tempdir().expect("tmp");
     let link = dir.path().join("tactile");
-    let m = bin_dir()
-        .join("../../models")
-        .canonicalize()
-        .expect("models");
+    let m = dex_tests::project_path("models");
     let mut emu = Proc::spawn(
         "hw_emu",
         &[

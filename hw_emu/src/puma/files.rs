@@ -1,16 +1,20 @@
-//! VAL-II text files: stored programs (`.PROGRAM name()` … `.END`) and
-//! locations (`name X Y Z O A T`, bare or in a `.LOCATIONS` … `.END`
-//! block), as the controller loads them from `models/val2/` at start-up.
-//!
-//! `;` starts a comment (outside a quoted string). Every error names the
-//! file and line and says what was expected.
+//! The controller's store: programs and locations loaded from VAL-II text
+//! files (`models/val2/`) at start-up. The files are read by
+//! [`arm_bridge::val2_files`] (shared with the DIAL checker, so both accept
+//! the same files); here each program line becomes an instruction of the
+//! controller's interpreter. Every error names the file and line and says
+//! what was expected.
 
 use std::collections::HashMap;
 use std::path::Path;
 
 use arm_bridge::protocol::Location;
+use arm_bridge::val2_files::{self, Val2File};
 
 use super::instr::{self, Instr};
+
+/// Why a VAL-II file could not be loaded (the reader's error: file, line, what).
+pub use arm_bridge::val2_files::Val2FileError as LoadError;
 
 /// One instruction of a stored program with the line it came from.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,156 +34,38 @@ pub struct Library {
     pub locations: HashMap<String, Location>,
 }
 
-/// Why a VAL-II file could not be loaded.
-#[derive(Debug, thiserror::Error)]
-pub enum LoadError {
-    /// The file or directory could not be read.
-    #[error("{path}: cannot read: {source}")]
-    Io {
-        /// The path.
-        path: String,
-        /// What the OS said.
-        source: std::io::Error,
-    },
-    /// A line is not valid.
-    #[error("{file}:{line}: {message}")]
-    Syntax {
-        /// The file.
-        file: String,
-        /// 1-based line.
-        line: usize,
-        /// What was expected and what was found.
-        message: String,
-    },
-}
-
-fn strip_comment(line: &str) -> &str {
-    let mut quoted = false;
-    for (i, c) in line.char_indices() {
-        match c {
-            '"' => quoted = !quoted,
-            ';' if !quoted => return &line[..i],
-            _ => {}
-        }
-    }
-    line
-}
-
-fn location_line(s: &str) -> Result<(String, Location), String> {
-    let cleaned = s.replace(',', " ");
-    let mut words = cleaned.split_whitespace();
-    let name = words.next().unwrap_or("");
-    let name =
-        instr::name(name).map_err(|_| format!("expected a location name, found {name:?}"))?;
-    let values: Vec<f64> = words
-        .map(|w| {
-            w.parse::<f64>()
-                .map_err(|_| format!("expected a number, found {w:?}"))
-        })
-        .collect::<Result<_, _>>()?;
-    let v: [f64; 6] = values
-        .try_into()
-        .map_err(|v: Vec<f64>| format!("expected six values X Y Z O A T, found {}", v.len()))?;
-    Ok((name, Location::from_values(v)))
-}
-
-enum Block {
-    None,
-    Program(String, Vec<Step>),
-    Locations,
-}
-
 impl Library {
     /// Parses the text of one file into this library (`file` names it in errors).
     pub fn load_str(&mut self, text: &str, file: &str) -> Result<(), LoadError> {
-        let err = |line: usize, message: String| LoadError::Syntax {
-            file: file.to_string(),
-            line,
-            message,
-        };
-        let mut block = Block::None;
-        for (i, raw) in text.lines().enumerate() {
-            let n = i + 1;
-            let line = strip_comment(raw).trim();
-            if line.is_empty() {
-                continue;
-            }
-            let upper = line.to_ascii_uppercase();
-            if let Some(rest) = upper.strip_prefix(".PROGRAM") {
-                if !matches!(block, Block::None) {
-                    return Err(err(
-                        n,
-                        "`.PROGRAM` inside another block: missing `.END`".into(),
-                    ));
-                }
-                let rest = line[line.len() - rest.len()..].trim();
-                let base = rest.split('(').next().unwrap_or("");
-                let name = instr::name(base)
-                    .map_err(|_| err(n, format!("expected a program name, found {rest:?}")))?;
-                block = Block::Program(name, Vec::new());
-            } else if upper == ".LOCATIONS" {
-                if !matches!(block, Block::None) {
-                    return Err(err(
-                        n,
-                        "`.LOCATIONS` inside another block: missing `.END`".into(),
-                    ));
-                }
-                block = Block::Locations;
-            } else if upper == ".END" {
-                match std::mem::replace(&mut block, Block::None) {
-                    Block::Program(name, steps) => {
-                        self.programs.insert(name, steps);
-                    }
-                    Block::Locations => {}
-                    Block::None => return Err(err(n, "`.END` without a block".into())),
-                }
-            } else {
-                match &mut block {
-                    Block::Program(_, steps) => {
-                        let instr = instr::parse(line).map_err(|e| {
-                            err(n, format!("not a program instruction ({e}): {line:?}"))
-                        })?;
-                        steps.push(Step { line: n, instr });
-                    }
-                    Block::Locations | Block::None => {
-                        let (name, loc) = location_line(line).map_err(|m| err(n, m))?;
-                        self.locations.insert(name, loc);
-                    }
-                }
-            }
+        self.add(Val2File::parse(text, file)?, file)
+    }
+
+    /// Adds what a file holds, interpreting each program line.
+    fn add(&mut self, parsed: Val2File, file: &str) -> Result<(), LoadError> {
+        for p in parsed.programs {
+            let steps = p
+                .body
+                .into_iter()
+                .map(|(line, text)| {
+                    instr::parse(&text)
+                        .map(|instr| Step { line, instr })
+                        .map_err(|e| LoadError::Syntax {
+                            file: file.to_string(),
+                            line,
+                            message: format!("not a program instruction ({e}): {text:?}"),
+                        })
+                })
+                .collect::<Result<_, _>>()?;
+            self.programs.insert(p.name, steps);
         }
-        match block {
-            Block::None => Ok(()),
-            _ => Err(err(
-                text.lines().count(),
-                "the file ends inside a block: missing `.END`".into(),
-            )),
-        }
+        self.locations.extend(parsed.locations);
+        Ok(())
     }
 
     /// Loads every `.v2` file of a directory (sorted by name), or one file.
     pub fn load_path(&mut self, path: &Path) -> Result<(), LoadError> {
-        let io = |source| LoadError::Io {
-            path: path.display().to_string(),
-            source,
-        };
-        let files = if path.is_dir() {
-            let mut v: Vec<_> = std::fs::read_dir(path)
-                .map_err(io)?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.extension().is_some_and(|x| x == "v2"))
-                .collect();
-            v.sort();
-            v
-        } else {
-            vec![path.to_path_buf()]
-        };
-        for f in files {
-            let text = std::fs::read_to_string(&f).map_err(|source| LoadError::Io {
-                path: f.display().to_string(),
-                source,
-            })?;
-            self.load_str(&text, &f.display().to_string())?;
+        for f in val2_files::files_at(path)? {
+            self.add(Val2File::load(&f)?, &f.display().to_string())?;
         }
         Ok(())
     }

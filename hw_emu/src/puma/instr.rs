@@ -84,16 +84,9 @@ impl Instr {
 }
 
 /// A program or location name: a letter, then letters, digits, `_` or `.`.
+/// (The rule of the stored files, [`arm_bridge::val2_files::stored_name`].)
 pub fn name(s: &str) -> Result<String, ControllerError> {
-    let s = s.trim();
-    let mut chars = s.chars();
-    let ok = chars.next().is_some_and(|c| c.is_ascii_alphabetic())
-        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '.');
-    if ok {
-        Ok(s.to_ascii_lowercase())
-    } else {
-        Err(ControllerError::InvalidArgument)
-    }
+    arm_bridge::val2_files::stored_name(s).ok_or(ControllerError::InvalidArgument)
 }
 
 fn number(s: &str) -> Result<f64, ControllerError> {

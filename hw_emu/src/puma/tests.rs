@@ -7,7 +7,7 @@ use arm_bridge::protocol::parse_where;
 
 fn shipped() -> Library {
     let mut lib = Library::default();
-    lib.load_path(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/val2"))
+    lib.load_path(&kinematics::project_path("models/val2"))
         .unwrap();
     lib
 }

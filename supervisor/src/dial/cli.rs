@@ -37,7 +37,7 @@ pub struct ModelArgs {
 
 impl ModelArgs {
     fn library(&self) -> anyhow::Result<Library> {
-        let root = crate::launch::manifest::project_root();
+        let root = kinematics::project_root();
         let defaults = LibraryPaths::under(&root);
         Library::load(&LibraryPaths {
             poses: self.poses.clone().unwrap_or(defaults.poses),

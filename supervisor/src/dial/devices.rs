@@ -122,7 +122,6 @@ pub struct DeviceBackend {
     pending: HashMap<u64, Pending>,
     saved: HashMap<String, FingerJoints>,
     /// The last request id sent: unique per sender (time and pid in the high bits).
-    last_id: u64,
     /// A `Pause` is out (the clock stands) and wants its `Resume`.
     paused: bool,
 }
@@ -156,7 +155,6 @@ impl DeviceBackend {
             arm_done: HashMap::new(),
             pending: HashMap::new(),
             saved: HashMap::new(),
-            last_id: (shm_layout::monotonic_ns() << 16) ^ (u64::from(std::process::id()) << 48),
             paused: false,
         };
         let t0 = Instant::now();
@@ -315,8 +313,7 @@ impl DeviceBackend {
 
     /// A new request id, never 0.
     fn next_id(&mut self) -> u64 {
-        self.last_id = self.last_id.wrapping_add(1).max(1);
-        self.last_id
+        shm_layout::RequestId::fresh()
     }
 
     fn fresh_hand(&self) -> Result<&HandState, String> {

@@ -1,17 +1,20 @@
 //! The names a script may refer to, gathered before it is checked: hand
-//! poses from the pose library (`models/poses.toml`, owned by hand_ctl) and
-//! VAL-II programs and locations from `models/val2/*.v2` (owned by
-//! arm_bridge and the emulated controller).
+//! poses from the pose library (`models/poses.toml`, read by
+//! [`hand_ctl::poses::PoseLibrary`]) and VAL-II programs and locations from
+//! `models/val2/*.v2` (read by [`arm_bridge::val2_files`], the reader the
+//! emulated controller uses too).
 //!
-//! Only the names are read here; the values are the business of the
-//! processes that own the devices. The VAL-II reader follows the format of
-//! hw_emu's controller (`.PROGRAM name()` … `.END`, `.LOCATIONS` … `.END`,
-//! bare `name X Y Z O A T` lines, `;` comments, names case-insensitive).
+//! Only the names are kept here; the values are the business of the
+//! processes that own the devices. Since both files go through their owners'
+//! readers, a file the hand or the controller would reject is rejected here
+//! too, with the same file:line message.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use arm_bridge::val2_files::{self, Val2File, Val2FileError};
+use hand_ctl::poses::PoseLibrary;
 
 /// The poses, programs and locations a script may name.
 #[derive(Debug, Clone, Default)]
@@ -43,91 +46,49 @@ impl LibraryPaths {
     }
 }
 
+/// Joint limits for reading pose names only: the hand checks the angles
+/// against the model when it loads the library.
+fn any_limits(_finger: usize, _joint: usize) -> (f64, f64) {
+    (f64::NEG_INFINITY, f64::INFINITY)
+}
+
 impl Library {
     /// Reads both sources. A missing VAL-II directory gives no programs and
     /// no locations (scripts that need one are then rejected by name); a
-    /// missing or broken pose library is an error.
+    /// missing or broken pose library, or a malformed VAL-II file, is an
+    /// error.
     pub fn load(paths: &LibraryPaths) -> anyhow::Result<Self> {
         let mut lib = Self::default();
-        let text = std::fs::read_to_string(&paths.poses)
-            .with_context(|| format!("reading the pose library {}", paths.poses.display()))?;
-        lib.add_poses_toml(&text)
-            .with_context(|| format!("in the pose library {}", paths.poses.display()))?;
-        if paths.val2.is_dir() {
-            let mut files: Vec<PathBuf> = std::fs::read_dir(&paths.val2)
-                .with_context(|| format!("listing {}", paths.val2.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.extension().is_some_and(|x| x == "v2"))
-                .collect();
-            files.sort();
-            for f in files {
-                let text = std::fs::read_to_string(&f)
-                    .with_context(|| format!("reading {}", f.display()))?;
-                lib.add_val2(&text);
+        let poses = PoseLibrary::load(&paths.poses, &any_limits)?;
+        lib.poses.extend(poses.names().map(str::to_string));
+        if paths.val2.exists() {
+            for f in val2_files::files_at(&paths.val2)? {
+                lib.add_val2_file(Val2File::load(&f)?);
             }
-        } else if paths.val2.is_file() {
-            let text = std::fs::read_to_string(&paths.val2)
-                .with_context(|| format!("reading {}", paths.val2.display()))?;
-            lib.add_val2(&text);
         }
         Ok(lib)
     }
 
-    /// Adds the pose names of a pose library: its top-level tables.
+    /// Adds the pose names of pose library text.
     pub fn add_poses_toml(&mut self, text: &str) -> anyhow::Result<()> {
-        let table: toml::Table = text.parse().context("not valid TOML")?;
-        for (name, value) in table {
-            if value.is_table() {
-                self.poses.insert(name);
-            }
-        }
+        let poses = PoseLibrary::parse(text, "<pose library>", &any_limits)
+            .context("reading the pose names")?;
+        self.poses.extend(poses.names().map(str::to_string));
         Ok(())
     }
 
-    /// Adds the program and location names of one VAL-II file. Lines that
-    /// are not names (program bodies) are skipped; the controller itself
-    /// reports malformed files when it loads them.
-    pub fn add_val2(&mut self, text: &str) {
-        let mut in_program = false;
-        for raw in text.lines() {
-            let line = strip_comment(raw).trim();
-            if line.is_empty() {
-                continue;
-            }
-            let upper = line.to_ascii_uppercase();
-            if let Some(rest) = upper.strip_prefix(".PROGRAM") {
-                let name = rest.trim().split('(').next().unwrap_or("").trim();
-                if !name.is_empty() {
-                    self.programs.insert(name.to_ascii_lowercase());
-                }
-                in_program = true;
-            } else if upper == ".END" {
-                in_program = false;
-            } else if upper == ".LOCATIONS" || in_program {
-                continue;
-            } else {
-                let cleaned = line.replace(',', " ");
-                let mut words = cleaned.split_whitespace();
-                let name = words.next().unwrap_or("");
-                let values = words.filter(|w| w.parse::<f64>().is_ok()).count();
-                if values == 6 && name.chars().next().is_some_and(|c| c.is_ascii_alphabetic()) {
-                    self.locations.insert(name.to_ascii_lowercase());
-                }
-            }
-        }
+    /// Adds the program and location names of one VAL-II file's text.
+    pub fn add_val2(&mut self, text: &str) -> Result<(), Val2FileError> {
+        self.add_val2_file(Val2File::parse(text, "<VAL-II text>")?);
+        Ok(())
     }
-}
 
-fn strip_comment(line: &str) -> &str {
-    let mut quoted = false;
-    for (i, c) in line.char_indices() {
-        match c {
-            '"' => quoted = !quoted,
-            ';' if !quoted => return &line[..i],
-            _ => {}
-        }
+    fn add_val2_file(&mut self, file: Val2File) {
+        self.programs
+            .extend(file.programs.into_iter().map(|p| p.name));
+        self.locations
+            .extend(file.locations.into_iter().map(|(name, _)| name));
     }
-    line
 }
 
 #[cfg(test)]
@@ -140,7 +101,8 @@ mod tests {
         lib.add_val2(
             "; header\n.PROGRAM Relocate_Object()\n  MOVE obj ; go\n  TYPE \"a;b\"\n.END\n\
              .LOCATIONS\nobj 500 0 400 0 180 0\n.END\nhome, 400, 100, 900, 0, 180, 0\n",
-        );
+        )
+        .unwrap();
         assert!(lib.programs.contains("relocate_object"));
         assert_eq!(lib.programs.len(), 1);
         assert!(lib.locations.contains("obj") && lib.locations.contains("home"));
@@ -148,23 +110,28 @@ mod tests {
     }
 
     #[test]
-    fn pose_names_are_the_top_level_tables() {
+    fn a_malformed_val2_file_is_rejected_with_its_line() {
+        let e = Library::default().add_val2("home 1 2 3\n").unwrap_err();
+        assert!(e.to_string().contains(":1: expected six values"), "{e}");
+    }
+
+    #[test]
+    fn pose_names_are_the_poses_of_the_library() {
         let mut lib = Library::default();
-        lib.add_poses_toml("[open_hand]\nthumb = [0, 0, 0, 0]\n[fist]\nthumb = [1, 2, 3, 4]\n")
+        let hand = "thumb = [0, 0, 0, 0]\nindex = [0, 0, 0, 0]\nmiddle = [0, 0, 0, 0]\nring = [0, 0, 0, 0]\n";
+        lib.add_poses_toml(&format!("[open_hand]\n{hand}[fist]\n{hand}"))
             .unwrap();
         assert_eq!(
             lib.poses.iter().collect::<Vec<_>>(),
             vec!["fist", "open_hand"]
         );
         assert!(lib.add_poses_toml("[x").is_err());
+        assert!(lib.add_poses_toml("[x]\nthumb = [0, 0, 0, 0]\n").is_err());
     }
 
     #[test]
     fn the_shipped_pose_library_has_the_poses_dial_requires() {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        let text = std::fs::read_to_string(root.join("models/poses.toml")).unwrap();
-        let mut lib = Library::default();
-        lib.add_poses_toml(&text).unwrap();
+        let lib = Library::load(&LibraryPaths::under(&kinematics::project_root())).unwrap();
         for p in [
             "open_hand",
             "3_fing_preshape",

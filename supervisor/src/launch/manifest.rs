@@ -288,20 +288,12 @@ pub fn load(path: &Path) -> Result<Loaded, ManifestError> {
 
 /// The built-in manifest, with paths relative to the project's root.
 pub fn builtin() -> Loaded {
-    parse(DEFAULT_MANIFEST, "<built-in manifest>", &project_root())
-        .unwrap_or_else(|e| panic!("the built-in manifest is invalid: {e}"))
-}
-
-/// Where `models/` lives: `DEX_HOME`, else the source tree this binary was
-/// built from.
-pub fn project_root() -> PathBuf {
-    if let Ok(home) = std::env::var("DEX_HOME") {
-        return PathBuf::from(home);
-    }
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_default()
+    parse(
+        DEFAULT_MANIFEST,
+        "<built-in manifest>",
+        &kinematics::project_root(),
+    )
+    .unwrap_or_else(|e| panic!("the built-in manifest is invalid: {e}"))
 }
 
 const CAN_SCHEMES: &[&str] = &[

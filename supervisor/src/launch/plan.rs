@@ -48,7 +48,19 @@ fn s(p: &Path) -> String {
     p.display().to_string()
 }
 
-/// Builds the plan of `loaded` for system `prefix`.
+/// The transports the set's processes meet on: the hand bus (each side's
+/// URI, empty when the manifest sets only the other side), the PTY paths and
+/// the servo rate.
+struct Transports {
+    hand_bus: String,
+    emu_bus: String,
+    tactile_port: PathBuf,
+    arm_port: PathBuf,
+    rate: String,
+}
+
+/// Builds the plan of `loaded` for system `prefix`: each enabled process in
+/// start order (hw_emu, tactile_ctl, hand_ctl, arm_bridge).
 pub fn plan(loaded: &Loaded, prefix: &str) -> anyhow::Result<Plan> {
     let m = &loaded.manifest;
     let bins = bin_dir();
@@ -58,9 +70,33 @@ pub fn plan(loaded: &Loaded, prefix: &str) -> anyhow::Result<Plan> {
         .as_deref()
         .map(|d| loaded.path(d))
         .unwrap_or_else(|| PathBuf::from(format!("/tmp/dex-{prefix}")));
-    let emulates = |d: &str| m.hw_emu.enabled && m.hw_emu.emulate.get_ref().iter().any(|x| x == d);
+    let t = transports(loaded, &link_dir)?;
+    let specs = [
+        hw_emu_spec(loaded, &t)?,
+        tactile_spec(loaded, &t),
+        hand_spec(loaded, &t)?,
+        arm_spec(loaded, &t),
+    ];
+    let procs = specs
+        .into_iter()
+        .flatten()
+        .map(|(name, args)| ProcSpec {
+            name,
+            program: bins.join(name),
+            args,
+        })
+        .collect();
+    Ok(Plan {
+        prefix: prefix.to_string(),
+        procs,
+        link_dir,
+    })
+}
 
-    // Hand bus: explicit URIs, or a loopback cannelloni pair on free ports.
+/// Explicit URIs and ports of the manifest, or loopback ones: a cannelloni
+/// pair on free UDP ports for the hand bus, PTY links under `link_dir`.
+fn transports(loaded: &Loaded, link_dir: &Path) -> anyhow::Result<Transports> {
+    let m = &loaded.manifest;
     let (hand_bus, emu_bus) = match (&m.hand_ctl.bus, &m.hw_emu.hand_bus) {
         (Some(h), Some(e)) => (h.get_ref().clone(), e.get_ref().clone()),
         (Some(h), None) => (h.get_ref().clone(), String::new()),
@@ -77,130 +113,128 @@ pub fn plan(loaded: &Loaded, prefix: &str) -> anyhow::Result<Plan> {
             )
         }
     };
-    let tactile_port = m
-        .tactile_ctl
-        .port
-        .as_deref()
-        .map(|p| loaded.path(p))
-        .unwrap_or(link_dir.join("tactile"));
-    let arm_port = m
-        .arm_bridge
-        .port
-        .as_deref()
-        .map(|p| loaded.path(p))
-        .unwrap_or(link_dir.join("arm"));
-    let rate = m.hand_ctl.rate_hz.get_ref().to_string();
+    let port = |given: &Option<String>, link: &str| {
+        given
+            .as_deref()
+            .map(|p| loaded.path(p))
+            .unwrap_or(link_dir.join(link))
+    };
+    Ok(Transports {
+        hand_bus,
+        emu_bus,
+        tactile_port: port(&m.tactile_ctl.port, "tactile"),
+        arm_port: port(&m.arm_bridge.port, "arm"),
+        rate: m.hand_ctl.rate_hz.get_ref().to_string(),
+    })
+}
 
-    let mut procs = Vec::new();
-    if m.hw_emu.enabled {
-        let devices: Vec<String> = m.hw_emu.emulate.get_ref().clone();
-        let mut args = vec![
-            "--world".into(),
-            s(&loaded.path(&m.hw_emu.world)),
-            "--model".into(),
-            s(&loaded.path(&m.hw_emu.model)),
-            "--emulate".into(),
-            devices.join(","),
-            "--servo-rate".into(),
-            rate.clone(),
-        ];
-        if emulates("hand") {
-            if emu_bus.is_empty() {
-                anyhow::bail!(
-                    "{}: key `hw_emu.hand_bus`: expected the emulator's CAN URI, since hand_ctl.bus is set by hand",
-                    loaded.file
-                );
-            }
-            args.extend(["--hand-bus".into(), emu_bus.clone()]);
-        }
-        if emulates("tactile") {
-            args.extend(["--tactile-link".into(), s(&tactile_port)]);
-        }
-        if emulates("arm") {
-            args.extend([
-                "--arm-link".into(),
-                s(&arm_port),
-                "--arm-baud".into(),
-                m.hw_emu.arm_baud.get_ref().to_string(),
-                "--val2-dir".into(),
-                s(&loaded.path(&m.hw_emu.val2_dir)),
-            ]);
-        }
-        args.extend(m.hw_emu.args.iter().cloned());
-        procs.push(ProcSpec {
-            name: "hw_emu",
-            program: bins.join("hw_emu"),
-            args,
-        });
+/// A process to start: its name (and binary) and arguments.
+type Spec = Option<(&'static str, Vec<String>)>;
+
+fn hw_emu_spec(loaded: &Loaded, t: &Transports) -> anyhow::Result<Spec> {
+    let m = &loaded.manifest;
+    if !m.hw_emu.enabled {
+        return Ok(None);
     }
-    if m.tactile_ctl.enabled {
-        let t = &m.tactile_ctl;
-        let mut args = vec![
-            "--port".into(),
-            s(&tactile_port),
-            "--rate".into(),
-            t.rate_hz.get_ref().to_string(),
-            "--filter".into(),
-            t.filter.get_ref().clone(),
-        ];
-        if let Some(c) = &t.calibration {
-            args.extend(["--calibration".into(), s(&loaded.path(c))]);
-        }
-        args.extend(t.args.iter().cloned());
-        procs.push(ProcSpec {
-            name: "tactile_ctl",
-            program: bins.join("tactile_ctl"),
-            args,
-        });
-    }
-    if m.hand_ctl.enabled {
-        let h = &m.hand_ctl;
-        if hand_bus.is_empty() {
+    let devices: &Vec<String> = m.hw_emu.emulate.get_ref();
+    let emulates = |d: &str| devices.iter().any(|x| x == d);
+    let mut args = vec![
+        "--world".into(),
+        s(&loaded.path(&m.hw_emu.world)),
+        "--model".into(),
+        s(&loaded.path(&m.hw_emu.model)),
+        "--emulate".into(),
+        devices.join(","),
+        "--servo-rate".into(),
+        t.rate.clone(),
+    ];
+    if emulates("hand") {
+        if t.emu_bus.is_empty() {
             anyhow::bail!(
-                "{}: key `hand_ctl.bus`: expected hand_ctl's CAN URI, since hw_emu.hand_bus is set by hand",
+                "{}: key `hw_emu.hand_bus`: expected the emulator's CAN URI, since hand_ctl.bus is set by hand",
                 loaded.file
             );
         }
-        let mut args = vec![
-            "--bus".into(),
-            hand_bus,
-            "--rate-hz".into(),
-            rate,
-            "--model".into(),
-            s(&loaded.path(&h.model)),
-            "--poses".into(),
-            s(&loaded.path(&h.poses)),
-        ];
-        if let Some(c) = &h.candump {
-            args.extend(["--candump".into(), s(&loaded.path(c))]);
-        }
-        args.extend(h.args.iter().cloned());
-        procs.push(ProcSpec {
-            name: "hand_ctl",
-            program: bins.join("hand_ctl"),
-            args,
-        });
+        args.extend(["--hand-bus".into(), t.emu_bus.clone()]);
     }
-    if m.arm_bridge.enabled {
-        let a = &m.arm_bridge;
-        let mut args = vec![
-            "--port".into(),
-            s(&arm_port),
-            "--baud".into(),
-            a.baud.get_ref().to_string(),
-        ];
-        args.extend(a.args.iter().cloned());
-        procs.push(ProcSpec {
-            name: "arm_bridge",
-            program: bins.join("arm_bridge"),
-            args,
-        });
+    if emulates("tactile") {
+        args.extend(["--tactile-link".into(), s(&t.tactile_port)]);
     }
-    Ok(Plan {
-        prefix: prefix.to_string(),
-        procs,
-        link_dir,
-    })
+    if emulates("arm") {
+        args.extend([
+            "--arm-link".into(),
+            s(&t.arm_port),
+            "--arm-baud".into(),
+            m.hw_emu.arm_baud.get_ref().to_string(),
+            "--val2-dir".into(),
+            s(&loaded.path(&m.hw_emu.val2_dir)),
+        ]);
+    }
+    args.extend(m.hw_emu.args.iter().cloned());
+    Ok(Some(("hw_emu", args)))
+}
+
+fn tactile_spec(loaded: &Loaded, t: &Transports) -> Spec {
+    let c = &loaded.manifest.tactile_ctl;
+    if !c.enabled {
+        return None;
+    }
+    let mut args = vec![
+        "--port".into(),
+        s(&t.tactile_port),
+        "--rate".into(),
+        c.rate_hz.get_ref().to_string(),
+        "--filter".into(),
+        c.filter.get_ref().clone(),
+    ];
+    if let Some(cal) = &c.calibration {
+        args.extend(["--calibration".into(), s(&loaded.path(cal))]);
+    }
+    args.extend(c.args.iter().cloned());
+    Some(("tactile_ctl", args))
+}
+
+fn hand_spec(loaded: &Loaded, t: &Transports) -> anyhow::Result<Spec> {
+    let h = &loaded.manifest.hand_ctl;
+    if !h.enabled {
+        return Ok(None);
+    }
+    if t.hand_bus.is_empty() {
+        anyhow::bail!(
+            "{}: key `hand_ctl.bus`: expected hand_ctl's CAN URI, since hw_emu.hand_bus is set by hand",
+            loaded.file
+        );
+    }
+    let mut args = vec![
+        "--bus".into(),
+        t.hand_bus.clone(),
+        "--rate-hz".into(),
+        t.rate.clone(),
+        "--model".into(),
+        s(&loaded.path(&h.model)),
+        "--poses".into(),
+        s(&loaded.path(&h.poses)),
+    ];
+    if let Some(c) = &h.candump {
+        args.extend(["--candump".into(), s(&loaded.path(c))]);
+    }
+    args.extend(h.args.iter().cloned());
+    Ok(Some(("hand_ctl", args)))
+}
+
+fn arm_spec(loaded: &Loaded, t: &Transports) -> Spec {
+    let a = &loaded.manifest.arm_bridge;
+    if !a.enabled {
+        return None;
+    }
+    let mut args = vec![
+        "--port".into(),
+        s(&t.arm_port),
+        "--baud".into(),
+        a.baud.get_ref().to_string(),
+    ];
+    args.extend(a.args.iter().cloned());
+    Some(("arm_bridge", args))
 }
 
 #[cfg(test)]

@@ -11,9 +11,9 @@ use std::sync::Arc;
 
 use supervisor::dial::{self, Diagnostics, Library, LibraryPaths, Program};
 
-/// The workspace root.
+/// The workspace root (the one lookup every crate uses).
 pub fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+    kinematics::project_root()
 }
 
 /// The library of the tests.

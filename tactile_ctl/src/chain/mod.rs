@@ -14,7 +14,7 @@ pub mod hough;
 pub mod moments;
 
 use shm_layout::FINGERS;
-use shm_layout::tactile::{HoughLine, MAX_LINES, PAD_SIDE, PadFeatures};
+use shm_layout::tactile::{PAD_SIDE, PadFeatures};
 
 use crate::calibration::Calibration;
 use crate::protocol::{PAD_TAXELS, PADS, RawPads};
@@ -235,24 +235,9 @@ impl Chain {
     }
 }
 
-/// Features of a pad with nothing on it.
+/// Features of a pad with nothing on it ([`PadFeatures::EMPTY`]).
 pub fn empty_features() -> PadFeatures {
-    PadFeatures {
-        image: [[0.0; SIDE]; SIDE],
-        contact: 0,
-        n_lines: 0,
-        area_taxels: 0,
-        edge_taxels: 0,
-        _pad: 0,
-        total_force: 0.0,
-        area_mm2: 0.0,
-        centroid_taxel: [0.0; 2],
-        centroid_mm: [0.0; 2],
-        second_moments: [0.0; 3],
-        principal_axis_rad: 0.0,
-        eccentricity: 0.0,
-        lines: [HoughLine::default(); MAX_LINES],
-    }
+    PadFeatures::EMPTY
 }
 
 #[cfg(test)]

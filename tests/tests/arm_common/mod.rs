@@ -19,9 +19,9 @@ use serialport::{SerialPort, TTYPort};
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState};
 use shm_layout::{FixedText, monotonic_ns, services};
 
-/// The workspace root.
+/// The workspace root (the one lookup every crate uses).
 pub fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+    kinematics::project_root()
 }
 
 /// Where the emulated arm's joints land: the test reads them.

@@ -13,7 +13,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use dex_runtime::ipc::Ipc;
-use dex_tests::{PrefixGuard, Proc, bin_dir, free_udp_port, unique_prefix, wait_until};
+use dex_tests::{PrefixGuard, Proc, free_udp_port, unique_prefix, wait_until};
 use hand_ctl::bus::CanBus;
 use hw_emu::finger_nodes::{self, Handle, NodeReport};
 use hw_emu::world::World;
@@ -24,10 +24,7 @@ use shm_layout::services;
 
 /// The workspace's models directory.
 pub fn models() -> PathBuf {
-    bin_dir()
-        .join("../../models")
-        .canonicalize()
-        .expect("models dir")
+    dex_tests::project_path("models")
 }
 
 /// The shipped robot model.

@@ -6,7 +6,7 @@ use crate::world::{ObjectKind, WorldError, WorldSpec};
 use std::path::{Path, PathBuf};
 
 fn worlds_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/worlds")
+    kinematics::project_path("models/worlds")
 }
 
 fn load(name: &str) -> WorldSpec {

@@ -194,8 +194,7 @@ fn in_the_guarded_world_each_closing_finger_meets_the_post_with_its_pad() {
         Ok(h) => h,
         Err(e) => panic!("{e}"),
     };
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/worlds/guarded.toml");
+    let path = kinematics::project_path("models/worlds/guarded.toml");
     let mut w = match World::from_file(&path, hand) {
         Ok(w) => w,
         Err(e) => panic!("{e}"),

@@ -85,9 +85,7 @@ fn shipped(robot: &Robot, name: &str) -> World {
         Ok(h) => h,
         Err(e) => panic!("{e}"),
     };
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../models/worlds")
-        .join(name);
+    let path = kinematics::project_path("models/worlds").join(name);
     match World::from_file(&path, hand) {
         Ok(w) => w,
         Err(e) => panic!("{e}"),

@@ -7,15 +7,12 @@
 use std::path::Path;
 use std::time::Duration;
 
-use dex_tests::{PrefixGuard, Proc, bin_dir, run, unique_prefix, wait_until};
+use dex_tests::{PrefixGuard, Proc, run, unique_prefix, wait_until};
 use nix::sys::signal::Signal;
 use serde_json::Value;
 
 fn models() -> std::path::PathBuf {
-    bin_dir()
-        .join("../../models")
-        .canonicalize()
-        .expect("models/ beside target/")
+    dex_tests::project_path("models")
 }
 
 fn emu_only_manifest(dir: &Path, extra: &str) -> std::path::PathBuf {

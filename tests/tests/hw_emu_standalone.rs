@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use dex_tests::{PrefixGuard, Proc, bin_dir, free_udp_port, run, unique_prefix, wait_until};
+use dex_tests::{PrefixGuard, Proc, free_udp_port, run, unique_prefix, wait_until};
 use nix::sys::signal::Signal;
 use serde_json::Value;
 
@@ -13,7 +13,7 @@ fn standalone_hw_emu_links_its_ptys_publishes_the_world_and_cleans_up() {
     let prefix = unique_prefix("emu");
     let _guard = PrefixGuard(prefix.clone());
     let dir = tempfile::tempdir().unwrap();
-    let models = bin_dir().join("../../models").canonicalize().unwrap();
+    let models = dex_tests::project_path("models");
     let tactile = dir.path().join("links/tactile");
     let arm = dir.path().join("links/arm");
     let (a, b) = (free_udp_port(), free_udp_port());
