@@ -78,22 +78,36 @@ pub enum IpcError {
         detail: String,
     },
     /// Anything else iceoryx2 reported.
-    #[error("shared memory: {what} {name:?}: {detail}")]
+    #[error("shared memory: {what} {name:?}: {source}")]
     Iceoryx {
         /// What was being done (`open service`, `create publisher`…).
         what: &'static str,
         /// The service or node name.
         name: String,
-        /// iceoryx2's error.
-        detail: String,
+        /// iceoryx2's typed error, kept as the source.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// The prefix cannot be retired while processes still use it.
+    #[error("shared memory: retire prefix {prefix:?}: nodes still alive: {}", alive.join(", "))]
+    StillInUse {
+        /// The system prefix.
+        prefix: String,
+        /// The nodes still alive.
+        alive: Vec<String>,
     },
 }
 
-fn ice(what: &'static str, name: &str, e: impl Debug) -> IpcError {
+/// iceoryx2's error `e` while doing `what` on `name`, kept as the source.
+pub fn ice(
+    what: &'static str,
+    name: &str,
+    e: impl std::error::Error + Send + Sync + 'static,
+) -> IpcError {
     IpcError::Iceoryx {
         what,
         name: name.to_string(),
-        detail: format!("{e:?}"),
+        source: Box::new(e),
     }
 }
 
@@ -463,10 +477,9 @@ pub fn retire_prefix(prefix: &str) -> Result<Vec<PathBuf>, IpcError> {
         CallbackProgression::Continue
     });
     if !alive.is_empty() {
-        return Err(IpcError::Iceoryx {
-            what: "retire prefix",
-            name: prefix.to_string(),
-            detail: format!("nodes still alive: {}", alive.join(", ")),
+        return Err(IpcError::StillInUse {
+            prefix: prefix.to_string(),
+            alive,
         });
     }
     // SAFETY: no node of this prefix is alive (checked just above), so no

@@ -124,11 +124,7 @@ impl Heartbeat {
         self.sample.time_ns = now;
         self.publisher
             .send_copy(self.sample)
-            .map_err(|e| IpcError::Iceoryx {
-                what: "publish heartbeat",
-                name: services::SYSTEM_HEALTH.name.to_string(),
-                detail: format!("{e:?}"),
-            })?;
+            .map_err(|e| crate::ipc::ice("publish heartbeat", services::SYSTEM_HEALTH.name, e))?;
         Ok(true)
     }
 }
@@ -280,11 +276,7 @@ impl EStopPublisher {
         self.publisher
             .send_copy(sample)
             .map(|_| ())
-            .map_err(|e| IpcError::Iceoryx {
-                what: "publish",
-                name: services::SYSTEM_ESTOP.name.to_string(),
-                detail: format!("{e:?}"),
-            })
+            .map_err(|e| crate::ipc::ice("publish", services::SYSTEM_ESTOP.name, e))
     }
 }
 

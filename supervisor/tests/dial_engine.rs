@@ -13,7 +13,7 @@ use std::time::Duration;
 use dial_common::{library, load, load_in, script};
 use supervisor::dial::Program;
 use supervisor::dial::engine::{
-    self, Backend, Options, Progress, Report, RunError, Start, Status, Time,
+    self, Backend, BackendError, Options, Progress, Report, RunError, Start, Status, Time,
 };
 use supervisor::dial::load_file;
 use supervisor::dial::predicate::{Outcome, Sensor};
@@ -40,7 +40,7 @@ impl Recorder {
 }
 
 impl Backend for Recorder {
-    fn start(&mut self, req: &Start<'_>, now: Time) -> Result<(), String> {
+    fn start(&mut self, req: &Start<'_>, now: Time) -> Result<(), BackendError> {
         self.starts
             .push((req.id, req.event.to_string(), req.first_tick, now));
         self.sim.start(req, now)
@@ -55,7 +55,7 @@ impl Backend for Recorder {
     fn stop_arm(&mut self) {
         self.sim.stop_arm()
     }
-    fn sensor(&mut self, s: Sensor) -> Result<f64, String> {
+    fn sensor(&mut self, s: Sensor) -> Result<f64, BackendError> {
         self.sim.sensor(s)
     }
     fn clock_stopped(&mut self, tick: u64) {
@@ -376,7 +376,7 @@ fn repeat_run_and_if_at_run_time() {
 fn a_predicate_that_cannot_be_read_fails_the_run_naming_the_directive() {
     struct NoSensors(SimBackend);
     impl Backend for NoSensors {
-        fn start(&mut self, r: &Start<'_>, t: Time) -> Result<(), String> {
+        fn start(&mut self, r: &Start<'_>, t: Time) -> Result<(), BackendError> {
             self.0.start(r, t)
         }
         fn poll(&mut self, id: u64, t: Time) -> Status {
@@ -388,8 +388,11 @@ fn a_predicate_that_cannot_be_read_fails_the_run_naming_the_directive() {
         fn stop_arm(&mut self) {
             self.0.stop_arm()
         }
-        fn sensor(&mut self, _: Sensor) -> Result<f64, String> {
-            Err("tactile_ctl is not running".into())
+        fn sensor(&mut self, _: Sensor) -> Result<f64, BackendError> {
+            Err(BackendError::NotRunning {
+                process: "tactile_ctl",
+                topic: "tactile/scan",
+            })
         }
     }
     let p = load("% w wait\n@repeat until tactile_area(1) > 3\nw #\n").unwrap();
@@ -397,7 +400,7 @@ fn a_predicate_that_cannot_be_read_fails_the_run_naming_the_directive() {
     let (_, res, _) = run_with(&p, &mut b, &Options::default());
     assert_eq!(
         res.unwrap_err().to_string(),
-        "test.dial:2: cannot evaluate the condition: tactile_ctl is not running (after tick 1)"
+        "test.dial:2: cannot evaluate the condition: no tactile/scan: tactile_ctl is not running (after tick 1)"
     );
     assert!(b.0.hand_holding);
 }
@@ -406,8 +409,11 @@ fn a_predicate_that_cannot_be_read_fails_the_run_naming_the_directive() {
 fn a_refused_start_fails_the_run() {
     struct Refuse(SimBackend);
     impl Backend for Refuse {
-        fn start(&mut self, _: &Start<'_>, _: Time) -> Result<(), String> {
-            Err("hand_ctl is not running".into())
+        fn start(&mut self, _: &Start<'_>, _: Time) -> Result<(), BackendError> {
+            Err(BackendError::NotRunning {
+                process: "hand_ctl",
+                topic: "hand/state",
+            })
         }
         fn poll(&mut self, id: u64, t: Time) -> Status {
             self.0.poll(id, t)
@@ -418,7 +424,7 @@ fn a_refused_start_fails_the_run() {
         fn stop_arm(&mut self) {
             self.0.stop_arm()
         }
-        fn sensor(&mut self, s: Sensor) -> Result<f64, String> {
+        fn sensor(&mut self, s: Sensor) -> Result<f64, BackendError> {
             self.0.sensor(s)
         }
     }
@@ -427,7 +433,7 @@ fn a_refused_start_fails_the_run() {
     let (_, res, _) = run_with(&p, &mut b, &Options::default());
     assert_eq!(
         res.unwrap_err().to_string(),
-        "test.dial:1: event `w` failed in tick 1: refused: hand_ctl is not running"
+        "test.dial:1: event `w` failed in tick 1: refused: no hand/state: hand_ctl is not running"
     );
     assert!(b.0.hand_holding && b.0.arm_stopped);
 }

@@ -39,7 +39,7 @@ use shm_layout::health::Health;
 use shm_layout::services;
 use shm_layout::tactile::TactileScan;
 
-use super::backend::{Backend, Start, Status, Time};
+use super::backend::{Backend, BackendError, Start, Status, Time};
 use super::instr::{Instr, Length};
 use super::predicate::{Outcome, Sensor};
 use super::wire::{self, Wire};
@@ -124,6 +124,10 @@ pub struct DeviceBackend {
     /// The last request id sent: unique per sender (time and pid in the high bits).
     /// A `Pause` is out (the clock stands) and wants its `Resume`.
     paused: bool,
+    /// Requests that could not be published where no caller takes the error.
+    dropped_publishes: u64,
+    /// The last such error.
+    last_drop: Option<iceoryx2::port::SendError>,
 }
 
 impl std::fmt::Debug for DeviceBackend {
@@ -156,6 +160,8 @@ impl DeviceBackend {
             pending: HashMap::new(),
             saved: HashMap::new(),
             paused: false,
+            dropped_publishes: 0,
+            last_drop: None,
         };
         let t0 = Instant::now();
         while b.hand.is_none() || b.arm.is_none() {
@@ -209,7 +215,7 @@ impl DeviceBackend {
 
     /// Takes the heartbeats waiting; Err names a watched process that
     /// restarted (another pid) or fell silent for [`SET_SILENCE`].
-    fn watch_set(&mut self) -> Result<(), String> {
+    fn watch_set(&mut self) -> Result<(), BackendError> {
         while let Ok(Some(h)) = self.health.receive() {
             let Some(i) = WATCHED.iter().position(|w| *w == h.process.as_str()) else {
                 continue;
@@ -231,10 +237,11 @@ impl DeviceBackend {
                 continue;
             }
             if h.pid != seen.pid {
-                return Err(format!(
-                    "{} restarted during the run (pid {} -> {}): what it was doing is lost",
-                    WATCHED[i], seen.pid, h.pid
-                ));
+                return Err(BackendError::Restarted {
+                    process: WATCHED[i],
+                    old: seen.pid,
+                    new: h.pid,
+                });
             }
             seen.time_ns = h.time_ns;
         }
@@ -242,19 +249,18 @@ impl DeviceBackend {
         for (i, seen) in self.set.iter().enumerate() {
             if let Some(seen) = seen {
                 if !alive(seen.pid) {
-                    return Err(format!(
-                        "{} (pid {}) died during the run",
-                        WATCHED[i], seen.pid
-                    ));
+                    return Err(BackendError::Died {
+                        process: WATCHED[i],
+                        pid: seen.pid,
+                    });
                 }
                 let silent = now.saturating_sub(seen.time_ns);
                 if silent > SET_SILENCE.as_nanos() as u64 {
-                    return Err(format!(
-                        "{} (pid {}) stopped during the run: no heartbeat for {:.2} s",
-                        WATCHED[i],
-                        seen.pid,
-                        silent as f64 / 1e9
-                    ));
+                    return Err(BackendError::Silent {
+                        process: WATCHED[i],
+                        pid: seen.pid,
+                        silent_s: silent as f64 / 1e9,
+                    });
                 }
             }
         }
@@ -316,31 +322,54 @@ impl DeviceBackend {
         shm_layout::RequestId::fresh()
     }
 
-    fn fresh_hand(&self) -> Result<&HandState, String> {
-        match &self.hand {
-            Some((s, t)) if t.elapsed() <= STALE => Ok(s),
-            Some((_, t)) => Err(format!(
-                "hand_ctl stopped publishing hand/state {:.0} ms ago: the process is gone",
-                t.elapsed().as_secs_f64() * 1e3
-            )),
-            None => Err("no hand/state: hand_ctl is not running".into()),
+    fn fresh_hand(&self) -> Result<&HandState, BackendError> {
+        fresh(self.hand.as_ref(), "hand_ctl", "hand/state")
+    }
+
+    fn fresh_arm(&self) -> Result<&ArmState, BackendError> {
+        fresh(self.arm.as_ref(), "arm_bridge", "arm/state")
+    }
+
+    /// Counts a request that could not be published where no caller can
+    /// take the error (holding, stopping, pausing): shown with the run's
+    /// report by [`DeviceBackend::dropped_publishes`].
+    fn count_dropped<T>(&mut self, sent: Result<T, iceoryx2::port::SendError>) -> bool {
+        match sent {
+            Ok(_) => true,
+            Err(e) => {
+                self.dropped_publishes += 1;
+                self.last_drop = Some(e);
+                false
+            }
         }
     }
 
-    fn fresh_arm(&self) -> Result<&ArmState, String> {
-        match &self.arm {
-            Some((s, t)) if t.elapsed() <= STALE => Ok(s),
-            Some((_, t)) => Err(format!(
-                "arm_bridge stopped publishing arm/state {:.0} ms ago: the process is gone",
-                t.elapsed().as_secs_f64() * 1e3
-            )),
-            None => Err("no arm/state: arm_bridge is not running".into()),
-        }
+    /// Requests (hold, abort, pause, resume) that could not be published,
+    /// and the last error.
+    pub fn dropped_publishes(&self) -> (u64, Option<iceoryx2::port::SendError>) {
+        (self.dropped_publishes, self.last_drop)
+    }
+}
+
+/// The newest state sample of `process`, if recent enough.
+fn fresh<'a, T>(
+    sample: Option<&'a (T, Instant)>,
+    process: &'static str,
+    topic: &'static str,
+) -> Result<&'a T, BackendError> {
+    match sample {
+        Some((s, t)) if t.elapsed() <= STALE => Ok(s),
+        Some((_, t)) => Err(BackendError::Stale {
+            process,
+            topic,
+            ago_ms: t.elapsed().as_secs_f64() * 1e3,
+        }),
+        None => Err(BackendError::NotRunning { process, topic }),
     }
 }
 
 impl Backend for DeviceBackend {
-    fn start(&mut self, req: &Start<'_>, _now: Time) -> Result<(), String> {
+    fn start(&mut self, req: &Start<'_>, _now: Time) -> Result<(), BackendError> {
         self.drain();
         let wire_id = self.next_id();
         let duration = req.period * req.ticks;
@@ -350,18 +379,23 @@ impl Backend for DeviceBackend {
         );
         let mut fingers = 0u8;
         let mut epoch = 0;
-        let device = match wire::request(wire_id, req.instr, duration, &self.saved)? {
+        let device = match wire::request(wire_id, req.instr, duration, &self.saved)
+            .map_err(BackendError::Encoding)?
+        {
             Wire::Hand(mut c) => {
                 fingers = hand_fingers(&c);
                 let s = self.fresh_hand()?;
                 if s.estop != 0 {
-                    return Err("the emergency stop is latched".into());
+                    return Err(BackendError::EStopLatched);
                 }
                 epoch = s.epoch;
                 c.sent_ns = shm_layout::monotonic_ns();
                 self.hand_cmd
                     .send_copy(c)
-                    .map_err(|e| format!("cannot publish on hand/command: {e:?}"))?;
+                    .map_err(|source| BackendError::Publish {
+                        service: "hand/command",
+                        source,
+                    })?;
                 Device::Hand
             }
             Wire::Arm(mut c) => {
@@ -369,7 +403,10 @@ impl Backend for DeviceBackend {
                 c.sent_ns = shm_layout::monotonic_ns();
                 self.arm_cmd
                     .send_copy(c)
-                    .map_err(|e| format!("cannot publish on arm/command: {e:?}"))?;
+                    .map_err(|source| BackendError::Publish {
+                        service: "arm/command",
+                        source,
+                    })?;
                 Device::Arm
             }
             Wire::SavePose => {
@@ -418,7 +455,7 @@ impl Backend for DeviceBackend {
                     _ => Status::Failed(format!("hand_ctl: {msg}")),
                 },
                 None => match (self.fresh_hand(), lost) {
-                    (Err(e), _) => Status::Failed(e),
+                    (Err(e), _) => Status::Failed(e.to_string()),
                     (Ok(_), Some(why)) => Status::Failed(why),
                     (Ok(s), None) if s.estop != 0 => {
                         Status::Failed("the emergency stop is latched".into())
@@ -434,7 +471,7 @@ impl Backend for DeviceBackend {
                 Some((ArmOutcome::Touched, _)) => Status::Done(Outcome::Contact),
                 Some((_, msg)) => Status::Failed(format!("arm_bridge: {msg}")),
                 None => match (self.fresh_arm(), lost) {
-                    (Err(e), _) => Status::Failed(e),
+                    (Err(e), _) => Status::Failed(e.to_string()),
                     (Ok(_), Some(why)) => Status::Failed(why),
                     (Ok(_), None) => Status::Running,
                 },
@@ -459,7 +496,8 @@ impl Backend for DeviceBackend {
             let mut c = HandCommand::new(self.next_id(), HandCommandKind::Pause);
             c.finger_mask = fingers;
             c.sent_ns = shm_layout::monotonic_ns();
-            self.paused = self.hand_cmd.send_copy(c).is_ok();
+            let sent = self.hand_cmd.send_copy(c);
+            self.paused = self.count_dropped(sent);
         }
     }
 
@@ -467,32 +505,38 @@ impl Backend for DeviceBackend {
         if self.paused {
             let mut c = HandCommand::new(self.next_id(), HandCommandKind::Resume);
             c.sent_ns = shm_layout::monotonic_ns();
-            let _ = self.hand_cmd.send_copy(c);
+            let sent = self.hand_cmd.send_copy(c);
+            self.count_dropped(sent);
             self.paused = false;
         }
     }
 
-    fn watch(&mut self) -> Result<(), String> {
+    fn watch(&mut self) -> Result<(), BackendError> {
         self.watch_set()
     }
 
     fn hold_hand(&mut self) {
         let c = HandCommand::new(self.next_id(), HandCommandKind::Hold);
-        let _ = self.hand_cmd.send_copy(c);
+        let sent = self.hand_cmd.send_copy(c);
+        self.count_dropped(sent);
     }
 
     fn stop_arm(&mut self) {
         let c = ArmCommand::new(self.next_id(), ArmCommandKind::Abort);
-        let _ = self.arm_cmd.send_copy(c);
+        let sent = self.arm_cmd.send_copy(c);
+        self.count_dropped(sent);
     }
 
-    fn sensor(&mut self, sensor: Sensor) -> Result<f64, String> {
+    fn sensor(&mut self, sensor: Sensor) -> Result<f64, BackendError> {
         self.drain();
         let pad = |s: &Self, f: u8| {
             s.scan
                 .as_ref()
                 .map(|t| t.pads[usize::from(f)])
-                .ok_or_else(|| "no tactile/scan: tactile_ctl is not running".to_string())
+                .ok_or(BackendError::NotRunning {
+                    process: "tactile_ctl",
+                    topic: "tactile/scan",
+                })
         };
         Ok(match sensor {
             Sensor::Joint(f, j) => {

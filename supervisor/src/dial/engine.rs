@@ -16,7 +16,7 @@
 use std::collections::HashMap;
 use std::time::Duration;
 
-pub use super::backend::{Backend, Start, Status, Time};
+pub use super::backend::{Backend, BackendError, Start, Status, Time};
 pub use super::clock::{Clock, RealClock};
 use super::instr::describe;
 use super::predicate::{Inputs, Outcome, Sensor};
@@ -201,7 +201,10 @@ impl Inputs for PredInputs<'_, '_> {
         self.engine.outcomes.get(&(self.program, event)).copied()
     }
     fn sensor(&mut self, sensor: Sensor) -> Result<f64, String> {
-        self.engine.backend.sensor(sensor)
+        self.engine
+            .backend
+            .sensor(sensor)
+            .map_err(|e| e.to_string())
     }
 }
 
@@ -334,7 +337,7 @@ impl Engine<'_> {
             return Err(RunError::Set {
                 file: p.source.name.clone(),
                 tick,
-                cause,
+                cause: cause.to_string(),
             });
         }
         let mut now = self.now();

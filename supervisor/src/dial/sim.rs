@@ -12,7 +12,7 @@ use std::cell::Cell;
 use std::collections::HashMap;
 use std::time::Duration;
 
-use super::engine::{Backend, Clock, Start, Status, Time};
+use super::engine::{Backend, BackendError, Clock, Start, Status, Time};
 use super::instr::Instr;
 use super::predicate::{Outcome, Sensor};
 
@@ -124,7 +124,7 @@ fn indeterminate(instr: &Instr) -> bool {
 }
 
 impl Backend for SimBackend {
-    fn start(&mut self, req: &Start<'_>, now: Time) -> Result<(), String> {
+    fn start(&mut self, req: &Start<'_>, now: Time) -> Result<(), BackendError> {
         let n = self.started.entry(req.event.to_string()).or_insert(0);
         let behaviour = self
             .behaviours
@@ -200,7 +200,7 @@ impl Backend for SimBackend {
         self.log.push("stop_arm".into());
     }
 
-    fn sensor(&mut self, sensor: Sensor) -> Result<f64, String> {
+    fn sensor(&mut self, sensor: Sensor) -> Result<f64, BackendError> {
         Ok(self.sensors.get(&sensor).copied().unwrap_or(0.0))
     }
 }

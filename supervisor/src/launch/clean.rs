@@ -27,9 +27,7 @@ pub fn clean(prefix: &str) -> anyhow::Result<()> {
     // Removes dead nodes and the management segment; refuses a live node.
     match dex_runtime::ipc::retire_prefix(prefix) {
         Ok(_) => {}
-        Err(e @ dex_runtime::ipc::IpcError::Iceoryx { .. })
-            if e.to_string().contains("nodes still alive") =>
-        {
+        Err(e @ dex_runtime::ipc::IpcError::StillInUse { .. }) => {
             anyhow::bail!("prefix {prefix:?} is in use: {e}")
         }
         // Damaged shared memory: no node can be listed; remove by name below.
