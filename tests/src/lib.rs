@@ -207,6 +207,40 @@ pub fn project_path(rel: &str) -> PathBuf {
         .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
+/// The processes of the emulated set, and `dexctl` (which reports healthy
+/// once it has started them all and watches).
+pub const SET_AND_SUPERVISOR: [&str; 5] =
+    ["hw_emu", "tactile_ctl", "hand_ctl", "arm_bridge", "dexctl"];
+
+/// Waits until every process of `processes` reports healthy on
+/// `system/health` of `prefix` — the records `dexctl status` shows, not a
+/// line a process printed; false after `timeout`.
+pub fn wait_healthy(prefix: &str, processes: &[&str], timeout: Duration) -> bool {
+    use shm_layout::health::{Health, ProcessState};
+    let deadline = Instant::now() + timeout;
+    // The set creates the prefix's services: retry until they exist.
+    let (_ipc, health) = loop {
+        let opened = dex_runtime::ipc::Ipc::open("test_health", prefix).and_then(|ipc| {
+            let sub = ipc.subscriber::<Health>(&shm_layout::services::SYSTEM_HEALTH)?;
+            Ok((ipc, sub))
+        });
+        match opened {
+            Ok(o) => break o,
+            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(50)),
+            Err(_) => return false,
+        }
+    };
+    let mut healthy = vec![false; processes.len()];
+    wait_until(deadline.saturating_duration_since(Instant::now()), || {
+        while let Ok(Some(h)) = health.receive() {
+            if let Some(i) = processes.iter().position(|p| *p == h.process.as_str()) {
+                healthy[i] = h.state == ProcessState::Healthy.as_u8();
+            }
+        }
+        healthy.iter().all(|&ok| ok)
+    })
+}
+
 /// `dexctl up --world W` under a prefix of its own, healthy; stopped (SIGINT
 /// to `dexctl up`, which stops the set) when dropped.
 pub struct EmulatedSet {
@@ -228,9 +262,7 @@ impl EmulatedSet {
         let world = project_path(world).display().to_string();
         let up = Proc::spawn("dexctl", &["up", "--world", &world], &prefix, dir.path());
         assert!(
-            wait_until(Duration::from_secs(20), || up
-                .stdout()
-                .contains("all 4 processes healthy")),
+            wait_healthy(&prefix, &SET_AND_SUPERVISOR, Duration::from_secs(20)),
             "the set on {world} was not healthy; stdout:\n{}\nstderr:\n{}",
             up.stdout(),
             up.stderr()
