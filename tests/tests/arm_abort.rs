@@ -4,20 +4,21 @@ mod arm_common;
 
 use std::time::{Duration, Instant};
 
-use arm_common::{Client, Emu, bridge, command, outcome};
-use dex_tests::{PrefixGuard, unique_prefix, wait_until};
+use arm_common::{Setup, command, outcome};
+use dex_tests::wait_until;
 use shm_layout::arm::{ArmCommandKind, ArmOutcome};
 
 #[test]
 fn abort_mid_move_stops_the_arm() {
-    let prefix = unique_prefix("armabort");
-    let _guard = PrefixGuard(prefix.clone());
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("arm");
-    let emu = Emu::start(&link, &[]);
-    let _bridge = bridge(&prefix, &link, dir.path());
-    let mut c = Client::new(&prefix);
-    c.wait_link();
+    let Setup {
+        prefix: _,
+        dir: _dir,
+        link: _,
+        emu,
+        bridge: _bridge,
+        client: mut c,
+        guard: _guard,
+    } = Setup::start("armabort", |_| vec![]);
     let s = c.request(
         command(ArmCommandKind::Monitor, "SPEED 10"),
         Duration::from_secs(10),

@@ -10,21 +10,22 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use arm_common::{Client, Emu, bridge, command, outcome};
-use dex_tests::{PrefixGuard, unique_prefix, wait_until};
+use arm_common::{Client, Emu, Setup, command, outcome};
+use dex_tests::wait_until;
 use nix::sys::signal::Signal;
 use shm_layout::arm::{ArmCommandKind, ArmOutcome};
 
 #[test]
 fn a_bridge_that_stops_answering_makes_the_controller_stop_and_time_out() {
-    let prefix = unique_prefix("armalter");
-    let _guard = PrefixGuard(prefix.clone());
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("arm");
-    let emu = Emu::start(&link, &[]);
-    let bridge = bridge(&prefix, &link, dir.path());
-    let mut c = Client::new(&prefix);
-    c.wait_link();
+    let Setup {
+        prefix,
+        dir: _dir,
+        link: _,
+        emu,
+        bridge,
+        client: mut c,
+        guard: _guard,
+    } = Setup::start("armalter", |_| vec![]);
     let start = c.request(
         command(ArmCommandKind::StreamStart, ""),
         Duration::from_secs(10),

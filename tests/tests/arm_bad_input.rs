@@ -8,20 +8,21 @@ mod arm_common;
 
 use std::time::Duration;
 
-use arm_common::{Client, Emu, MotionWatch, bridge, command, outcome};
-use dex_tests::{PrefixGuard, run, unique_prefix};
+use arm_common::{MotionWatch, Setup, command, outcome};
+use dex_tests::run;
 use shm_layout::arm::{ArmCommandKind, ArmOutcome, TouchSense};
 
 #[test]
 fn lines_with_control_bytes_are_refused_by_the_cli_and_the_bridge() {
-    let prefix = unique_prefix("armsmuggle");
-    let _guard = PrefixGuard(prefix.clone());
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("arm");
-    let emu = Emu::start(&link, &[]);
-    let _bridge = bridge(&prefix, &link, dir.path());
-    let mut c = Client::new(&prefix);
-    c.wait_link();
+    let Setup {
+        prefix,
+        dir: _dir,
+        link: _,
+        emu,
+        bridge: _bridge,
+        client: mut c,
+        guard: _guard,
+    } = Setup::start("armsmuggle", |_| vec![]);
     let mut watch = MotionWatch::new(&emu);
 
     // The CLI refuses before sending.
@@ -72,14 +73,15 @@ fn lines_with_control_bytes_are_refused_by_the_cli_and_the_bridge() {
 
 #[test]
 fn nan_and_absurd_touch_values_are_refused_naming_the_field() {
-    let prefix = unique_prefix("armtouchnan");
-    let _guard = PrefixGuard(prefix.clone());
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("arm");
-    let emu = Emu::start(&link, &[]);
-    let _bridge = bridge(&prefix, &link, dir.path());
-    let mut c = Client::new(&prefix);
-    c.wait_link();
+    let Setup {
+        prefix,
+        dir: _dir,
+        link: _,
+        emu,
+        bridge: _bridge,
+        client: mut c,
+        guard: _guard,
+    } = Setup::start("armtouchnan", |_| vec![]);
     let mut watch = MotionWatch::new(&emu);
 
     for (args, flag) in [

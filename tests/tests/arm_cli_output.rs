@@ -9,7 +9,7 @@ mod arm_common;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use arm_common::{Client, Emu, bridge};
+use arm_common::{Client, Emu, Setup, bridge};
 use dex_tests::{PrefixGuard, bin, run, unique_prefix};
 
 /// A VAL-II file of `n` extra locations, so LISTL needs several parts.
@@ -29,14 +29,15 @@ fn many_locations(dir: &std::path::Path, n: usize) -> std::path::PathBuf {
 
 #[test]
 fn arm_cmd_prints_the_whole_output_and_the_speed_stays_true() {
-    let prefix = unique_prefix("armcmdout");
-    let _guard = PrefixGuard(prefix.clone());
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("arm");
-    let emu = Emu::start(&link, &[many_locations(dir.path(), 40)]);
-    let _bridge = bridge(&prefix, &link, dir.path());
-    let mut c = Client::new(&prefix);
-    c.wait_link();
+    let Setup {
+        prefix,
+        dir: _dir,
+        link: _,
+        emu,
+        bridge: _bridge,
+        client: mut c,
+        guard: _guard,
+    } = Setup::start("armcmdout", |dir| vec![many_locations(dir, 40)]);
 
     let (status, out, err) = run("dexctl", &["arm", "cmd", "WHERE"], &prefix);
     assert!(status.success(), "{out}{err}");

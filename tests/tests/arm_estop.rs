@@ -7,9 +7,9 @@ mod arm_common;
 
 use std::time::{Duration, Instant};
 
-use arm_common::{Client, Emu, bridge, command, outcome};
+use arm_common::{Setup, command, outcome};
 use dex_runtime::ipc::Ipc;
-use dex_tests::{PrefixGuard, unique_prefix, wait_until};
+use dex_tests::wait_until;
 use shm_layout::arm::{ArmCommandKind, ArmOutcome};
 use shm_layout::health::{EStop, Health, ProcessState};
 use shm_layout::{FixedText, monotonic_ns, services};
@@ -36,14 +36,15 @@ fn set_estop(
 
 #[test]
 fn a_latched_estop_aborts_the_arm_and_refuses_requests_until_cleared() {
-    let prefix = unique_prefix("armestop");
-    let _guard = PrefixGuard(prefix.clone());
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("arm");
-    let emu = Emu::start(&link, &[]);
-    let bridge = bridge(&prefix, &link, dir.path());
-    let mut c = Client::new(&prefix);
-    c.wait_link();
+    let Setup {
+        prefix: _,
+        dir: _dir,
+        link: _,
+        emu,
+        bridge,
+        client: mut c,
+        guard: _guard,
+    } = Setup::start("armestop", |_| vec![]);
     let health = c
         .ipc
         .subscriber::<Health>(&services::SYSTEM_HEALTH)

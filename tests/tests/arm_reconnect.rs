@@ -5,20 +5,20 @@ mod arm_common;
 
 use std::time::Duration;
 
-use arm_common::{Client, Emu, bridge, command, outcome};
-use dex_tests::{PrefixGuard, unique_prefix};
+use arm_common::{Emu, Setup, command, outcome};
 use shm_layout::arm::{ArmCommandKind, ArmOutcome};
 
 #[test]
 fn the_bridge_reconnects_when_the_port_comes_back() {
-    let prefix = unique_prefix("armreconn");
-    let _guard = PrefixGuard(prefix.clone());
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("arm");
-    let emu = Emu::start(&link, &[]);
-    let _bridge = bridge(&prefix, &link, dir.path());
-    let mut c = Client::new(&prefix);
-    c.wait_link();
+    let Setup {
+        prefix: _,
+        dir: _dir,
+        link,
+        emu,
+        bridge: _bridge,
+        client: mut c,
+        guard: _guard,
+    } = Setup::start("armreconn", |_| vec![]);
 
     emu.shutdown();
     let down = c.wait_state(Duration::from_secs(10), |s| s.link_ok == 0);

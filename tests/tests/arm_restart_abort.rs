@@ -9,8 +9,8 @@ mod arm_common;
 
 use std::time::{Duration, Instant};
 
-use arm_common::{Client, Emu, MotionWatch, bridge, command, long_program, outcome, set_estop};
-use dex_tests::{PrefixGuard, Proc, unique_prefix, wait_until};
+use arm_common::{MotionWatch, Setup, bridge, command, long_program, outcome, set_estop};
+use dex_tests::{Proc, wait_until};
 use nix::sys::signal::Signal;
 use shm_layout::arm::{ArmCommandKind, ArmOutcome};
 use shm_layout::monotonic_ns;
@@ -20,14 +20,15 @@ use shm_layout::monotonic_ns;
 /// bridge and checks by the emulated joints that the arm stops by the time
 /// the new bridge's link is up; prints the delays.
 fn kill_bridge_mid_program(tag: &str, latch: bool) {
-    let prefix = unique_prefix(tag);
-    let _guard = PrefixGuard(prefix.clone());
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("arm");
-    let emu = Emu::start(&link, &[long_program(dir.path())]);
-    let mut first = bridge(&prefix, &link, dir.path());
-    let mut c = Client::new(&prefix);
-    c.wait_link();
+    let Setup {
+        prefix,
+        dir,
+        link,
+        emu,
+        bridge: mut first,
+        client: mut c,
+        guard: _guard,
+    } = Setup::start(tag, |dir| vec![long_program(dir)]);
     let s = c.request(
         command(ArmCommandKind::Monitor, "SPEED 10"),
         Duration::from_secs(10),

@@ -14,9 +14,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use arm_common::{Client, Emu, bridge, command, outcome};
+use arm_common::{Setup, command, outcome};
 use dex_runtime::ipc::Ipc;
-use dex_tests::{PrefixGuard, unique_prefix};
 use kinematics::Robot;
 use shm_layout::arm::{ArmCommandKind, ArmOutcome, TouchSense};
 use shm_layout::hand::HandState;
@@ -75,14 +74,15 @@ fn sensing(prefix: String, emu: Arc<std::sync::Mutex<arm_common::Joints>>, stop:
 
 #[test]
 fn move_until_touch_stops_on_the_table_and_the_floor_limit_fails() {
-    let prefix = unique_prefix("armtouch");
-    let _guard = PrefixGuard(prefix.clone());
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("arm");
-    let emu = Emu::start(&link, &[]);
-    let bridge = bridge(&prefix, &link, dir.path());
-    let mut c = Client::new(&prefix);
-    c.wait_link();
+    let Setup {
+        prefix,
+        dir: _dir,
+        link: _,
+        emu,
+        bridge,
+        client: mut c,
+        guard: _guard,
+    } = Setup::start("armtouch", |_| vec![]);
     let stop = Arc::new(AtomicBool::new(false));
     let sim = {
         let (p, j, s) = (prefix.clone(), emu.joints.clone(), stop.clone());

@@ -6,20 +6,20 @@ mod arm_common;
 
 use std::time::Duration;
 
-use arm_common::{Client, Emu, bridge, command, outcome};
-use dex_tests::{PrefixGuard, unique_prefix};
+use arm_common::{Setup, command, outcome};
 use shm_layout::arm::{ArmCommandKind, ArmOutcome, TouchSense};
 
 #[test]
 fn move_until_touch_without_its_sense_fails_without_descending() {
-    let prefix = unique_prefix("armblind");
-    let _guard = PrefixGuard(prefix.clone());
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("arm");
-    let emu = Emu::start(&link, &[]);
-    let _bridge = bridge(&prefix, &link, dir.path());
-    let mut c = Client::new(&prefix);
-    c.wait_link();
+    let Setup {
+        prefix: _,
+        dir: _dir,
+        link: _,
+        emu,
+        bridge: _bridge,
+        client: mut c,
+        guard: _guard,
+    } = Setup::start("armblind", |_| vec![]);
     for (sense, service) in [
         (TouchSense::Force, "hand/state"),
         (TouchSense::Tactile, "tactile/scan"),

@@ -301,3 +301,42 @@ pub fn long_program(dir: &Path) -> PathBuf {
     .unwrap();
     p
 }
+
+/// The set-up every arm test starts from: its own prefix and directory,
+/// the emulated controller on a PTY linked at `<dir>/arm` (with
+/// models/val2 plus the test's own VAL-II files), the real bridge on it,
+/// and a client whose link is up. Bind every field (`guard: _guard`): the
+/// guard and the directory must live as long as the test.
+pub struct Setup {
+    pub prefix: String,
+    pub dir: tempfile::TempDir,
+    pub link: PathBuf,
+    pub emu: Emu,
+    pub bridge: Proc,
+    pub client: Client,
+    pub guard: dex_tests::PrefixGuard,
+}
+
+impl Setup {
+    /// Starts it all under a prefix tagged `tag`; `extra` writes the test's
+    /// VAL-II files into the directory and returns their paths.
+    pub fn start(tag: &str, extra: impl FnOnce(&Path) -> Vec<PathBuf>) -> Setup {
+        let prefix = dex_tests::unique_prefix(tag);
+        let guard = dex_tests::PrefixGuard(prefix.clone());
+        let dir = tempfile::tempdir().expect("test directory");
+        let link = dir.path().join("arm");
+        let emu = Emu::start(&link, &extra(dir.path()));
+        let bridge = bridge(&prefix, &link, dir.path());
+        let mut client = Client::new(&prefix);
+        client.wait_link();
+        Setup {
+            prefix,
+            dir,
+            link,
+            emu,
+            bridge,
+            client,
+            guard,
+        }
+    }
+}
