@@ -173,6 +173,11 @@ pub fn run(args: &RunArgs, prefix: &str) -> anyhow::Result<ExitCode> {
         let (report, result) =
             engine::run_observed(&program, &clock, &mut backend, &opts, observer);
         let elapsed = engine::Clock::now(&clock);
+        if let (n @ 1.., Some(last)) = backend.dropped_publishes() {
+            eprintln!(
+                "dexctl run: {n} hold/abort/pause/resume request(s) could not be published (last: {last}); the devices may not have stopped or resumed as the run asked"
+            );
+        }
         let world = world_after_run(prefix);
         return finish(args.json, &report, result, elapsed, "s", world.as_ref());
     }
