@@ -310,9 +310,7 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     dex_runtime::process::install_termination_handler();
     // Give the bridge's subscriber a moment to see the new publisher.
     std::thread::sleep(Duration::from_millis(50));
-    publisher
-        .send_copy(cmd)
-        .map_err(|e| anyhow::anyhow!("send arm/command: {e:?}"))?;
+    publisher.send_copy(cmd).context("send arm/command")?;
     let kind = ArmCommandKind::try_from(cmd.kind).map_or("?", |k| k.name());
     let what = format!("request {id} ({kind})");
     let mut last_state = Instant::now();
@@ -402,7 +400,7 @@ fn cancel(
 ) -> String {
     let id = shm_layout::RequestId::fresh();
     if let Err(e) = publisher.send_copy(ArmCommand::new(id, ArmCommandKind::Abort)) {
-        return format!("cancelling it failed: send ABORT on arm/command: {e:?}");
+        return format!("cancelling it failed: send ABORT on arm/command: {e}");
     }
     let t0 = Instant::now();
     while t0.elapsed() < CANCEL_WAIT {

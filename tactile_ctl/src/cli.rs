@@ -50,7 +50,7 @@ pub fn run(args: &TactileArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     while !terminate_requested() {
         let sample = subscriber
             .receive()
-            .map_err(|e| anyhow::anyhow!("dexctl tactile: receive tactile/scan: {e:?}"))?;
+            .context("dexctl tactile: receive tactile/scan")?;
         let Some(sample) = sample else {
             if last.elapsed() > timeout {
                 anyhow::bail!(
