@@ -23,7 +23,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use dex_runtime::ipc::Ipc;
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmReply, ArmState, TouchSense};
-use shm_layout::{FixedText, monotonic_ns, services};
+use shm_layout::{FixedText, services};
 
 /// `dexctl arm` arguments.
 #[derive(Debug, Clone, clap::Args)]
@@ -273,7 +273,7 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     let ipc = Ipc::open("dexctl", prefix).context("open shared memory")?;
     let states = ipc.subscriber::<ArmState>(&services::ARM_STATE)?;
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout_s.max(0.1));
-    let id = (monotonic_ns() << 8) ^ u64::from(std::process::id());
+    let id = shm_layout::RequestId::fresh();
     let Some(cmd) = request(args, id)? else {
         // `where`: the newest state.
         let t = Instant::now() + Duration::from_secs(2).min(deadline - Instant::now());
@@ -310,9 +310,7 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     dex_runtime::process::install_termination_handler();
     // Give the bridge's subscriber a moment to see the new publisher.
     std::thread::sleep(Duration::from_millis(50));
-    publisher
-        .send_copy(cmd)
-        .map_err(|e| anyhow::anyhow!("send arm/command: {e:?}"))?;
+    publisher.send_copy(cmd).context("send arm/command")?;
     let kind = ArmCommandKind::try_from(cmd.kind).map_or("?", |k| k.name());
     let what = format!("request {id} ({kind})");
     let mut last_state = Instant::now();
@@ -400,9 +398,9 @@ fn cancel(
     states: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::IpcService, ArmState, ()>,
     epoch: u64,
 ) -> String {
-    let id = (monotonic_ns() << 8) ^ u64::from(std::process::id()) | 1;
+    let id = shm_layout::RequestId::fresh();
     if let Err(e) = publisher.send_copy(ArmCommand::new(id, ArmCommandKind::Abort)) {
-        return format!("cancelling it failed: send ABORT on arm/command: {e:?}");
+        return format!("cancelling it failed: send ABORT on arm/command: {e}");
     }
     let t0 = Instant::now();
     while t0.elapsed() < CANCEL_WAIT {

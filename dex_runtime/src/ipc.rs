@@ -40,10 +40,6 @@ use shm_layout::services::{Event, MAX_NODES, PubSub};
 /// is parameterised by it (`Publisher<IpcService, T, ()>`).
 pub type IpcService = ipc::Service;
 
-/// The former name of [`IpcService`]; the latency tool still uses it.
-/// New code names [`IpcService`].
-pub type Ipc2 = IpcService;
-
 /// Environment variable naming the system prefix; `--prefix` flags override it.
 pub const PREFIX_ENV: &str = "DEX_PREFIX";
 /// The prefix of a system started without one.
@@ -84,22 +80,36 @@ pub enum IpcError {
         detail: String,
     },
     /// Anything else iceoryx2 reported.
-    #[error("shared memory: {what} {name:?}: {detail}")]
+    #[error("shared memory: {what} {name:?}: {source}")]
     Iceoryx {
         /// What was being done (`open service`, `create publisher`…).
         what: &'static str,
         /// The service or node name.
         name: String,
-        /// iceoryx2's error.
-        detail: String,
+        /// iceoryx2's typed error, kept as the source.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// The prefix cannot be retired while processes still use it.
+    #[error("shared memory: retire prefix {prefix:?}: nodes still alive: {}", alive.join(", "))]
+    StillInUse {
+        /// The system prefix.
+        prefix: String,
+        /// The nodes still alive.
+        alive: Vec<String>,
     },
 }
 
-fn ice(what: &'static str, name: &str, e: impl Debug) -> IpcError {
+/// iceoryx2's error `e` while doing `what` on `name`, kept as the source.
+pub fn ice(
+    what: &'static str,
+    name: &str,
+    e: impl std::error::Error + Send + Sync + 'static,
+) -> IpcError {
     IpcError::Iceoryx {
         what,
         name: name.to_string(),
-        detail: format!("{e:?}"),
+        source: Box::new(e),
     }
 }
 
@@ -471,10 +481,9 @@ pub fn retire_prefix(prefix: &str) -> Result<Vec<PathBuf>, IpcError> {
         CallbackProgression::Continue
     });
     if !alive.is_empty() {
-        return Err(IpcError::Iceoryx {
-            what: "retire prefix",
-            name: prefix.to_string(),
-            detail: format!("nodes still alive: {}", alive.join(", ")),
+        return Err(IpcError::StillInUse {
+            prefix: prefix.to_string(),
+            alive,
         });
     }
     remove_management_segment(prefix, &config);

@@ -14,7 +14,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::bail;
-use dex_runtime::ipc::{Ipc, Ipc2};
+use dex_runtime::ipc::{Ipc, IpcService};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState};
@@ -29,8 +29,8 @@ const ALTER_CYCLE_NS: u64 = 28_000_000;
 
 /// The arm's ports.
 pub(super) struct Arm {
-    commands: Publisher<Ipc2, ArmCommand, ()>,
-    states: Subscriber<Ipc2, ArmState, ()>,
+    commands: Publisher<IpcService, ArmCommand, ()>,
+    states: Subscriber<IpcService, ArmState, ()>,
     /// The newest state.
     pub last: Option<ArmState>,
     next_id: u64,

@@ -17,7 +17,7 @@ use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use dex_runtime::ipc::{Ipc, Ipc2};
+use dex_runtime::ipc::{Ipc, IpcService};
 use hand_ctl::bus::CanFrame;
 use hand_ctl::protocol::{self, Message};
 use iceoryx2::port::publisher::Publisher;
@@ -56,8 +56,8 @@ pub(super) fn bus_frame(p: &EmuProbe) -> BusFrame {
 
 /// The hand's ports.
 pub(super) struct Hand {
-    commands: Publisher<Ipc2, HandCommand, ()>,
-    states: Subscriber<Ipc2, HandState, ()>,
+    commands: Publisher<IpcService, HandCommand, ()>,
+    states: Subscriber<IpcService, HandState, ()>,
     /// The newest state seen.
     pub last: Option<HandState>,
     next_id: u64,
@@ -275,7 +275,7 @@ fn closing_move(duration_s: f64) -> HandCommand {
 /// hand already open round the object. Samples per finger that touched.
 pub(super) fn tactile_halt(
     hand: &mut Hand,
-    scans: &Subscriber<Ipc2, TactileScan, ()>,
+    scans: &Subscriber<IpcService, TactileScan, ()>,
     log: &ProbeLog,
     count: u64,
     clock: &RunClock,

@@ -10,7 +10,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use dex_runtime::ipc::{Ipc, Ipc2, config_for};
+use dex_runtime::ipc::{Ipc, IpcService, config_for};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -28,10 +28,10 @@ const QUIT: u64 = u64::MAX - 1;
 
 /// The four ports of one side, on the project layer and on raw iceoryx2.
 struct Ports {
-    ping_pub: Publisher<Ipc2, LatencyPing, ()>,
-    pong_sub: Subscriber<Ipc2, LatencyPing, ()>,
-    raw_ping_pub: Publisher<Ipc2, LatencyPing, ()>,
-    raw_pong_sub: Subscriber<Ipc2, LatencyPing, ()>,
+    ping_pub: Publisher<IpcService, LatencyPing, ()>,
+    pong_sub: Subscriber<IpcService, LatencyPing, ()>,
+    raw_ping_pub: Publisher<IpcService, LatencyPing, ()>,
+    raw_pong_sub: Subscriber<IpcService, LatencyPing, ()>,
 }
 
 /// The raw iceoryx2 publisher and subscriber on `pub_name` / `sub_name`:
@@ -44,16 +44,16 @@ fn raw_ports(
     pub_name: &str,
     sub_name: &str,
 ) -> anyhow::Result<(
-    Node<Ipc2>,
-    Publisher<Ipc2, LatencyPing, ()>,
-    Subscriber<Ipc2, LatencyPing, ()>,
+    Node<IpcService>,
+    Publisher<IpcService, LatencyPing, ()>,
+    Subscriber<IpcService, LatencyPing, ()>,
 )> {
     let config = config_for(prefix)?;
     let node = NodeBuilder::new()
         .name(&NodeName::new(node_name).map_err(|e| anyhow::anyhow!("{e:?}"))?)
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc2>()
+        .create::<IpcService>()
         .map_err(|e| anyhow::anyhow!("raw iceoryx2 node: {e:?}"))?;
     let service = |name: &str| -> anyhow::Result<_> {
         node.service_builder(&ServiceName::new(name).map_err(|e| anyhow::anyhow!("{e:?}"))?)
@@ -142,7 +142,7 @@ fn spawn_echo(prefix: &str, run_id: u64) -> anyhow::Result<Child> {
 
 /// Waits for the next pong of `seq` on `sub` until `deadline`.
 fn await_pong(
-    sub: &Subscriber<Ipc2, LatencyPing, ()>,
+    sub: &Subscriber<IpcService, LatencyPing, ()>,
     run_id: u64,
     seq: u64,
     deadline: Instant,
