@@ -180,7 +180,7 @@ fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>, cpu_time: bool) {
         .expect("publisher");
     let warm = (rate_hz * 0.5) as u64;
     for _ in 0..warm {
-        lp.cycle().expect("cycle");
+        lp.cycle(shm_layout::monotonic_ns()).expect("cycle");
     }
     lp.reset_stats();
     let start_count = lp.stats().count();
@@ -199,7 +199,7 @@ fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>, cpu_time: bool) {
             id += 1;
             next_cmd += Duration::from_secs(1);
         }
-        lp.cycle().expect("cycle");
+        lp.cycle(shm_layout::monotonic_ns()).expect("cycle");
     }
     let elapsed = t0.elapsed().as_secs_f64();
     let cycles = lp.stats().count() - start_count;

@@ -216,7 +216,7 @@ fn build_unchecked(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
             let mut c = HandCommand::new(0, HandCommandKind::Grasp);
             c.joint_mask = parse_mask(jmask)?;
             c.tendon_mask = parse_mask(tmask)?;
-            c.threshold = threshold / 100.0;
+            c.force_threshold_n = threshold / 100.0;
             c.duration_s = *duration_s;
             c
         }
@@ -258,11 +258,11 @@ fn build_unchecked(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
             c.finger_mask = 1 << finger;
             c.target_rad[usize::from(*finger)] = centideg([*j0, *j1, *j2, *j3]);
             c.duration_s = *duration_s;
-            c.threshold = match (contact, threshold) {
-                (_, None) => 0.0,
-                (ContactKind::Position, Some(mm)) => mm / 1000.0,
-                (_, Some(cn)) => cn / 100.0,
-            };
+            match (contact, threshold) {
+                (_, None) => {}
+                (ContactKind::Position, Some(mm)) => c.position_threshold_m = mm / 1000.0,
+                (_, Some(cn)) => c.force_threshold_n = cn / 100.0,
+            }
             c
         }
         HandCmd::Limp { mask, duration_s } => {
@@ -566,7 +566,7 @@ mod tests {
         })
         .expect("grasp");
         assert_eq!((c.joint_mask, c.tendon_mask), (0x0666, 0x0222));
-        assert!((c.threshold - 2.0).abs() < 1e-12);
+        assert!((c.force_threshold_n - 2.0).abs() < 1e-12);
         let c = build(&HandCmd::Guarded {
             kind: "tactile".into(),
             finger: 1,

@@ -172,7 +172,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let mut n = 0u64;
     while !terminate_requested() && (args.cycles == 0 || n < args.cycles) {
-        lp.cycle()?;
+        lp.cycle(shm_layout::monotonic_ns())?;
         n += 1;
     }
     lp.shut_down()?;

@@ -16,7 +16,9 @@
 //!    heartbeat.
 //!
 //! Everything is allocated before the first cycle; the only blocking call in
-//! the loop is the bus's `recv_timeout`.
+//! the loop is the bus's `recv_timeout`. The cycle's steps are named
+//! functions in `process/cycle.rs`; the measurements and the accounting of
+//! silent nodes in `process/measured.rs`.
 
 use std::time::Duration;
 
@@ -27,24 +29,31 @@ use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::hand::{HandCommand, HandState, NodeStatus};
 use shm_layout::health::ProcessState;
 use shm_layout::tactile::TactileScan;
-use shm_layout::{monotonic_ns, services};
+use shm_layout::{FINGERS, FingerMask, JOINTS_PER_FINGER, monotonic_ns, services};
 
 use crate::bus::{BusError, CanBus};
-use crate::protocol::{self, Message, NodeMode, node_state};
-use crate::servo::{Inputs, Servo};
+use crate::protocol::{self, Message, NodeMode, StateFrames};
+use crate::servo::Servo;
 use crate::timing::LoopStats;
+
+mod cycle;
+mod measured;
+use measured::Measured;
 
 /// Consecutive cycles without any state frame of a node before it is faulted.
 pub const MISSING_CYCLES_FAULT: u32 = 3;
 /// Consecutive complete cycles before a faulted node is taken back.
 pub const RECOVERY_CYCLES: u32 = 25;
 /// The warm-up runs this long before a period starts (ns).
-const WARM_NS: u64 = 40_000;
+pub(crate) const WARM_NS: u64 = 40_000;
 /// A tactile scan older than this no longer counts (ns).
-const TACTILE_STALE_NS: u64 = 200_000_000;
+pub(crate) const TACTILE_STALE_NS: u64 = 200_000_000;
 /// CONTROL frames are repeated at this period (cycles are counted at the
 /// configured rate), so a lost one is made good.
 const CONTROL_REFRESH_S: f64 = 0.1;
+/// The published loop figures are computed from the histograms once every
+/// this many cycles (10 Hz at 250 Hz), in the cycle after a multiple.
+const FIGURES_EVERY_CYCLES: u64 = 25;
 
 /// Why the loop stopped.
 #[derive(Debug, thiserror::Error)]
@@ -131,18 +140,6 @@ impl LoopConfig {
     }
 }
 
-/// What the loop has measured, the hard loop's own state.
-#[derive(Debug, Clone, Copy)]
-struct Measured {
-    joint: [[f64; 4]; 4],
-    flexor: [[f64; 4]; 4],
-    extensor: [[f64; 4]; 4],
-    got: [u8; 4],
-    node: [NodeStatus; 4],
-    streak: [u32; 4],
-    decode_errors: u64,
-}
-
 /// The hard loop over a bus `B`.
 #[derive(Debug)]
 pub struct ServoLoop<B: CanBus> {
@@ -154,9 +151,9 @@ pub struct ServoLoop<B: CanBus> {
     next_ns: u64,
     sync: u16,
     m: Measured,
-    tactile: [bool; 4],
+    tactile: [bool; FINGERS],
     tactile_ns: u64,
-    sent_modes: [Option<NodeMode>; 4],
+    sent_modes: [Option<NodeMode>; FINGERS],
     clear_sent: bool,
     control_refresh: u64,
     stats: LoopStats,
@@ -169,12 +166,12 @@ fn empty_state() -> HandState {
         cycle: 0,
         time_ns: 0,
         epoch: dex_runtime::process::start_epoch(),
-        joint_rad: [[0.0; 4]; 4],
-        desired_rad: [[0.0; 4]; 4],
-        flexor_n: [[0.0; 4]; 4],
-        extensor_n: [[0.0; 4]; 4],
-        tip_m: [[0.0; 3]; 4],
-        node: [NodeStatus::default(); 4],
+        joint_rad: [[0.0; JOINTS_PER_FINGER]; FINGERS],
+        desired_rad: [[0.0; JOINTS_PER_FINGER]; FINGERS],
+        flexor_n: [[0.0; JOINTS_PER_FINGER]; FINGERS],
+        extensor_n: [[0.0; JOINTS_PER_FINGER]; FINGERS],
+        tip_m: [[0.0; 3]; FINGERS],
+        node: [NodeStatus::default(); FINGERS],
         active: shm_layout::hand::RequestStatus::none(),
         last_done: shm_layout::hand::RequestStatus::none(),
         recent: shm_layout::hand::HandOutcomes::new(shm_layout::hand::RequestStatus::none()),
@@ -182,89 +179,6 @@ fn empty_state() -> HandState {
         estop: 0,
         _pad: [0; 7],
         fingers: Default::default(),
-    }
-}
-
-impl Measured {
-    fn new() -> Self {
-        Self {
-            joint: [[0.0; 4]; 4],
-            flexor: [[0.0; 4]; 4],
-            extensor: [[0.0; 4]; 4],
-            got: [0; 4],
-            node: [NodeStatus::default(); 4],
-            streak: [0; 4],
-            decode_errors: 0,
-        }
-    }
-
-    fn take(&mut self, frame: &crate::bus::CanFrame) {
-        match protocol::decode(frame) {
-            Ok(Message::JointState { finger, angle_rad }) => {
-                let f = usize::from(finger);
-                self.joint[f] = angle_rad;
-                self.got[f] |= 1;
-            }
-            Ok(Message::FlexorForce { finger, force_n }) => {
-                let f = usize::from(finger);
-                self.flexor[f] = force_n;
-                self.got[f] |= 2;
-            }
-            Ok(Message::ExtensorForce { finger, force_n }) => {
-                let f = usize::from(finger);
-                self.extensor[f] = force_n;
-                self.got[f] |= 4;
-            }
-            Ok(Message::Status {
-                finger,
-                state,
-                fault_bits,
-                temperature_c,
-                ..
-            }) => {
-                let n = &mut self.node[usize::from(finger)];
-                n.state = state;
-                n.fault_bits = fault_bits;
-                n.temperature_c = temperature_c;
-            }
-            // Frames of other nodes (our own echoes on a real bus): not ours to read.
-            Ok(_) => {}
-            Err(_) => self.decode_errors += 1,
-        }
-    }
-
-    /// Whether every node but those faulted for silence has answered this
-    /// cycle (a silent node is still waited for, asleep, until the deadline).
-    fn complete_but_faulted(&self) -> bool {
-        (0..4).all(|f| self.got[f] == 7 || self.node[f].host_faulted != 0)
-    }
-
-    /// Accounts the cycle's frames per node.
-    fn account(&mut self) {
-        for f in 0..4 {
-            let got = self.got[f];
-            let n = &mut self.node[f];
-            n.frames_missed += u64::from(3 - got.count_ones());
-            if got == 0 {
-                n.missing_cycles += 1;
-                self.streak[f] = 0;
-                if n.missing_cycles >= MISSING_CYCLES_FAULT {
-                    n.host_faulted = 1;
-                }
-            } else {
-                n.missing_cycles = 0;
-                self.streak[f] = if got == 7 { self.streak[f] + 1 } else { 0 };
-                if n.host_faulted != 0 && self.streak[f] >= RECOVERY_CYCLES {
-                    n.host_faulted = 0;
-                }
-            }
-        }
-    }
-
-    fn faulted(&self) -> [bool; 4] {
-        core::array::from_fn(|f| {
-            self.node[f].host_faulted != 0 || self.node[f].state == node_state::FAULT
-        })
     }
 }
 
@@ -277,12 +191,12 @@ impl<B: CanBus> ServoLoop<B> {
         ports: Ports,
         cfg: LoopConfig,
         wait: Duration,
-        make_servo: impl FnOnce(&[[f64; 4]; 4]) -> Servo,
+        make_servo: impl FnOnce(&[[f64; JOINTS_PER_FINGER]; FINGERS]) -> Servo,
     ) -> Result<Self, LoopError> {
         let mut m = Measured::new();
         let t0 = monotonic_ns();
         let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
-        let mut answered = 0u8;
+        let mut answered = FingerMask::NONE;
         let mut sync = 0u16;
         loop {
             bus.send(&protocol::encode(&Message::Sync { counter: sync }).frame)?;
@@ -297,13 +211,9 @@ impl<B: CanBus> ServoLoop<B> {
                     m.take(&f);
                 }
             }
-            for f in 0..4 {
-                if m.got[f] & 1 != 0 {
-                    answered |= 1 << f;
-                }
-            }
+            answered = answered.union(m.answered());
             let waited = Duration::from_nanos(monotonic_ns() - t0);
-            if answered == 0xF || (waited >= wait && answered != 0) {
+            if answered == FingerMask::ALL || (waited >= wait && !answered.is_empty()) {
                 break;
             }
             if waited >= wait * 4 {
@@ -314,13 +224,11 @@ impl<B: CanBus> ServoLoop<B> {
                 });
             }
         }
-        for f in 0..4 {
-            if answered & (1 << f) == 0 {
-                m.node[f].host_faulted = 1;
-                m.node[f].missing_cycles = MISSING_CYCLES_FAULT;
-            }
+        for f in FingerMask::ALL.minus(answered).iter() {
+            m.node[f].host_faulted = 1;
+            m.node[f].missing_cycles = MISSING_CYCLES_FAULT;
         }
-        m.got = [0; 4];
+        m.got = StateFrames::none();
         let servo = make_servo(&m.joint);
         let period_ns = (1e9 / cfg.rate_hz) as u64;
         Ok(Self {
@@ -332,9 +240,9 @@ impl<B: CanBus> ServoLoop<B> {
             next_ns: monotonic_ns() + period_ns,
             sync,
             m,
-            tactile: [false; 4],
+            tactile: [false; FINGERS],
             tactile_ns: 0,
-            sent_modes: [None; 4],
+            sent_modes: [None; FINGERS],
             clear_sent: false,
             control_refresh: ((CONTROL_REFRESH_S * cfg.rate_hz) as u64).max(1),
             stats: LoopStats::new(period_ns),
@@ -388,167 +296,6 @@ impl<B: CanBus> ServoLoop<B> {
         &self.state
     }
 
-    /// Handles frames until `until_ns` (monotonic). Frames already waiting
-    /// are taken even when the deadline has passed (a loop that was
-    /// descheduled must not count frames sitting in its socket as missing).
-    fn pump_until(&mut self, until_ns: u64, stop_when_complete: bool) -> Result<(), BusError> {
-        loop {
-            if stop_when_complete && self.m.got == [7; 4] {
-                return Ok(());
-            }
-            let left = until_ns.saturating_sub(monotonic_ns());
-            match self.bus.recv_timeout(Duration::from_nanos(left))? {
-                Some(f) => self.m.take(&f),
-                None => return Ok(()),
-            }
-        }
-    }
-
-    /// Takes a frame if one is waiting, without blocking (the polls before
-    /// the period and for the answers).
-    fn poll_once(&mut self) -> Result<(), BusError> {
-        if let Some(f) = self.bus.recv_timeout(Duration::ZERO)? {
-            self.m.take(&f);
-        }
-        Ok(())
-    }
-
-    /// Just before a cycle, touches what the cycle will use that has no
-    /// effect but to bring it into the caches: on a shared VM a few hundred
-    /// µs of idle leave the shared-memory ports cold and the first touch
-    /// costs tens of µs. Loaning a `hand/state` sample and dropping it
-    /// unsent returns it to the pool; polling the stop latch is what the
-    /// cycle does first anyway.
-    fn warm_up(&mut self) {
-        let _ = self.ports.estop.poll();
-        drop(self.ports.state.loan_uninit());
-    }
-
-    /// One servo cycle, starting with the wait for its scheduled time.
-    pub fn cycle(&mut self) -> Result<(), LoopError> {
-        // Sleep on the bus until just before the period starts, then poll the
-        // last stretch: a timed wake-up is late by tens of µs, a poll is not.
-        self.pump_until(self.next_ns.saturating_sub(self.cfg.spin_ns), false)?;
-        let mut warmed = false;
-        while monotonic_ns() < self.next_ns {
-            self.poll_once()?;
-            if !warmed && monotonic_ns() + WARM_NS >= self.next_ns {
-                self.warm_up();
-                warmed = true;
-            }
-        }
-        let start = monotonic_ns();
-        let err = start.saturating_sub(self.next_ns);
-        self.next_ns += self.period_ns;
-        if start > self.next_ns {
-            // More than a period late: start the schedule afresh rather than race to catch up.
-            self.stats.overrun();
-            self.next_ns = start + self.period_ns;
-        }
-        self.m.got = [0; 4];
-        self.bus
-            .send(&protocol::encode(&Message::Sync { counter: self.sync }).frame)?;
-        self.sync = self.sync.wrapping_add(1);
-        let sync_sent = monotonic_ns();
-        // The nodes answer within ~100 µs: poll for that long rather than
-        // sleep, so the thread is on its CPU with its caches warm when the
-        // last frame comes; then sleep out the rest of the deadline.
-        let spin_until = (sync_sent + self.cfg.gather_spin_ns).min(start + self.cfg.gather_ns);
-        while !self.m.complete_but_faulted() && monotonic_ns() < spin_until {
-            self.poll_once()?;
-        }
-        self.pump_until(start + self.cfg.gather_ns, true)?;
-        let gathered = monotonic_ns();
-        let cpu_gathered = self.thread_cpu_ns();
-        self.m.account();
-
-        let estop = self.ports.estop.poll();
-        while let Ok(Some(s)) = self.ports.tactile.receive() {
-            for f in 0..4 {
-                self.tactile[f] = s.pads[f].contact != 0;
-            }
-            self.tactile_ns = start;
-        }
-        if start.saturating_sub(self.tactile_ns) > TACTILE_STALE_NS {
-            self.tactile = [false; 4];
-        }
-        let inputs = Inputs {
-            joint_rad: self.m.joint,
-            flexor_n: self.m.flexor,
-            extensor_n: self.m.extensor,
-            faulted: self.m.faulted(),
-            fault_bits: core::array::from_fn(|f| self.m.node[f].fault_bits),
-            tactile_contact: self.tactile,
-            estop,
-        };
-        while let Ok(Some(c)) = self.ports.commands.receive() {
-            self.servo.accept(&c, &inputs);
-        }
-        let desired = *self.servo.step(&inputs);
-        let modes = *self.servo.modes();
-        let refresh = self.servo.cycle().is_multiple_of(self.control_refresh);
-        // Mode changes and the four commands go out together: one datagram
-        // on cannelloni, one write per frame on SocketCAN.
-        let mut out: heapless::Vec<crate::bus::CanFrame, 8> = heapless::Vec::new();
-        let clear = if self.clear_sent {
-            self.servo.take_clear()
-        } else {
-            let _ = self.servo.take_clear();
-            0xF
-        };
-        for f in 0..4 {
-            let clear_f = clear & (1 << f) != 0;
-            if refresh || clear_f || self.sent_modes[f] != Some(modes[f]) {
-                let m = Message::Control {
-                    finger: f as u8,
-                    mode: modes[f],
-                    clear_faults: clear_f,
-                };
-                let _ = out.push(protocol::encode(&m).frame);
-                self.sent_modes[f] = Some(modes[f]);
-            }
-        }
-        self.clear_sent = true;
-        for (f, target_rad) in desired.iter().enumerate() {
-            let m = Message::PositionCmd {
-                finger: f as u8,
-                target_rad: *target_rad,
-            };
-            let _ = out.push(protocol::encode(&m).frame);
-        }
-        let cpu_computed = self.thread_cpu_ns();
-        let computed = monotonic_ns();
-        self.bus.send_batch(&out)?;
-        let written = monotonic_ns();
-        let cpu_written = self.thread_cpu_ns();
-
-        self.publish(estop);
-        // Execution is the loop's own work; the time inside the bus (the
-        // SYNC and command writes, the wait for the nodes' answers) is the
-        // transport's and is measured apart.
-        let end = monotonic_ns();
-        let write = sync_sent.saturating_sub(start) + written.saturating_sub(computed);
-        let exec = end
-            .saturating_sub(start)
-            .saturating_sub(write)
-            .saturating_sub(gathered.saturating_sub(sync_sent));
-        self.stats.record(start, err, exec);
-        if self.cfg.cpu_time {
-            // The stretch from the cycle's start to the SYNC write is a few
-            // stores; it is left out rather than cost a fifth system call.
-            let cpu = self.thread_cpu_ns();
-            self.stats.record_exec_cpu(
-                cpu_computed.saturating_sub(cpu_gathered) + cpu.saturating_sub(cpu_written),
-            );
-        }
-        self.stats
-            .record_bus(gathered.saturating_sub(sync_sent), write);
-        self.housekeeping(estop);
-        self.stats
-            .record_housekeeping(monotonic_ns().saturating_sub(end));
-        Ok(())
-    }
-
     fn publish(&mut self, estop: bool) {
         let s = &mut self.state;
         s.cycle = self.servo.cycle();
@@ -557,7 +304,7 @@ impl<B: CanBus> ServoLoop<B> {
         s.desired_rad = *self.servo.desired();
         s.flexor_n = self.m.flexor;
         s.extensor_n = self.m.extensor;
-        for f in 0..4 {
+        for f in 0..FINGERS {
             let p = self.servo.tip(f, &self.m.joint[f]);
             s.tip_m[f] = [p.x, p.y, p.z];
         }
@@ -576,7 +323,7 @@ impl<B: CanBus> ServoLoop<B> {
             s.recent.push(d);
         }
         s.estop = u8::from(estop);
-        for f in 0..4 {
+        for f in 0..FINGERS {
             s.fingers[f] = self.servo.finger_flags(f);
         }
         let _ = self.ports.state.send_copy(*s);
@@ -587,7 +334,7 @@ impl<B: CanBus> ServoLoop<B> {
     /// histograms, a few times a second; the next `hand/state` carries
     /// them) and the heartbeat (10 Hz).
     fn housekeeping(&mut self, estop: bool) {
-        if self.servo.cycle() % 25 == 1 {
+        if self.servo.cycle() % FIGURES_EVERY_CYCLES == 1 {
             self.state.timing = self.stats.refresh();
         }
         let s = &self.state;
@@ -609,7 +356,7 @@ impl<B: CanBus> ServoLoop<B> {
                     let _ = write!(self.fault_text, " {f} ({why})");
                 }
             }
-            if n_faulted == 4 {
+            if n_faulted == FINGERS {
                 ProcessState::Faulted
             } else {
                 ProcessState::Degraded
@@ -653,7 +400,7 @@ impl<B: CanBus> ServoLoop<B> {
     /// Leaves the nodes safe: every finger holds its measured position.
     pub fn shut_down(&mut self) -> Result<(), BusError> {
         self.ports.beat(ProcessState::Stopping, "");
-        for f in 0..4u8 {
+        for f in 0..FINGERS as u8 {
             let m = Message::Control {
                 finger: f,
                 mode: NodeMode::Hold,

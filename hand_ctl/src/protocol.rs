@@ -11,10 +11,10 @@
 
 use crate::bus::CanFrame;
 
-/// Fingers on the bus (0 thumb … 3 ring).
-pub const FINGERS: usize = 4;
+/// Fingers on the bus (0 thumb … 3 ring), one node each.
+pub const FINGERS: usize = shm_layout::FINGERS;
 /// Joints per finger.
-pub const JOINTS: usize = 4;
+pub const JOINTS: usize = shm_layout::JOINTS_PER_FINGER;
 
 /// SYNC (host → all): u16 cycle counter.
 pub const ID_SYNC: u32 = 0x080;
@@ -83,6 +83,60 @@ pub mod fault_bit {
     pub const JOINT_LIMIT: u8 = 1 << 2;
     /// Over-temperature.
     pub const OVER_TEMPERATURE: u8 = 1 << 3;
+}
+
+/// One of the three state frames each node answers SYNC with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum StateFrame {
+    /// JOINT_STATE.
+    Joint = 1 << 0,
+    /// FLEXOR_FORCE.
+    Flexor = 1 << 1,
+    /// EXTENSOR_FORCE.
+    Extensor = 1 << 2,
+}
+
+/// Which state frames of the current cycle have arrived, per node: the
+/// host's bookkeeping between a SYNC and its deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StateFrames([u8; FINGERS]);
+
+impl StateFrames {
+    /// State frames each node sends per SYNC.
+    pub const PER_NODE: u32 = 3;
+    const ALL: u8 = StateFrame::Joint as u8 | StateFrame::Flexor as u8 | StateFrame::Extensor as u8;
+
+    /// None arrived (a new cycle).
+    pub const fn none() -> Self {
+        Self([0; FINGERS])
+    }
+    /// Frame `kind` of node `f` arrived (a finger beyond the hand is ignored).
+    pub fn arrived(&mut self, f: usize, kind: StateFrame) {
+        if let Some(g) = self.0.get_mut(f) {
+            *g |= kind as u8;
+        }
+    }
+    /// Whether frame `kind` of node `f` arrived.
+    pub fn has(&self, f: usize, kind: StateFrame) -> bool {
+        self.0.get(f).is_some_and(|g| g & kind as u8 != 0)
+    }
+    /// Whether all three of node `f`'s frames arrived.
+    pub fn complete(&self, f: usize) -> bool {
+        self.0.get(f) == Some(&Self::ALL)
+    }
+    /// Whether every node's frames all arrived.
+    pub fn all_complete(&self) -> bool {
+        self.0 == [Self::ALL; FINGERS]
+    }
+    /// Whether none of node `f`'s frames arrived.
+    pub fn silent(&self, f: usize) -> bool {
+        self.0.get(f).is_none_or(|g| *g == 0)
+    }
+    /// How many of node `f`'s frames are missing.
+    pub fn missing(&self, f: usize) -> u32 {
+        Self::PER_NODE - self.0.get(f).map_or(0, |g| g.count_ones())
+    }
 }
 
 /// One message of the hand bus, in engineering units.

@@ -136,7 +136,7 @@ fn the_servo_loop_allocates_nothing_after_start_up() {
         .publisher::<HandCommand>(&shm_layout::services::HAND_COMMAND)
         .expect("command publisher");
     for _ in 0..300 {
-        lp.cycle().expect("warm-up cycle");
+        lp.cycle(shm_layout::monotonic_ns()).expect("warm-up cycle");
     }
     let tip = lp.servo().tip(1, &[0.1, 0.5, 0.5, 0.3]);
     let mut requests = Vec::new();
@@ -147,7 +147,7 @@ fn the_servo_loop_allocates_nothing_after_start_up() {
         c.finger_mask = 0b0110;
         c.joint_mask = 0x0660;
         c.tendon_mask = 0x0220;
-        c.threshold = 1.0;
+        c.force_threshold_n = 1.0;
         c.duration_s = 0.1;
         c.contact = ContactKind::Force.as_u8();
         c.target_rad = [[0.05, 0.6, 0.6, 0.4]; 4];
@@ -164,7 +164,7 @@ fn the_servo_loop_allocates_nothing_after_start_up() {
         commands.send_copy(*c).expect("publish");
         COUNTING.with(|x| x.set(true));
         for _ in 0..150 {
-            lp.cycle().expect("cycle");
+            lp.cycle(shm_layout::monotonic_ns()).expect("cycle");
             cycles += 1;
         }
         COUNTING.with(|x| x.set(false));

@@ -34,7 +34,7 @@ wire_enum! {
         TrajectoryTip = 5 => "trajectory_tip",
         /// GUARDED MOVE: joint trajectory to `target_rad` that stops finger by finger on `contact`.
         Guarded = 6 => "guarded",
-        /// GRASP WITH FORCE (DIAL.md §7) with `joint_mask`, `tendon_mask`, `threshold_n`.
+        /// GRASP WITH FORCE (DIAL.md §7) with `joint_mask`, `tendon_mask`, `force_threshold_n`.
         Grasp = 7 => "grasp",
         /// LIMP: joints in `joint_mask` follow an outside push; the others hold.
         Limp = 8 => "limp",
@@ -60,9 +60,9 @@ wire_enum! {
 wire_enum! {
     /// The contact kind a guarded move stops on.
     pub enum ContactKind {
-        /// Actual and desired fingertip positions apart by more than `threshold`.
+        /// Actual and desired fingertip positions apart by more than `position_threshold_m`.
         Position = 0 => "position",
-        /// A tendon flexor−extensor differential changed by more than `threshold`.
+        /// A tendon flexor−extensor differential changed by more than `force_threshold_n`.
         Force = 1 => "force",
         /// The finger's tactile pad reports contact in `tactile/scan`.
         Tactile = 2 => "tactile",
@@ -73,7 +73,7 @@ wire_enum! {
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dex.HandCommand.v1")]
+#[type_name("dex.HandCommand.v2")]
 pub struct HandCommand {
     /// Non-zero id chosen by the sender, echoed by `hand/state`.
     pub request_id: u64,
@@ -97,12 +97,18 @@ pub struct HandCommand {
     pub tip_m: [[f64; 3]; FINGERS],
     /// Duration of a trajectory, s.
     pub duration_s: f64,
-    /// Threshold: N for force and grasp, m for position contact, unused for tactile.
-    pub threshold: f64,
+    /// Force threshold, N: the change of a tendon differential a guarded
+    /// move on [`ContactKind::Force`] stops at, and the tension every
+    /// monitored pair of a grasp must exceed (0: the servo's default).
+    pub force_threshold_n: f64,
+    /// Position threshold, m: how far actual and desired fingertips may be
+    /// apart before a guarded move on [`ContactKind::Position`] stops (0:
+    /// the servo's default).
+    pub position_threshold_m: f64,
     /// Name of a pose from the pose library (`GotoPose`, `TrajectoryPose`).
     pub pose: FixedText<28>,
 }
-const _: () = assert!(core::mem::size_of::<HandCommand>() == 296);
+const _: () = assert!(core::mem::size_of::<HandCommand>() == 304);
 
 impl HandCommand {
     /// A request of `kind` with every other field zero.
@@ -116,10 +122,11 @@ impl HandCommand {
             _pad: 0,
             joint_mask: 0,
             tendon_mask: 0,
-            target_rad: [[0.0; 4]; 4],
-            tip_m: [[0.0; 3]; 4],
+            target_rad: [[0.0; JOINTS_PER_FINGER]; FINGERS],
+            tip_m: [[0.0; 3]; FINGERS],
             duration_s: 0.0,
-            threshold: 0.0,
+            force_threshold_n: 0.0,
+            position_threshold_m: 0.0,
             pose: FixedText::empty(),
         }
     }

@@ -20,17 +20,19 @@ pub mod emu;
 pub mod hand;
 pub mod health;
 pub mod latency;
+pub mod mask;
 pub mod ring;
 pub mod services;
 pub mod tactile;
 pub mod text;
 pub mod wire_enum;
 
+pub use mask::{FingerMask, JointMask};
 pub use text::FixedText;
 
 /// Version of every layout in this crate. Bump it on any change of a shared
 /// type; processes refuse to connect to services created by another version.
-pub const LAYOUT_VERSION: u32 = 2;
+pub const LAYOUT_VERSION: u32 = 3;
 
 /// Number of fingers of the hand.
 pub const FINGERS: usize = 4;

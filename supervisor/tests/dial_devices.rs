@@ -272,7 +272,7 @@ fn pick_and_place_runs_on_the_services_with_one_request_per_occurrence() {
         ]
     );
     assert!((seen.hand[0].duration_s - 8.0 * 0.02).abs() < 1e-9);
-    assert_eq!(seen.hand[1].threshold, 3.0, "300 cN is 3 N");
+    assert_eq!(seen.hand[1].force_threshold_n, 3.0, "300 cN is 3 N");
     let arm: Vec<(u8, &str)> = seen.arm.iter().map(|c| (c.kind, c.text.as_str())).collect();
     let ex = ArmCommandKind::Execute.as_u8();
     assert_eq!(

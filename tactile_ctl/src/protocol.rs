@@ -15,9 +15,9 @@
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
 /// Pads on the board (one per fingertip).
-pub const PADS: usize = 4;
+pub const PADS: usize = shm_layout::FINGERS;
 /// Taxels per pad (16×16, row-major: taxel (r, c) at 16r + c).
-pub const PAD_TAXELS: usize = 256;
+pub const PAD_TAXELS: usize = shm_layout::tactile::PAD_SIDE * shm_layout::tactile::PAD_SIDE;
 /// Largest A/D value (12 bits).
 pub const MAX_COUNT: u16 = 4095;
 /// Default scan rate of the board (Hz).

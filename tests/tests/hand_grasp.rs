@@ -35,7 +35,7 @@ fn grasp_with_force_closes_on_the_cylinder_until_every_monitored_pair_is_over_th
     let mut c = HandCommand::new(0, HandCommandKind::Grasp);
     c.joint_mask = 0x0044;
     c.tendon_mask = 0x0044;
-    c.threshold = threshold_n;
+    c.force_threshold_n = threshold_n;
     let done = rig.send(c, 20.0);
     assert_eq!(
         done.outcome,
@@ -75,7 +75,7 @@ fn grasp_with_force_fails_when_a_finger_closes_to_its_limit_without_contact() {
     let mut c = HandCommand::new(0, HandCommandKind::Grasp);
     c.joint_mask = 0x0400;
     c.tendon_mask = 0x0400;
-    c.threshold = 3.0;
+    c.force_threshold_n = 3.0;
     let done = rig.send(c, 30.0);
     assert_eq!(done.outcome, Outcome::Failed.as_u8());
     assert_eq!(
@@ -99,7 +99,7 @@ fn a_grasp_closing_a_blocked_joint_fails_as_stalled_instead_of_squeezing_forever
     let mut c = HandCommand::new(0, HandCommandKind::Grasp);
     c.joint_mask = 0x0040;
     c.tendon_mask = 0x0020;
-    c.threshold = 3.0;
+    c.force_threshold_n = 3.0;
     let t0 = std::time::Instant::now();
     let done = rig.send(c, 20.0);
     assert_eq!(done.outcome, Outcome::Failed.as_u8(), "{:?}", done.message);
@@ -136,7 +136,7 @@ fn a_grasp_gives_up_at_the_time_limit_it_was_given() {
     let mut c = HandCommand::new(0, HandCommandKind::Grasp);
     c.joint_mask = 0x0040;
     c.tendon_mask = 0x2000;
-    c.threshold = 3.0;
+    c.force_threshold_n = 3.0;
     c.duration_s = 1.0;
     let done = rig.send(c, 20.0);
     assert_eq!(done.outcome, Outcome::Failed.as_u8(), "{:?}", done.message);

@@ -216,16 +216,16 @@ fn hand_ctl_refuses_nan_negative_and_absurd_numbers_naming_the_field() {
         c.contact = ContactKind::Force.as_u8();
         c.finger_mask = 0b0010;
         c.target_rad[1] = [0.0, 0.5, 0.5, 0.2];
-        c.threshold = threshold;
+        c.force_threshold_n = threshold;
         c.duration_s = duration_s;
         c
     };
     for (c, expect) in [
         (
             guarded(f64::NAN, 1.0),
-            "threshold NaN N is not a finite number",
+            "force_threshold_n NaN N is not a finite number",
         ),
-        (guarded(-1.0, 1.0), "threshold -1 N is negative"),
+        (guarded(-1.0, 1.0), "force_threshold_n -1 N is negative"),
         (
             guarded(1.5, f64::NAN),
             "duration_s NaN s is not a finite number",

@@ -30,23 +30,28 @@
 //! comes on every change and at 10 Hz); a condition that persists reports
 //! them again and the finger is held.
 
+mod accept;
 mod primitives;
 pub mod safety;
+mod step;
 pub mod trajectory;
 
 use core::fmt::Write as _;
 
 use kinematics::Robot;
 use nalgebra::Point3;
-use shm_layout::FixedText;
-use shm_layout::hand::{
-    ContactKind, FingerJoints, HandCommand, HandCommandKind, Outcome, RequestStatus,
-};
+use shm_layout::hand::{ContactKind, FingerJoints, HandCommand, HandCommandKind, RequestStatus};
+use shm_layout::{FINGERS, FingerMask, JOINTS_PER_FINGER, JointMask};
 
 use crate::poses::PoseLibrary;
 use crate::protocol::{NodeMode, fault_bit};
 pub(crate) use primitives::Primitive;
-pub use primitives::{GRASP_STALL_S, GRASP_TIME_LIMIT_S};
+pub use primitives::{GRASP_STALL_S, GRASP_TIME_LIMIT_S, Limits};
+
+// The model's hand is the hand of the shared-memory layout (kinematics is
+// a pure math crate and does not depend on shm_layout; this holds them together).
+const _: () =
+    assert!(kinematics::FINGERS == FINGERS && kinematics::FINGER_DOF == JOINTS_PER_FINGER);
 
 /// Fault bits a finger is held for (over-force, joint limit, over-temperature).
 pub const HOLD_BITS: u8 =
@@ -115,25 +120,34 @@ pub fn check_request(cmd: &HandCommand) -> Result<(), Msg> {
             "duration_s {d:e} s is over the {MAX_DURATION_S} s limit"
         )));
     }
-    let t = cmd.threshold;
-    let (unit, max) = match kind {
-        HandCommandKind::Guarded if cmd.contact == ContactKind::Position.as_u8() => {
-            ("m", MAX_POSITION_THRESHOLD_M)
-        }
-        _ => ("N", MAX_FORCE_THRESHOLD_N),
+    // The threshold the request's kind uses, by its field's name and unit.
+    let threshold = match kind {
+        HandCommandKind::Guarded if cmd.contact == ContactKind::Position.as_u8() => Some((
+            "position_threshold_m",
+            cmd.position_threshold_m,
+            "m",
+            MAX_POSITION_THRESHOLD_M,
+        )),
+        HandCommandKind::Guarded | HandCommandKind::Grasp => Some((
+            "force_threshold_n",
+            cmd.force_threshold_n,
+            "N",
+            MAX_FORCE_THRESHOLD_N,
+        )),
+        _ => None,
     };
-    if matches!(kind, HandCommandKind::Guarded | HandCommandKind::Grasp) {
+    if let Some((name, t, unit, max)) = threshold {
         if !t.is_finite() {
             return Err(msg(format_args!(
-                "threshold {t} {unit} is not a finite number"
+                "{name} {t} {unit} is not a finite number"
             )));
         }
         if t < 0.0 {
-            return Err(msg(format_args!("threshold {t} {unit} is negative")));
+            return Err(msg(format_args!("{name} {t} {unit} is negative")));
         }
         if t > max {
             return Err(msg(format_args!(
-                "threshold {t:e} {unit} is over the {max} {unit} limit"
+                "{name} {t:e} {unit} is over the {max} {unit} limit"
             )));
         }
     }
@@ -145,8 +159,8 @@ pub fn check_request(cmd: &HandCommand) -> Result<(), Msg> {
             | HandCommandKind::Stream
     );
     if uses_targets {
-        for f in 0..4 {
-            for j in 0..4 {
+        for f in 0..FINGERS {
+            for j in 0..JOINTS_PER_FINGER {
                 if !cmd.target_rad[f][j].is_finite() {
                     return Err(msg(format_args!(
                         "target_rad finger {f} joint {j} is not a finite number"
@@ -156,7 +170,7 @@ pub fn check_request(cmd: &HandCommand) -> Result<(), Msg> {
         }
     }
     if kind == HandCommandKind::TrajectoryTip {
-        for f in 0..4 {
+        for f in 0..FINGERS {
             if cmd.tip_m[f].iter().any(|x| !x.is_finite()) {
                 return Err(msg(format_args!("tip_m finger {f} is not a finite point")));
             }
@@ -216,11 +230,11 @@ pub struct Inputs {
     /// Extensor tendon tensions (N).
     pub extensor_n: FingerJoints,
     /// Fingers whose node is faulted (silent for the host, or in fault state).
-    pub faulted: [bool; 4],
+    pub faulted: [bool; FINGERS],
     /// The fault bits each node last reported (STATUS).
-    pub fault_bits: [u8; 4],
+    pub fault_bits: [u8; FINGERS],
     /// Fingers whose tactile pad reports contact.
-    pub tactile_contact: [bool; 4],
+    pub tactile_contact: [bool; FINGERS],
     /// The emergency stop is latched.
     pub estop: bool,
 }
@@ -237,12 +251,21 @@ impl Inputs {
 struct Task {
     prim: Primitive,
     status: RequestStatus,
-    fingers: u8,
+    fingers: FingerMask,
     /// Cycles this task's planned motion has run (stands while paused).
     motion: u64,
-    /// Joints (bit 4f + j) the tendon force limit held during the task.
-    tendon_held: u16,
+    /// Joints the tendon force limit held during the task.
+    tendon_held: JointMask,
 }
+
+/// Targets of this many recent cycles are kept (the contact lag looks back
+/// into them).
+const HISTORY: usize = 8;
+/// Tasks that can run side by side (requests on disjoint fingers).
+const TASKS: usize = FINGERS;
+/// Requests that can end in one cycle and still each be shown in
+/// `last_done` (more are shown late, never lost).
+const ENDED_QUEUE: usize = 16;
 
 /// The hand servo's state.
 #[derive(Debug)]
@@ -250,42 +273,40 @@ pub struct Servo {
     cfg: ServoConfig,
     robot: Robot,
     poses: PoseLibrary,
-    limits: [[(f64, f64); 4]; 4],
+    limits: Limits,
     cycle: u64,
-    /// The clock of the task being built or stepped: its planned motion's
-    /// cycles, which stand while its fingers are paused.
-    motion_cycle: u64,
     /// Fingers whose planned motions are paused.
-    paused: u8,
+    paused: FingerMask,
     desired: FingerJoints,
-    history: [FingerJoints; 8],
-    modes: [NodeMode; 4],
-    tasks: [Option<Task>; 4],
+    history: [FingerJoints; HISTORY],
+    modes: [NodeMode; FINGERS],
+    tasks: [Option<Task>; TASKS],
     newest: usize,
-    done: heapless::Deque<RequestStatus, 16>,
+    done: heapless::Deque<RequestStatus, ENDED_QUEUE>,
     last_done: RequestStatus,
-    /// Fingers relaxed (bit f).
-    relaxed: u8,
-    frozen: u8,
+    /// Fingers relaxed.
+    relaxed: FingerMask,
+    /// Fingers held where they are measured while their node is faulted.
+    frozen: FingerMask,
     hold_at: FingerJoints,
     estop: bool,
     /// Fingers whose nodes are in hold mode (CONTROL mode 2) after `hold`.
-    held_mode: u8,
+    held_mode: FingerMask,
     /// Fingers to send CONTROL's clear-fault flag to this cycle.
-    clear_out: u8,
+    clear_out: FingerMask,
     /// Per finger: bits cleared by the last clear, and the cycle until which
     /// they are not reacted to.
-    cleared_bits: [u8; 4],
-    clear_until: [u64; 4],
+    cleared_bits: [u8; FINGERS],
+    clear_until: [u64; FINGERS],
     /// Per finger: the fault bits it is held for.
-    held_for: [u8; 4],
+    held_for: [u8; FINGERS],
     /// Per finger: the cycle it rejoined its motion, while it catches up.
-    rejoined_at: [Option<u64>; 4],
+    rejoined_at: [Option<u64>; FINGERS],
     /// This cycle's safety flags per finger (bit j): measured beyond a
     /// limit, command clamped, held by the tendon limit.
-    beyond: [u8; 4],
-    clamped: [u8; 4],
-    tendon_held: [u8; 4],
+    beyond: [u8; FINGERS],
+    clamped: [u8; FINGERS],
+    tendon_held: [u8; FINGERS],
     /// Commands moved back inside a joint limit.
     pub limit_clamps: u64,
     /// Commands held back by the tendon force limit.
@@ -316,35 +337,6 @@ pub(crate) fn msg(args: core::fmt::Arguments<'_>) -> Msg {
     m
 }
 
-/// "finger 2 faulted and held; the others: NOTE", naming the fault bits a
-/// finger is held for: "finger 1 faulted and held (over-force (bit 1)); …".
-fn faulted_note(faulted: u8, held_for: &[u8; 4], note: &str) -> Msg {
-    let mut m = Msg::new();
-    let n = faulted.count_ones();
-    let _ = m.push_str(if n == 1 { "finger " } else { "fingers " });
-    let mut first = true;
-    for f in 0..4u8 {
-        if faulted & (1 << f) != 0 {
-            if !first {
-                let _ = m.push_str(", ");
-            }
-            let _ = m.push(char::from(b'0' + f));
-            first = false;
-        }
-    }
-    let _ = m.push_str(" faulted and held");
-    if let Some(f) = (0..4).find(|f| faulted & (1 << f) != 0 && held_for[*f] != 0) {
-        let bits = bit_names(held_for[f]);
-        if faulted.count_ones() == 1 {
-            let _ = m.write_fmt(format_args!(" ({bits})"));
-        } else {
-            let _ = m.write_fmt(format_args!(" ({f}: {bits})"));
-        }
-    }
-    let _ = m.write_fmt(format_args!("; the others: {note}"));
-    m
-}
-
 impl Servo {
     /// A servo for `robot` with pose library `poses`, starting at `measured`.
     pub fn new(
@@ -365,28 +357,27 @@ impl Servo {
             poses,
             limits,
             cycle: 0,
-            motion_cycle: 0,
-            paused: 0,
+            paused: FingerMask::NONE,
             desired: *measured,
-            history: [*measured; 8],
-            modes: [NodeMode::Servo; 4],
-            tasks: [None; 4],
+            history: [*measured; HISTORY],
+            modes: [NodeMode::Servo; FINGERS],
+            tasks: [None; TASKS],
             newest: 0,
             done: heapless::Deque::new(),
             last_done: RequestStatus::none(),
-            relaxed: 0,
-            frozen: 0,
+            relaxed: FingerMask::NONE,
+            frozen: FingerMask::NONE,
             hold_at: *measured,
             estop: false,
-            held_mode: 0,
-            clear_out: 0,
-            cleared_bits: [0; 4],
-            clear_until: [0; 4],
-            held_for: [0; 4],
-            rejoined_at: [None; 4],
-            beyond: [0; 4],
-            clamped: [0; 4],
-            tendon_held: [0; 4],
+            held_mode: FingerMask::NONE,
+            clear_out: FingerMask::NONE,
+            cleared_bits: [0; FINGERS],
+            clear_until: [0; FINGERS],
+            held_for: [0; FINGERS],
+            rejoined_at: [None; FINGERS],
+            beyond: [0; FINGERS],
+            clamped: [0; FINGERS],
+            tendon_held: [0; FINGERS],
             limit_clamps: 0,
             tendon_limit_hits: 0,
             ik_misses: 0,
@@ -403,7 +394,7 @@ impl Servo {
         &self.desired
     }
     /// The node modes of the last cycle.
-    pub fn modes(&self) -> &[NodeMode; 4] {
+    pub fn modes(&self) -> &[NodeMode; FINGERS] {
         &self.modes
     }
     /// The newest request being run (none when idle).
@@ -432,7 +423,7 @@ impl Servo {
         &self.robot
     }
     /// Joint limits `[f][j]` (lower, upper) in rad.
-    pub fn limits(&self) -> &[[(f64, f64); 4]; 4] {
+    pub fn limits(&self) -> &Limits {
         &self.limits
     }
     /// Whether the emergency stop holds the hand.
@@ -447,7 +438,7 @@ impl Servo {
     /// The fingers whose nodes are to get CONTROL's clear-fault flag now
     /// (the process sends it with the next CONTROL frames); taking them
     /// resets the request.
-    pub fn take_clear(&mut self) -> u8 {
+    pub fn take_clear(&mut self) -> FingerMask {
         core::mem::take(&mut self.clear_out)
     }
 
@@ -458,27 +449,13 @@ impl Servo {
             clamped: self.clamped[f],
             tendon_held: self.tendon_held[f],
             held_for: self.held_for[f],
-            frozen: u8::from(self.frozen & (1 << f) != 0),
+            frozen: u8::from(self.frozen.has(f)),
             _pad: [0; 3],
         }
     }
 
     fn cycles_of(&self, s: f64) -> u64 {
         ((s * self.cfg.rate_hz).round() as u64).max(1)
-    }
-
-    /// Asks for the clear-fault flag for the fingers of `fingers` whose nodes
-    /// report bits, and stops reacting to those bits until the nodes had time
-    /// to report them gone.
-    fn clear_faults(&mut self, fingers: u8, inputs: &Inputs) {
-        let until = self.cycle + self.cycles_of(CLEAR_GRACE_S);
-        for f in 0..4 {
-            if fingers & (1 << f) != 0 && inputs.fault_bits[f] != 0 {
-                self.clear_out |= 1 << f;
-                self.cleared_bits[f] = inputs.fault_bits[f];
-                self.clear_until[f] = until;
-            }
-        }
     }
 
     /// The bits of finger `f` the servo reacts to now.
@@ -490,405 +467,14 @@ impl Servo {
         bits
     }
 
-    /// Whether finger `f` rejoined its motion and has not caught up yet.
-    pub(crate) fn settling(&self, f: usize) -> Option<u64> {
-        self.rejoined_at[f].map(|c| self.cycle.saturating_sub(c))
-    }
-
-    /// Finger `f` has caught up with its motion after rejoining it.
-    pub(crate) fn settled(&mut self, f: usize) {
-        self.rejoined_at[f] = None;
-    }
-
-    /// Joints of finger `f` the tendon force limit held last cycle.
-    pub(crate) fn tendon_held_joints(&self, f: usize) -> u8 {
-        self.tendon_held[f]
-    }
-
-    fn post(&mut self, status: RequestStatus) {
-        if self.done.push_back(status).is_err() {
-            // More than the queue holds ended in one cycle: the oldest is shown late, never lost.
-            if let Some(old) = self.done.pop_front() {
-                self.last_done = old;
-            }
-            let _ = self.done.push_back(status);
-        }
-    }
-
-    fn refuse(&mut self, cmd: &HandCommand, why: &str) {
-        self.answer(cmd, Outcome::Failed, why);
-    }
-
-    /// Ends `cmd` in the cycle it arrived, with `outcome` and `note`.
-    fn answer(&mut self, cmd: &HandCommand, outcome: Outcome, note: &str) {
-        self.post(RequestStatus {
-            request_id: cmd.request_id,
-            kind: cmd.kind,
-            outcome: outcome.as_u8(),
-            finger_outcome: [0; 4],
-            _pad: [0; 2],
-            accepted_cycle: self.cycle,
-            ended_cycle: self.cycle.max(1),
-            message: FixedText::new(note),
-        });
-    }
-
-    /// Ends task `i` with `outcome`.
-    fn finish(&mut self, i: usize, outcome: Outcome, note: &str) {
-        if let Some(t) = self.tasks[i].take() {
-            let mut done = t.status;
-            done.outcome = outcome.as_u8();
-            done.ended_cycle = self.cycle.max(1);
-            done.message.set(note);
-            self.post(done);
-        }
-    }
-
-    /// Ends every task driving a finger of `fingers`.
-    fn preempt(&mut self, fingers: u8, outcome: Outcome, note: &str) {
-        for i in 0..self.tasks.len() {
-            if self.tasks[i]
-                .as_ref()
-                .is_some_and(|t| t.fingers & fingers != 0)
-            {
-                self.finish(i, outcome, note);
-            }
-        }
-    }
-
-    fn known(&self, id: u64) -> bool {
-        self.last_done.request_id == id
-            || self.done.iter().any(|d| d.request_id == id)
-            || self
-                .tasks
-                .iter()
-                .flatten()
-                .any(|t| t.status.request_id == id)
-    }
-
-    /// Takes a request. Duplicates of a running or recent request (same id)
-    /// are ignored, so a sender may repeat a request until it sees it.
-    /// Requests on disjoint fingers run side by side; a request preempts
-    /// those that drive any of its fingers.
-    pub fn accept(&mut self, cmd: &HandCommand, inputs: &Inputs) {
-        if cmd.request_id == 0 || self.known(cmd.request_id) {
-            return;
-        }
-        let Ok(kind) = HandCommandKind::try_from(cmd.kind) else {
-            let m = msg(format_args!("unknown request kind {}", cmd.kind));
-            self.refuse(cmd, &m);
-            return;
-        };
-        if let Err(why) = check_request(cmd) {
-            self.refuse(cmd, &why);
-            return;
-        }
-        if self.estop {
-            self.refuse(
-                cmd,
-                "emergency stop latched: the hand holds until it is cleared",
-            );
-            return;
-        }
-        if matches!(kind, HandCommandKind::Pause | HandCommandKind::Resume) {
-            self.paused = match kind {
-                HandCommandKind::Pause if cmd.finger_mask == 0 => 0xF,
-                HandCommandKind::Pause => cmd.finger_mask & 0xF,
-                _ => 0,
-            };
-            let note = if self.paused != 0 {
-                "planned motions paused"
-            } else {
-                "planned motions resumed"
-            };
-            self.answer(cmd, Outcome::Reached, note);
-            return;
-        }
-        if kind == HandCommandKind::Clear {
-            let mask = if cmd.finger_mask & 0xF == 0 {
-                0xF
-            } else {
-                cmd.finger_mask & 0xF
-            };
-            // Every finger asked for gets the flag, whatever it reported last.
-            self.clear_out |= mask;
-            let until = self.cycle + self.cycles_of(CLEAR_GRACE_S);
-            for f in 0..4 {
-                if mask & (1 << f) != 0 {
-                    self.cleared_bits[f] = inputs.fault_bits[f];
-                    self.clear_until[f] = until;
-                }
-            }
-            let Some(slot) = self.tasks.iter().position(Option::is_none) else {
-                self.refuse(cmd, "no free task slot");
-                return;
-            };
-            self.tasks[slot] = Some(Task {
-                prim: Primitive::Clear {
-                    mask,
-                    deadline: self.cycle + self.cycles_of(CLEAR_WAIT_S),
-                    since: self.cycle,
-                },
-                status: RequestStatus {
-                    request_id: cmd.request_id,
-                    kind: cmd.kind,
-                    outcome: Outcome::Running.as_u8(),
-                    finger_outcome: [0; 4],
-                    _pad: [0; 2],
-                    accepted_cycle: self.cycle,
-                    ended_cycle: 0,
-                    message: FixedText::empty(),
-                },
-                fingers: 0,
-                motion: 0,
-                tendon_held: 0,
-            });
-            self.newest = slot;
-            return;
-        }
-        // Whoever asks for a new motion wants the hand to move: a pause
-        // left by a caller that went away does not outlive it.
-        self.paused = 0;
-        if kind == HandCommandKind::Stream
-            && let Some(t) = self
-                .tasks
-                .iter_mut()
-                .flatten()
-                .find(|t| matches!(t.prim, Primitive::Stream { .. }))
-        {
-            // Newest wins; the stream keeps running under the newest id.
-            t.prim.update_stream(cmd, self.cycle, &self.limits);
-            t.status.request_id = cmd.request_id;
-            return;
-        }
-        self.motion_cycle = 0;
-        let prim = match Primitive::build(self, kind, cmd, inputs) {
-            Ok(p) => p,
-            Err(why) => {
-                self.refuse(cmd, &why);
-                return;
-            }
-        };
-        let fingers = prim.fingers(kind, cmd);
-        self.preempt(fingers, Outcome::Preempted, "replaced by a newer request");
-        let faulted = inputs
-            .faulted
-            .iter()
-            .enumerate()
-            .fold(0u8, |m, (f, x)| m | (u8::from(*x) << f));
-        self.frozen = (self.frozen & !fingers) | (faulted & fingers);
-        self.relaxed &= !fingers;
-        self.held_mode &= !fingers;
-        // Faults latched by a condition that is gone (a late host, a force
-        // since relieved) are cleared as the new request starts; bits that
-        // come back are reacted to once the nodes had time to report.
-        self.clear_faults(fingers, inputs);
-        for f in 0..4 {
-            if fingers & (1 << f) != 0 {
-                self.rejoined_at[f] = None;
-                if self.frozen & (1 << f) == 0 {
-                    self.held_for[f] = 0;
-                }
-            }
-        }
-        let status = RequestStatus {
-            request_id: cmd.request_id,
-            kind: cmd.kind,
-            outcome: Outcome::Running.as_u8(),
-            finger_outcome: [0; 4],
-            _pad: [0; 2],
-            accepted_cycle: self.cycle,
-            ended_cycle: 0,
-            message: FixedText::empty(),
-        };
-        let Some(slot) = self.tasks.iter().position(Option::is_none) else {
-            self.refuse(cmd, "no free task slot");
-            return;
-        };
-        self.tasks[slot] = Some(Task {
-            prim,
-            status,
-            fingers,
-            motion: 0,
-            tendon_held: 0,
-        });
-        self.newest = slot;
-        match kind {
-            HandCommandKind::Hold => {
-                for f in 0..4 {
-                    if self.frozen & (1 << f) == 0 {
-                        self.desired[f] = inputs.joint_rad[f];
-                    }
-                }
-                // The nodes hold their measured position themselves (CONTROL
-                // mode 2) until the next request.
-                self.held_mode = 0xF;
-                self.finish(slot, Outcome::Reached, "holding the measured position");
-            }
-            HandCommandKind::Relax => {
-                self.held_mode = 0;
-                self.relaxed = 0xF;
-                self.finish(slot, Outcome::Reached, "relaxed");
-            }
-            _ => {}
-        }
-    }
-
-    /// Runs one cycle; returns the joint targets to send.
-    pub fn step(&mut self, inputs: &Inputs) -> &FingerJoints {
-        self.cycle += 1;
-        for f in 0..4 {
-            let bits = self.live_hold_bits(f, inputs);
-            let out = inputs.faulted[f] || bits != 0;
-            let frozen = self.frozen & (1 << f) != 0;
-            if out && !frozen {
-                self.frozen |= 1 << f;
-                self.hold_at[f] = inputs.joint_rad[f];
-                self.rejoined_at[f] = None;
-            } else if !out && frozen {
-                // The node is back: the finger rejoins whatever drives it,
-                // at the point its motion has reached.
-                self.frozen &= !(1 << f);
-                self.rejoined_at[f] = Some(self.cycle);
-                self.desired[f] = self.hold_at[f];
-            }
-            if out {
-                self.held_for[f] |= bits;
-            } else {
-                self.held_for[f] = 0;
-            }
-        }
-        if inputs.estop && !self.estop {
-            self.estop = true;
-            self.relaxed = 0;
-            self.hold_at = inputs.joint_rad;
-            self.preempt(0xF, Outcome::Failed, "emergency stop");
-        } else if !inputs.estop {
-            self.estop = false;
-        }
-        if self.estop {
-            self.desired = self.hold_at;
-            self.modes = [NodeMode::Servo; 4];
-        } else {
-            for i in 0..self.tasks.len() {
-                let Some(mut t) = self.tasks[i].take() else {
-                    continue;
-                };
-                if t.fingers & self.paused == 0 {
-                    t.motion += 1;
-                }
-                for f in 0..4 {
-                    if t.fingers & (1 << f) != 0 {
-                        t.tendon_held |= u16::from(self.tendon_held[f]) << (4 * f);
-                    }
-                }
-                self.motion_cycle = t.motion;
-                let mut end = t.prim.step(self, inputs, &mut t.status);
-                // A finger that faulted during the motion held where it was while the
-                // others went on; if it is still held when the motion ends, the motion
-                // did not do what was asked, so it fails and says which finger held.
-                let faulted = t.fingers & self.frozen;
-                if faulted != 0
-                    && let Some((outcome, note)) = &end
-                    && matches!(
-                        outcome,
-                        Outcome::Reached | Outcome::Contact | Outcome::Grasped
-                    )
-                {
-                    for f in 0..4 {
-                        if faulted & (1 << f) != 0 {
-                            t.status.finger_outcome[f] = Outcome::Failed.as_u8();
-                        }
-                    }
-                    end = Some((Outcome::Failed, faulted_note(faulted, &self.held_for, note)));
-                }
-                // A joint the tendon force limit held did not go where it was sent:
-                // the outcome says so (a goto that did not arrive says it itself).
-                if t.tendon_held != 0
-                    && let Some((outcome, note)) = &mut end
-                    && *outcome != Outcome::Preempted
-                    && !note.contains("tendon force limit")
-                {
-                    let b = t.tendon_held.trailing_zeros();
-                    let (f, j) = (b / 4, b % 4);
-                    let long = msg(format_args!(
-                        "; held by the tendon force limit at finger {f} joint {j}"
-                    ));
-                    let short = msg(format_args!("; tendon limit held f{f} j{j}"));
-                    let add = if note.len() + long.len() <= note.capacity() {
-                        long
-                    } else {
-                        short
-                    };
-                    while note.len() + add.len() > note.capacity() {
-                        if note.pop().is_none() {
-                            break;
-                        }
-                    }
-                    push_cut(note, &add);
-                }
-                self.tasks[i] = Some(t);
-                if let Some((outcome, note)) = end {
-                    self.finish(i, outcome, &note);
-                }
-            }
-            for f in 0..4 {
-                if self.relaxed & (1 << f) != 0 {
-                    self.desired[f] = inputs.joint_rad[f];
-                    self.modes[f] = NodeMode::Relaxed;
-                } else if self.held_mode & (1 << f) != 0 {
-                    self.modes[f] = NodeMode::Hold;
-                } else {
-                    self.modes[f] = NodeMode::Servo;
-                }
-            }
-        }
-        for f in 0..4 {
-            if self.frozen & (1 << f) != 0 {
-                self.desired[f] = self.hold_at[f];
-            }
-        }
-        safety::apply(self, inputs);
-        for f in 0..4 {
-            self.beyond[f] = 0;
-            for j in 0..4 {
-                let (lo, hi) = self.limits[f][j];
-                let q = inputs.joint_rad[f][j];
-                if q < lo - BEYOND_LIMIT_RAD || q > hi + BEYOND_LIMIT_RAD {
-                    self.beyond[f] |= 1 << j;
-                }
-            }
-        }
-        self.history.rotate_right(1);
-        self.history[0] = self.desired;
-        if let Some(d) = self.done.pop_front() {
-            self.last_done = d;
-        }
-        &self.desired
-    }
-
     /// Fingers whose planned motions are paused.
-    pub fn paused(&self) -> u8 {
+    pub fn paused(&self) -> FingerMask {
         self.paused
     }
 
-    /// The targets of `lag` cycles ago (0: this cycle's).
-    pub(crate) fn desired_ago(&self, lag: usize) -> &FingerJoints {
-        &self.history[lag.min(self.history.len() - 1)]
-    }
-
     /// Finger `f`'s fingertip in the palm frame for angles `q`.
-    pub fn tip(&self, f: usize, q: &[f64; 4]) -> Point3<f64> {
+    pub fn tip(&self, f: usize, q: &[f64; JOINTS_PER_FINGER]) -> Point3<f64> {
         self.robot.fingertip_in_palm(f, q)
-    }
-
-    /// The default contact threshold of a kind.
-    pub(crate) fn default_threshold(&self, kind: ContactKind) -> f64 {
-        match kind {
-            ContactKind::Position => self.cfg.position_contact_m,
-            ContactKind::Force => self.cfg.force_contact_n,
-            ContactKind::Tactile => 0.0,
-        }
     }
 }
 

@@ -6,15 +6,17 @@
 //! Which joints were clamped and held this cycle is kept per finger for
 //! `hand/state` and for the outcome of the request that drove them.
 
+use shm_layout::{FINGERS, JOINTS_PER_FINGER};
+
 use super::{Inputs, Servo};
 
 /// Applies the limits to `s.desired` in place.
 pub fn apply(s: &mut Servo, inputs: &Inputs) {
     let limit = s.cfg.tendon_limit_n;
-    for f in 0..4 {
+    for f in 0..FINGERS {
         s.clamped[f] = 0;
         s.tendon_held[f] = 0;
-        for j in 0..4 {
+        for j in 0..JOINTS_PER_FINGER {
             let (lo, hi) = s.limits[f][j];
             let mut d = s.desired[f][j];
             if !d.is_finite() {

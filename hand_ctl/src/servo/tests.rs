@@ -111,7 +111,7 @@ fn grasp_closes_until_every_monitored_pair_is_over_threshold() {
     let mut c = cmd(1, HandCommandKind::Grasp);
     c.joint_mask = 0x0660;
     c.tendon_mask = 0x0220;
-    c.threshold = 2.0;
+    c.force_threshold_n = 2.0;
     s.accept(&c, &p.inputs());
     let done = run_until_done(&mut s, &mut p, 1, 2000);
     assert_eq!(done.outcome, Outcome::Grasped.as_u8(), "{:?}", done.message);
@@ -129,7 +129,7 @@ fn grasp_fails_when_a_finger_closes_to_its_limit_without_contact() {
     let mut c = cmd(2, HandCommandKind::Grasp);
     c.joint_mask = 0x0660;
     c.tendon_mask = 0x0220;
-    c.threshold = 2.0;
+    c.force_threshold_n = 2.0;
     s.accept(&c, &p.inputs());
     let done = run_until_done(&mut s, &mut p, 2, 5000);
     assert_eq!(done.outcome, Outcome::Failed.as_u8());
@@ -150,7 +150,7 @@ fn grasp_fails_at_once_when_every_finger_stopped_but_a_monitored_pair_stays_unlo
     let mut c = cmd(3, HandCommandKind::Grasp);
     c.joint_mask = 0x0660;
     c.tendon_mask = 0x0660;
-    c.threshold = 2.0;
+    c.force_threshold_n = 2.0;
     s.accept(&c, &p.inputs());
     let done = run_until_done(&mut s, &mut p, 3, 5000);
     assert_eq!(done.outcome, Outcome::Failed.as_u8());
@@ -382,7 +382,7 @@ fn a_paused_trajectory_stands_while_a_grasp_goes_on_and_resumes_where_it_stopped
     let mut g = cmd(31, HandCommandKind::Grasp);
     g.joint_mask = 0x0600;
     g.tendon_mask = 0x0200;
-    g.threshold = 2.0;
+    g.force_threshold_n = 2.0;
     s.accept(&g, &p.inputs());
     run(&mut s, &mut p, 100);
     let before = s.desired()[1];
@@ -391,7 +391,7 @@ fn a_paused_trajectory_stands_while_a_grasp_goes_on_and_resumes_where_it_stopped
     run(&mut s, &mut p, 1);
     assert_eq!(s.last_done().request_id, 32);
     assert_eq!(s.last_done().outcome, Outcome::Reached.as_u8());
-    assert_eq!(s.paused(), 0xF);
+    assert_eq!(s.paused(), FingerMask::ALL);
     let at_pause = s.desired()[1];
     run(&mut s, &mut p, 200);
     // The trajectory stood (1 s of pause: it would have ended), the grasp went on.
@@ -404,7 +404,7 @@ fn a_paused_trajectory_stands_while_a_grasp_goes_on_and_resumes_where_it_stopped
     assert!(s.desired()[2][1] > grasp_before, "the grasp stood too");
     s.accept(&cmd(33, HandCommandKind::Resume), &p.inputs());
     run(&mut s, &mut p, 1);
-    assert_eq!(s.paused(), 0);
+    assert_eq!(s.paused(), FingerMask::NONE);
     // The rest of the trajectory takes the rest of its time: 150 cycles more.
     run(&mut s, &mut p, 140);
     // 100 cycles before the pause, 141 after: where 241 of 250 cycles put it.
@@ -455,7 +455,7 @@ fn a_new_motion_request_ends_a_pause_left_behind() {
     c.pose.set("open_hand");
     c.duration_s = 0.2;
     s.accept(&c, &p.inputs());
-    assert_eq!(s.paused(), 0);
+    assert_eq!(s.paused(), FingerMask::NONE);
     let done = run_until_done(&mut s, &mut p, 41, 200);
     assert_eq!(done.outcome, Outcome::Reached.as_u8());
 }
@@ -579,7 +579,7 @@ proptest! {
         c.joint_mask = mask;
         c.tendon_mask = mask;
         c.finger_mask = (mask & 0xF) as u8;
-        c.threshold = 1.0;
+        c.force_threshold_n = 1.0;
         c.duration_s = 0.1;
         c.pose.set("fist");
         s.accept(&c, &p.inputs());
@@ -605,7 +605,7 @@ fn blocked_pip_grasp(id: u64) -> (Plant, HandCommand) {
     let mut c = cmd(id, HandCommandKind::Grasp);
     c.joint_mask = 0x0040;
     c.tendon_mask = 0x0020;
-    c.threshold = 3.0;
+    c.force_threshold_n = 3.0;
     (p, c)
 }
 
@@ -756,14 +756,14 @@ fn bits_left_by_a_gone_condition_are_cleared_when_a_request_starts() {
     run(&mut s, &mut p, 2);
     // Over-force holds finger 2 while nothing runs.
     assert_eq!(s.finger_flags(2).held_for, fault_bit::OVER_FORCE);
-    assert_eq!(s.take_clear(), 0);
+    assert_eq!(s.take_clear().bits(), 0);
     let mut c = cmd(47, HandCommandKind::TrajectoryJoint);
     c.target_rad = [[0.0, 0.6, 0.6, 0.6]; 4];
     c.duration_s = 0.5;
     s.accept(&c, &p.inputs());
     // The flag goes to the nodes that report bits; the process sends it.
-    assert_eq!(s.take_clear(), 0b0101);
-    assert_eq!(s.take_clear(), 0);
+    assert_eq!(s.take_clear().bits(), 0b0101);
+    assert_eq!(s.take_clear().bits(), 0);
     // The nodes report the bits gone: finger 2 moves with the others.
     p.bits = [0; 4];
     let done = run_until_done(&mut s, &mut p, 47, 400);
@@ -780,7 +780,7 @@ fn a_bit_that_comes_back_after_the_clear_holds_the_finger() {
     c.target_rad = [[0.0, 0.8, 0.8, 0.8]; 4];
     c.duration_s = 1.0;
     s.accept(&c, &p.inputs());
-    assert_eq!(s.take_clear(), 0b1000);
+    assert_eq!(s.take_clear().bits(), 0b1000);
     // The node is still hot: after the grace the bit holds the finger.
     let done = run_until_done(&mut s, &mut p, 48, 400);
     assert_eq!(done.outcome, Outcome::Failed.as_u8());
@@ -800,14 +800,14 @@ fn clear_sends_the_flag_and_reports_bits_that_stay() {
     p.bits = [fault_bit::COMMAND_TIMEOUT; 4];
     let mut s = servo(&p);
     s.accept(&cmd(49, HandCommandKind::Clear), &p.inputs());
-    assert_eq!(s.take_clear(), 0xF);
+    assert_eq!(s.take_clear().bits(), 0xF);
     p.bits = [0; 4];
     let done = run_until_done(&mut s, &mut p, 49, 100);
     assert_eq!(done.outcome, Outcome::Reached.as_u8());
     assert_eq!(done.message.as_str(), "fault bits cleared");
     p.bits[3] = fault_bit::OVER_TEMPERATURE;
     s.accept(&cmd(50, HandCommandKind::Clear), &p.inputs());
-    assert_eq!(s.take_clear(), 0xF);
+    assert_eq!(s.take_clear().bits(), 0xF);
     let done = run_until_done(&mut s, &mut p, 50, 200);
     assert_eq!(done.outcome, Outcome::Failed.as_u8());
     assert_eq!(
@@ -937,7 +937,7 @@ fn nan_negative_and_absurd_numbers_are_refused_naming_the_field() {
         c.contact = ContactKind::Force.as_u8();
         c.finger_mask = 0b0010;
         c.target_rad = [[0.0, 0.5, 0.5, 0.1]; 4];
-        c.threshold = threshold;
+        c.force_threshold_n = threshold;
         c.duration_s = duration_s;
         c
     };
@@ -945,13 +945,17 @@ fn nan_negative_and_absurd_numbers_are_refused_naming_the_field() {
         (
             60,
             guarded(60, f64::NAN, 1.0),
-            "threshold NaN N is not a finite number",
+            "force_threshold_n NaN N is not a finite number",
         ),
-        (61, guarded(61, -1.0, 1.0), "threshold -1 N is negative"),
+        (
+            61,
+            guarded(61, -1.0, 1.0),
+            "force_threshold_n -1 N is negative",
+        ),
         (
             62,
             guarded(62, 1e300, 1.0),
-            "threshold 1e300 N is over the 1000 N limit",
+            "force_threshold_n 1e300 N is over the 1000 N limit",
         ),
         (
             63,

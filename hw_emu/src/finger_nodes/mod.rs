@@ -26,6 +26,7 @@ use std::time::Duration;
 use hand_ctl::bus::{BusError, CanBus, CanFrame};
 use hand_ctl::protocol::{self, Message};
 use shm_layout::emu::{EmuControl, EmuControlKind};
+use shm_layout::{FINGERS, JOINTS_PER_FINGER};
 
 use crate::world::World;
 pub use joint::JointParams;
@@ -171,6 +172,9 @@ pub struct Config {
     pub emu_control_prefix: Option<String>,
     /// Fault injection and observation.
     pub handle: Handle,
+    /// The nodes' clock, monotonic ns: the watchdog and STATUS timing and
+    /// the command stamps ([`shm_layout::monotonic_ns`] unless a test drives it).
+    pub clock: fn() -> u64,
 }
 
 impl Config {
@@ -187,6 +191,7 @@ impl Config {
             seed: 0x5EED_F1A9,
             emu_control_prefix: None,
             handle: Handle::default(),
+            clock: shm_layout::monotonic_ns,
         }
     }
 }
@@ -238,59 +243,150 @@ fn try_lock<T>(m: &Mutex<T>) -> Option<std::sync::MutexGuard<'_, T>> {
 }
 
 /// Runs the four finger nodes on `bus` over `world` until `stop` is set.
+///
+/// One pass: take fault injections, wait up to [`RECV_WAIT`] for a frame
+/// and handle it (a SYNC answers, steps the nodes and the world), then the
+/// watchdogs and STATUS frames, then the report. Time comes from
+/// [`Config::clock`], read once before the wait and once after the frame.
 pub fn serve<W: HandWorld + ?Sized>(
-    mut bus: Box<dyn CanBus>,
+    bus: Box<dyn CanBus>,
     world: Arc<Mutex<W>>,
     config: Config,
     stop: &AtomicBool,
 ) -> Result<(), FingerNodeError> {
-    if config.servo_rate_hz.is_nan() || config.servo_rate_hz <= 0.0 {
-        return Err(FingerNodeError::BadRate(config.servo_rate_hz));
-    }
-    let dt = 1.0 / config.servo_rate_hz;
-    let mut nodes: [Node; 4] =
-        core::array::from_fn(|f| Node::new(f as u8, config.params[f], config.initial_rad[f]));
-    let ipc_control = match &config.emu_control_prefix {
-        Some(prefix) => {
-            let ipc = dex_runtime::ipc::Ipc::open("hw_emu", prefix)?;
-            let sub = ipc.subscriber::<EmuControl>(&shm_layout::services::EMU_CONTROL)?;
-            Some((ipc, sub))
-        }
-        None => None,
-    };
-    // "On the bus": every host frame, time-stamped as the nodes receive it.
-    let mut probe = match &config.emu_control_prefix {
-        Some(prefix) => Some(crate::probe::ProbePub::open(
-            prefix,
-            crate::probe::Source::FingerNodes,
-        )?),
-        None => None,
-    };
-    let handle = config.handle.clone();
-    let mut rng = Rng(config.seed | 1);
-    let mut tau = [[0.0; 4]; 4];
-    let mut syncs = 0u64;
-    let mut out: Vec<CanFrame> = Vec::with_capacity(16);
-    let mut injected = Injected::default();
-    let mut backlog = 0u64;
-    let mut world_due = 0u32;
-    {
-        let mut w = world.lock().map_err(|_| FingerNodeError::WorldPoisoned)?;
-        for (f, n) in nodes.iter().enumerate() {
-            w.set_finger_joints(f, &n.joints.q);
-        }
-    }
+    let mut e = Emulator::open(bus, world, &config)?;
     while !stop.load(Ordering::Relaxed) {
-        if let Some((_, sub)) = &ipc_control {
-            while let Ok(Some(s)) = sub.receive() {
-                handle.apply(&s);
-            }
+        e.pass((config.clock)(), config.clock)?;
+    }
+    Ok(())
+}
+
+/// How long one pass waits on the bus for a frame.
+const RECV_WAIT: Duration = Duration::from_millis(2);
+
+/// The finger-node emulator's state between passes.
+struct Emulator<W: HandWorld + ?Sized> {
+    bus: Box<dyn CanBus>,
+    world: Arc<Mutex<W>>,
+    nodes: [Node; FINGERS],
+    /// World step per SYNC (s).
+    dt: f64,
+    /// Follows `emu/control` when configured.
+    control: Option<ControlFollower>,
+    /// "On the bus": every host frame, time-stamped as the nodes receive it.
+    probe: Option<crate::probe::ProbePub>,
+    handle: Handle,
+    rng: Rng,
+    /// The world's contact torques of its last step (N·m).
+    tau: [[f64; JOINTS_PER_FINGER]; FINGERS],
+    syncs: u64,
+    out: Vec<CanFrame>,
+    injected: Injected,
+    /// Frames handled back to back.
+    backlog: u64,
+    /// SYNCs whose world step is still owed (the world was busy).
+    world_due: u32,
+    /// Frames dropped on purpose this pass.
+    dropped: u64,
+}
+
+/// Drains `emu/control` into the handle.
+type ControlFollower = Box<dyn FnMut(&Handle)>;
+
+impl<W: HandWorld + ?Sized> Emulator<W> {
+    fn open(
+        bus: Box<dyn CanBus>,
+        world: Arc<Mutex<W>>,
+        config: &Config,
+    ) -> Result<Self, FingerNodeError> {
+        if config.servo_rate_hz.is_nan() || config.servo_rate_hz <= 0.0 {
+            return Err(FingerNodeError::BadRate(config.servo_rate_hz));
         }
-        // The handle's locks are shared with observers (tests, the control
-        // subscriber); the nodes never wait on them: an observer preempted while
-        // holding one must not stall the bus (a finger would miss its SYNCs).
-        // What is not taken now is taken next pass.
-        if let Some(mut i) = try_lock(&handle.0.injected) {
+        let nodes: [Node; FINGERS] =
+            core::array::from_fn(|f| Node::new(f as u8, config.params[f], config.initial_rad[f]));
+        let (control, probe) = match &config.emu_control_prefix {
+            Some(prefix) => {
+                let ipc = dex_runtime::ipc::Ipc::open("hw_emu", prefix)?;
+                let sub = ipc.subscriber::<EmuControl>(&shm_layout::services::EMU_CONTROL)?;
+                let probe =
+                    crate::probe::ProbePub::open(prefix, crate::probe::Source::FingerNodes)?;
+                let follow: ControlFollower = Box::new(move |handle: &Handle| {
+                    // The node stays open as long as its subscriber is used.
+                    let _ = &ipc;
+                    while let Ok(Some(s)) = sub.receive() {
+                        handle.apply(&s);
+                    }
+                });
+                (Some(follow), Some(probe))
+            }
+            None => (None, None),
+        };
+        let e = Self {
+            bus,
+            world,
+            nodes,
+            dt: 1.0 / config.servo_rate_hz,
+            control,
+            probe,
+            handle: config.handle.clone(),
+            rng: Rng(config.seed | 1),
+            tau: [[0.0; JOINTS_PER_FINGER]; FINGERS],
+            syncs: 0,
+            out: Vec::with_capacity(16),
+            injected: Injected::default(),
+            backlog: 0,
+            world_due: 0,
+            dropped: 0,
+        };
+        e.place_fingers_blocking()?;
+        Ok(e)
+    }
+
+    /// One pass from `now_ns`; `clock` reads the time after the frame.
+    fn pass(&mut self, now_ns: u64, clock: fn() -> u64) -> Result<(), FingerNodeError> {
+        self.take_control();
+        self.apply_injected()?;
+        self.dropped = 0;
+        let received = self.bus.recv_timeout(RECV_WAIT)?;
+        // Frames queued while this thread was not running (a loaded machine) are
+        // commands the host did send in time: the watchdog is judged once the queue
+        // is drained (a pass that waited and got nothing), or every
+        // `BACKLOG_WATCHDOG` frames so a busy bus cannot keep it from running.
+        self.backlog = if received.is_some() {
+            self.backlog + 1
+        } else {
+            0
+        };
+        let judge_watchdog = received.is_none() || self.backlog.is_multiple_of(BACKLOG_WATCHDOG);
+        if let Some(frame) = received
+            && !self.on_frame(&frame, now_ns, clock)?
+        {
+            // An undecodable frame: nothing else this pass.
+            return Ok(());
+        }
+        self.watch_and_report_status(clock(), judge_watchdog)?;
+        self.count();
+        self.report();
+        Ok(())
+    }
+
+    /// `emu/control` requests into the handle.
+    fn take_control(&mut self) {
+        if let Some(follow) = &mut self.control {
+            follow(&self.handle);
+        }
+    }
+
+    /// Takes what was injected through the handle and applies what acts
+    /// once (fault bits, pushes, blocks, corrupted datagrams).
+    ///
+    /// The handle's locks are shared with observers (tests, the control
+    /// subscriber); the nodes never wait on them: an observer preempted while
+    /// holding one must not stall the bus (a finger would miss its SYNCs).
+    /// What is not taken now is taken next pass.
+    fn apply_injected(&mut self) -> Result<(), FingerNodeError> {
+        let injected = &mut self.injected;
+        if let Some(mut i) = try_lock(&self.handle.0.injected) {
             injected.drop_fraction = i.drop_fraction;
             injected.silent = i.silent;
             injected.fault_bits = core::mem::take(&mut i.fault_bits);
@@ -298,135 +394,182 @@ pub fn serve<W: HandWorld + ?Sized>(
             injected.blocks.append(&mut i.blocks);
             injected.corrupt = core::mem::take(&mut i.corrupt);
         }
-        let (drop_p, silent) = (injected.drop_fraction, injected.silent);
         let corrupt = core::mem::take(&mut injected.corrupt);
-        let faults = core::mem::take(&mut injected.fault_bits);
-        let pushes = core::mem::take(&mut injected.pushes);
         if corrupt > 0 {
-            bus.corrupt_next(corrupt);
+            self.bus.corrupt_next(corrupt);
         }
-        for (f, bits) in faults.iter().enumerate() {
+        for (f, bits) in core::mem::take(&mut injected.fault_bits).iter().enumerate() {
             if let Some(b) = bits {
-                nodes[f].inject(*b);
+                self.nodes[f].inject(*b);
             }
         }
         for (f, j, on) in core::mem::take(&mut injected.blocks) {
-            nodes[f].block(j, on);
+            self.nodes[f].block(j, on);
         }
+        let pushes = core::mem::take(&mut injected.pushes);
         let pushed = !pushes.is_empty();
         for (f, j, d) in pushes {
-            nodes[f].push(j, d);
+            self.nodes[f].push(j, d);
         }
         if pushed {
-            let mut w = world.lock().map_err(|_| FingerNodeError::WorldPoisoned)?;
-            for (f, n) in nodes.iter().enumerate() {
-                w.set_finger_joints(f, &n.joints.q);
-            }
+            self.place_fingers_blocking()?;
         }
-        let now = shm_layout::monotonic_ns();
-        let mut dropped = 0u64;
-        let received = bus.recv_timeout(Duration::from_millis(2))?;
-        // Frames queued while this thread was not running (a loaded machine) are
-        // commands the host did send in time: the watchdog is judged once the queue
-        // is drained (a pass that waited and got nothing), or every
-        // `BACKLOG_WATCHDOG` frames so a busy bus cannot keep it from running.
-        backlog = if received.is_some() { backlog + 1 } else { 0 };
-        let judge_watchdog = received.is_none() || backlog.is_multiple_of(BACKLOG_WATCHDOG);
-        if let Some(frame) = received {
-            if let Some(p) = &mut probe {
-                let kind = shm_layout::emu::EmuProbeKind::CanRx;
-                p.publish(kind, frame.id, shm_layout::monotonic_ns(), frame.data());
-            }
-            let Ok(msg) = protocol::decode(&frame) else {
-                continue;
-            };
-            match msg {
-                Message::Sync { .. } => {
-                    syncs += 1;
-                    out.clear();
-                    // Frame loss applies to each frame on the wire, not to the SYNC: a lost
-                    // SYNC would cost a node all three of its answers at once.
-                    for (f, n) in nodes.iter_mut().enumerate() {
-                        for m in n.on_sync() {
-                            if silent[f] || (drop_p > 0.0 && rng.unit() < drop_p) {
-                                dropped += 1;
-                            } else {
-                                out.push(protocol::encode(&m).frame);
-                            }
-                        }
-                    }
-                    if !out.is_empty() {
-                        bus.send_batch(&out)?;
-                    }
-                    for (f, n) in nodes.iter_mut().enumerate() {
-                        n.step(&tau[f], dt);
-                    }
-                    // The world is shared with the other device emulators and the
-                    // outcome report, which run at normal priority: one preempted
-                    // while holding it must not keep the nodes from the next SYNCs.
-                    // When it is taken, the world's time waits (contacts use the
-                    // torques of the last step) and catches up at the next SYNC.
-                    world_due += 1;
-                    let w = match world.try_lock() {
-                        Ok(w) => Some(w),
-                        Err(std::sync::TryLockError::WouldBlock) => None,
-                        Err(std::sync::TryLockError::Poisoned(_)) => {
-                            return Err(FingerNodeError::WorldPoisoned);
-                        }
-                    };
-                    if let Some(mut w) = w {
-                        for (f, n) in nodes.iter().enumerate() {
-                            w.set_finger_joints(f, &n.joints.q);
-                        }
-                        for _ in 0..world_due.min(MAX_WORLD_CATCH_UP) {
-                            w.step(dt);
-                        }
-                        world_due = 0;
-                        tau = w.joint_contact_torques();
-                    }
-                    for (f, n) in nodes.iter_mut().enumerate() {
-                        let p = n.params;
-                        n.joints.update_tendons(&p, &tau[f]);
-                    }
-                }
-                Message::PositionCmd { finger, .. } | Message::Control { finger, .. } => {
-                    if matches!(msg, Message::PositionCmd { .. }) {
-                        handle.0.commands_seen.fetch_add(1, Ordering::Relaxed);
-                    }
-                    if drop_p > 0.0 && rng.unit() < drop_p {
-                        dropped += 1;
-                    } else if let Some(n) = nodes.get_mut(usize::from(finger)) {
-                        n.on_message(&msg, now);
-                    }
-                }
-                _ => {}
-            }
+        Ok(())
+    }
+
+    /// Sets the fingers in the world where the nodes have them, waiting for
+    /// the world (start-up and pushes, not the SYNC path).
+    fn place_fingers_blocking(&self) -> Result<(), FingerNodeError> {
+        let mut w = self
+            .world
+            .lock()
+            .map_err(|_| FingerNodeError::WorldPoisoned)?;
+        for (f, n) in self.nodes.iter().enumerate() {
+            w.set_finger_joints(f, &n.joints.q);
         }
-        let now = shm_layout::monotonic_ns();
-        for (f, n) in nodes.iter_mut().enumerate() {
-            if judge_watchdog {
-                n.watchdog(now);
-            }
-            if let Some(s) = n.status_due(now)
-                && !silent[f]
-            {
-                bus.send(&protocol::encode(&s).frame)?;
-            }
+        Ok(())
+    }
+
+    /// Handles one host frame received at `now_ns`; false when it does not decode.
+    fn on_frame(
+        &mut self,
+        frame: &CanFrame,
+        now_ns: u64,
+        clock: fn() -> u64,
+    ) -> Result<bool, FingerNodeError> {
+        if let Some(p) = &mut self.probe {
+            let kind = shm_layout::emu::EmuProbeKind::CanRx;
+            p.publish(kind, frame.id, clock(), frame.data());
         }
-        handle
-            .0
-            .foreign
-            .store(bus.stats().foreign, Ordering::Relaxed);
-        if dropped > 0 {
-            handle
-                .0
-                .frames_dropped
-                .fetch_add(dropped, Ordering::Relaxed);
-        }
-        let Some(mut r) = try_lock(&handle.0.reports) else {
-            continue;
+        let Ok(msg) = protocol::decode(frame) else {
+            return Ok(false);
         };
-        for (f, n) in nodes.iter().enumerate() {
+        match msg {
+            Message::Sync { .. } => self.on_sync()?,
+            Message::PositionCmd { finger, .. } | Message::Control { finger, .. } => {
+                if matches!(msg, Message::PositionCmd { .. }) {
+                    self.handle.0.commands_seen.fetch_add(1, Ordering::Relaxed);
+                }
+                if self.drops_frame() {
+                    self.dropped += 1;
+                } else if let Some(n) = self.nodes.get_mut(usize::from(finger)) {
+                    n.on_message(&msg, now_ns);
+                }
+            }
+            _ => {}
+        }
+        Ok(true)
+    }
+
+    /// Whether the injected frame loss takes this frame.
+    fn drops_frame(&mut self) -> bool {
+        let p = self.injected.drop_fraction;
+        p > 0.0 && self.rng.unit() < p
+    }
+
+    /// A SYNC: every node answers with its state frames, then the nodes and
+    /// the world step by one servo period.
+    fn on_sync(&mut self) -> Result<(), FingerNodeError> {
+        self.syncs += 1;
+        self.answer_sync()?;
+        for (f, n) in self.nodes.iter_mut().enumerate() {
+            n.step(&self.tau[f], self.dt);
+        }
+        self.step_world()?;
+        for (f, n) in self.nodes.iter_mut().enumerate() {
+            let p = n.params;
+            n.joints.update_tendons(&p, &self.tau[f]);
+        }
+        Ok(())
+    }
+
+    /// The nodes' state frames, in one batch. Frame loss applies to each
+    /// frame on the wire, not to the SYNC: a lost SYNC would cost a node all
+    /// three of its answers at once.
+    fn answer_sync(&mut self) -> Result<(), FingerNodeError> {
+        self.out.clear();
+        for f in 0..FINGERS {
+            for m in self.nodes[f].on_sync() {
+                if self.injected.silent[f] || self.drops_frame() {
+                    self.dropped += 1;
+                } else {
+                    self.out.push(protocol::encode(&m).frame);
+                }
+            }
+        }
+        if !self.out.is_empty() {
+            self.bus.send_batch(&self.out)?;
+        }
+        Ok(())
+    }
+
+    /// Steps the world for this SYNC (and those it owes), and reads its
+    /// contact torques back.
+    ///
+    /// The world is shared with the other device emulators and the outcome
+    /// report, which run at normal priority: one preempted while holding it
+    /// must not keep the nodes from the next SYNCs. When it is taken, the
+    /// world's time waits (contacts use the torques of the last step) and
+    /// catches up at the next SYNC, at most [`MAX_WORLD_CATCH_UP`] steps.
+    fn step_world(&mut self) -> Result<(), FingerNodeError> {
+        self.world_due += 1;
+        let mut w = match self.world.try_lock() {
+            Ok(w) => w,
+            Err(std::sync::TryLockError::WouldBlock) => return Ok(()),
+            Err(std::sync::TryLockError::Poisoned(_)) => {
+                return Err(FingerNodeError::WorldPoisoned);
+            }
+        };
+        for (f, n) in self.nodes.iter().enumerate() {
+            w.set_finger_joints(f, &n.joints.q);
+        }
+        for _ in 0..self.world_due.min(MAX_WORLD_CATCH_UP) {
+            w.step(self.dt);
+        }
+        self.world_due = 0;
+        self.tau = w.joint_contact_torques();
+        Ok(())
+    }
+
+    /// The watchdogs (when judged this pass) and the STATUS frames due at `now_ns`.
+    fn watch_and_report_status(
+        &mut self,
+        now_ns: u64,
+        judge_watchdog: bool,
+    ) -> Result<(), FingerNodeError> {
+        for (f, n) in self.nodes.iter_mut().enumerate() {
+            if judge_watchdog {
+                n.watchdog(now_ns);
+            }
+            if let Some(s) = n.status_due(now_ns)
+                && !self.injected.silent[f]
+            {
+                self.bus.send(&protocol::encode(&s).frame)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The pass's counters into the handle.
+    fn count(&self) {
+        let shared = &self.handle.0;
+        shared
+            .foreign
+            .store(self.bus.stats().foreign, Ordering::Relaxed);
+        if self.dropped > 0 {
+            shared
+                .frames_dropped
+                .fetch_add(self.dropped, Ordering::Relaxed);
+        }
+    }
+
+    /// The nodes as they are now into the handle's report (skipped when an
+    /// observer holds it).
+    fn report(&self) {
+        let Some(mut r) = try_lock(&self.handle.0.reports) else {
+            return;
+        };
+        for (f, n) in self.nodes.iter().enumerate() {
             r[f] = NodeReport {
                 state: n.state(),
                 fault_bits: n.fault_bits(),
@@ -437,9 +580,8 @@ pub fn serve<W: HandWorld + ?Sized>(
                 servo_nm: n.joints.servo_nm,
                 last_cmd_ns: n.last_cmd_ns,
                 tripped_ns: n.tripped_ns.unwrap_or(0),
-                syncs,
+                syncs: self.syncs,
             };
         }
     }
-    Ok(())
 }

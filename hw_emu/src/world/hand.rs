@@ -14,18 +14,18 @@ use nalgebra::{Isometry3, Matrix3x4, Point3};
 use std::fmt;
 
 /// Joints of arm + hand: 6 arm joints, then 4 per finger.
-pub const DOF: usize = 22;
+pub const DOF: usize = shm_layout::emu::ROBOT_JOINTS;
 /// Number of fingers (0 thumb, 1 index, 2 middle, 3 ring).
-pub const FINGERS: usize = 4;
+pub const FINGERS: usize = shm_layout::FINGERS;
 /// Joints per finger (0 abduction, 1 MCP, 2 PIP, 3 DIP).
-pub const FINGER_JOINTS: usize = 4;
+pub const FINGER_JOINTS: usize = shm_layout::JOINTS_PER_FINGER;
 
 /// All joint angles (rad): `q[0..6]` arm, `q[6 + 4f + j]` finger f joint j.
 pub type JointVector = [f64; DOF];
 
 /// Index into a [`JointVector`] of finger `f`'s joint `j`.
 pub const fn finger_joint(f: usize, j: usize) -> usize {
-    6 + FINGER_JOINTS * f + j
+    shm_layout::ARM_JOINTS + FINGER_JOINTS * f + j
 }
 
 /// Forward kinematics of arm and hand in the base frame (z up; the table

@@ -2,10 +2,17 @@
 //! and hand joint state, compliant contacts between the finger links and the
 //! objects, grasping, and a report of where everything ended up.
 //!
-//! The world has no clock of its own. The emulator calls [`World::set_joints`]
-//! with the arm and finger angles it simulates and [`World::step`] once per
-//! SYNC frame of the hand bus, so a run driven at a fixed servo rate gives the
-//! same result every time. One step:
+//! The world has no clock of its own and no randomness: the same world file
+//! and the same sequence of [`World::set_joints`] (or per-finger) calls and
+//! [`World::step`]s give the same state, bit for bit. The finger-node
+//! emulator steps it once per SYNC frame of the hand bus by dt = 1 / the
+//! configured servo rate. A whole run repeats only as far as that sequence
+//! does: a step owed while another emulator held the world's lock is taken
+//! at the next SYNC with the newer finger angles (and dropped past a
+//! catch-up limit; both are counted by `finger_nodes::Handle`), the hw_emu
+//! process free-runs the world on its own timer when no SYNC has come for a
+//! while, and the PUMA and tactile emulators set the arm and read the pads
+//! at their own wall-clock pace. One step:
 //! 1. forward kinematics of the new joint angles;
 //! 2. objects move: held ones with the palm (a bulb only turns in its socket
 //!    until it is free; nothing held is pushed into the table), objects

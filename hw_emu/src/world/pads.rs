@@ -16,7 +16,7 @@ use parry3d::bounding_volume::{Aabb, BoundingVolume};
 use parry3d::query::Ray;
 
 /// Taxels per pad side.
-pub const PAD_TAXELS: usize = 16;
+pub const PAD_TAXELS: usize = shm_layout::tactile::PAD_SIDE;
 /// Taxel pitch (m).
 pub const TAXEL_PITCH_M: f64 = 0.001;
 /// Deepest penetration a taxel measures (m); deeper saturates.

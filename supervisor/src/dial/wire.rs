@@ -118,7 +118,7 @@ pub fn request(
             let mut c = hand(HandCommandKind::Grasp);
             c.joint_mask = *joint_mask;
             c.tendon_mask = *tendon_mask;
-            c.threshold = *threshold_n;
+            c.force_threshold_n = *threshold_n;
             Wire::Hand(c)
         }
         Instr::Limp { joint_mask } => {
@@ -202,7 +202,7 @@ mod tests {
             panic!()
         };
         assert_eq!(
-            (c.joint_mask, c.tendon_mask, c.threshold),
+            (c.joint_mask, c.tendon_mask, c.force_threshold_n),
             (0x0666, 0x0222, 3.0)
         );
         let Wire::Hand(c) = req(Instr::HandPose {
