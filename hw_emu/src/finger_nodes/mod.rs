@@ -15,6 +15,13 @@
 //! The bus is the same backend hand_ctl uses: on cannelloni UDP only the
 //! configured peer (hand_ctl's address and port) is heard; datagrams from
 //! anyone else are dropped and counted ([`Handle::foreign_datagrams`]).
+//!
+//! Time is injected: the nodes take `now` ([`Config::clock`], the monotonic
+//! clock unless a test drives it) and the world steps by a fixed dt per
+//! SYNC. The world is stepped only when its lock is free at a SYNC; a step
+//! owed while another emulator held it is taken at the next SYNC (with the
+//! newer finger angles), so a run repeats its world exactly only when
+//! [`Handle::world_steps_owed`] stays 0.
 
 pub mod joint;
 pub mod node;
@@ -95,6 +102,8 @@ struct Shared {
     frames_dropped: std::sync::atomic::AtomicU64,
     commands_seen: std::sync::atomic::AtomicU64,
     foreign: std::sync::atomic::AtomicU64,
+    world_owed: std::sync::atomic::AtomicU64,
+    world_dropped: std::sync::atomic::AtomicU64,
 }
 
 /// Fault injection into, and observation of, a running [`serve`].
@@ -148,6 +157,18 @@ impl Handle {
     /// POSITION_CMD frames received.
     pub fn commands_seen(&self) -> u64 {
         self.0.commands_seen.load(Ordering::Relaxed)
+    }
+
+    /// SYNCs whose world step was owed because another emulator held the
+    /// world (taken at a later SYNC, with the newer finger angles): a run
+    /// with none followed its SYNCs exactly.
+    pub fn world_steps_owed(&self) -> u64 {
+        self.0.world_owed.load(Ordering::Relaxed)
+    }
+
+    /// Owed world steps dropped past the catch-up limit.
+    pub fn world_steps_dropped(&self) -> u64 {
+        self.0.world_dropped.load(Ordering::Relaxed)
     }
 
     /// Datagrams (or connections) from someone other than the configured
@@ -515,7 +536,10 @@ impl<W: HandWorld + ?Sized> Emulator<W> {
         self.world_due += 1;
         let mut w = match self.world.try_lock() {
             Ok(w) => w,
-            Err(std::sync::TryLockError::WouldBlock) => return Ok(()),
+            Err(std::sync::TryLockError::WouldBlock) => {
+                self.handle.0.world_owed.fetch_add(1, Ordering::Relaxed);
+                return Ok(());
+            }
             Err(std::sync::TryLockError::Poisoned(_)) => {
                 return Err(FingerNodeError::WorldPoisoned);
             }
@@ -525,6 +549,13 @@ impl<W: HandWorld + ?Sized> Emulator<W> {
         }
         for _ in 0..self.world_due.min(MAX_WORLD_CATCH_UP) {
             w.step(self.dt);
+        }
+        let dropped = self.world_due.saturating_sub(MAX_WORLD_CATCH_UP);
+        if dropped > 0 {
+            self.handle
+                .0
+                .world_dropped
+                .fetch_add(u64::from(dropped), Ordering::Relaxed);
         }
         self.world_due = 0;
         self.tau = w.joint_contact_torques();
