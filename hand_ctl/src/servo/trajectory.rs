@@ -3,6 +3,9 @@
 //! blend joint angles with it; fingertip trajectories move along the straight
 //! line in the palm frame with it.
 
+use shm_layout::JOINTS_PER_FINGER;
+use shm_layout::hand::FingerJoints;
+
 /// Progress 0..1 of a minimum-jerk motion at fraction `tau` of its duration.
 pub fn min_jerk(tau: f64) -> f64 {
     let t = tau.clamp(0.0, 1.0);
@@ -13,9 +16,9 @@ pub fn min_jerk(tau: f64) -> f64 {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JointTrajectory {
     /// Start angles (rad).
-    pub start: [[f64; 4]; 4],
+    pub start: FingerJoints,
     /// End angles (rad).
-    pub end: [[f64; 4]; 4],
+    pub end: FingerJoints,
     /// Cycle at which the motion starts.
     pub start_cycle: u64,
     /// Cycles it lasts (≥ 1).
@@ -30,7 +33,7 @@ impl JointTrajectory {
     }
 
     /// Finger `f`'s angles at `cycle`.
-    pub fn at(&self, f: usize, cycle: u64) -> [f64; 4] {
+    pub fn at(&self, f: usize, cycle: u64) -> [f64; JOINTS_PER_FINGER] {
         let s = self.progress(cycle);
         core::array::from_fn(|j| self.start[f][j] + s * (self.end[f][j] - self.start[f][j]))
     }

@@ -42,21 +42,21 @@ pub use node::Node;
 /// What the finger-node emulator needs from the world.
 pub trait HandWorld: Send {
     /// Sets finger `f`'s four joint angles (rad) for the next step.
-    fn set_finger_joints(&mut self, f: usize, q: &[f64; 4]);
+    fn set_finger_joints(&mut self, f: usize, q: &[f64; JOINTS_PER_FINGER]);
     /// Advances the world by `dt` (s).
     fn step(&mut self, dt: f64);
     /// Contact torques on the finger joints (N·m, positive resists flexion).
-    fn joint_contact_torques(&self) -> [[f64; 4]; 4];
+    fn joint_contact_torques(&self) -> [[f64; JOINTS_PER_FINGER]; FINGERS];
 }
 
 impl HandWorld for World {
-    fn set_finger_joints(&mut self, f: usize, q: &[f64; 4]) {
+    fn set_finger_joints(&mut self, f: usize, q: &[f64; JOINTS_PER_FINGER]) {
         World::set_finger_joints(self, f, q);
     }
     fn step(&mut self, dt: f64) {
         World::step(self, dt);
     }
-    fn joint_contact_torques(&self) -> [[f64; 4]; 4] {
+    fn joint_contact_torques(&self) -> [[f64; JOINTS_PER_FINGER]; FINGERS] {
         World::joint_contact_torques(self)
     }
 }
@@ -69,14 +69,14 @@ pub struct NodeReport {
     /// STATUS fault bits.
     pub fault_bits: u8,
     /// Joint angles (rad).
-    pub q_rad: [f64; 4],
+    pub q_rad: [f64; JOINTS_PER_FINGER],
     /// Target applied at the last SYNC (rad).
-    pub target_rad: [f64; 4],
+    pub target_rad: [f64; JOINTS_PER_FINGER],
     /// Flexor and extensor tensions (N).
-    pub flexor_n: [f64; 4],
-    pub extensor_n: [f64; 4],
+    pub flexor_n: [f64; JOINTS_PER_FINGER],
+    pub extensor_n: [f64; JOINTS_PER_FINGER],
     /// Servo torques (N·m).
-    pub servo_nm: [f64; 4],
+    pub servo_nm: [f64; JOINTS_PER_FINGER],
     /// Monotonic time of the newest POSITION_CMD, ns.
     pub last_cmd_ns: u64,
     /// Monotonic time the watchdog tripped, ns (0: not tripped).
@@ -88,8 +88,8 @@ pub struct NodeReport {
 #[derive(Debug, Default)]
 struct Injected {
     drop_fraction: f64,
-    silent: [bool; 4],
-    fault_bits: [Option<u8>; 4],
+    silent: [bool; FINGERS],
+    fault_bits: [Option<u8>; FINGERS],
     pushes: Vec<(usize, usize, f64)>,
     blocks: Vec<(usize, usize, bool)>,
     corrupt: u32,
@@ -98,7 +98,7 @@ struct Injected {
 #[derive(Debug, Default)]
 struct Shared {
     injected: Mutex<Injected>,
-    reports: Mutex<[NodeReport; 4]>,
+    reports: Mutex<[NodeReport; FINGERS]>,
     frames_dropped: std::sync::atomic::AtomicU64,
     commands_seen: std::sync::atomic::AtomicU64,
     foreign: std::sync::atomic::AtomicU64,
@@ -117,15 +117,15 @@ impl Handle {
         let f = usize::from(c.finger);
         match EmuControlKind::try_from(c.kind) {
             Ok(EmuControlKind::DropFraction) => i.drop_fraction = c.value.clamp(0.0, 1.0),
-            Ok(EmuControlKind::SilenceNode) if f < 4 => i.silent[f] = c.value != 0.0,
-            Ok(EmuControlKind::FaultNode) if f < 4 => {
+            Ok(EmuControlKind::SilenceNode) if f < FINGERS => i.silent[f] = c.value != 0.0,
+            Ok(EmuControlKind::FaultNode) if f < FINGERS => {
                 i.fault_bits[f] = Some(c.value.clamp(0.0, 255.0) as u8)
             }
-            Ok(EmuControlKind::PushJoint) if f < 4 => {
+            Ok(EmuControlKind::PushJoint) if f < FINGERS => {
                 i.pushes.push((f, usize::from(c.joint), c.value))
             }
             Ok(EmuControlKind::CorruptDatagrams) => i.corrupt += c.value.max(0.0) as u32,
-            Ok(EmuControlKind::BlockJoint) if f < 4 => {
+            Ok(EmuControlKind::BlockJoint) if f < FINGERS => {
                 i.blocks.push((f, usize::from(c.joint), c.value != 0.0))
             }
             _ => {}
@@ -145,7 +145,7 @@ impl Handle {
     }
 
     /// The nodes as of the last frame handled.
-    pub fn reports(&self) -> [NodeReport; 4] {
+    pub fn reports(&self) -> [NodeReport; FINGERS] {
         *self.0.reports.lock().unwrap_or_else(|p| p.into_inner())
     }
 
@@ -184,9 +184,9 @@ pub struct Config {
     /// Servo rate of the host, Hz: every SYNC steps the world by 1 / rate.
     pub servo_rate_hz: f64,
     /// Joint parameters per finger.
-    pub params: [JointParams; 4],
+    pub params: [JointParams; FINGERS],
     /// Angles the joints start at (rad).
-    pub initial_rad: [[f64; 4]; 4],
+    pub initial_rad: [[f64; JOINTS_PER_FINGER]; FINGERS],
     /// Seed of the frame-drop generator (runs are repeatable).
     pub seed: u64,
     /// When set, follow `emu/control` of this iceoryx2 prefix (opens a node `hw_emu`).

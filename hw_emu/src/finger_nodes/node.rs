@@ -9,6 +9,7 @@
 use hand_ctl::protocol::{Message, NodeMode, fault_bit, node_state};
 
 use super::joint::{Drive, JointParams, Joints};
+use shm_layout::JOINTS_PER_FINGER;
 
 /// The command watchdog (PROTOCOLS.md §1).
 pub const WATCHDOG_NS: u64 = 50_000_000;
@@ -27,11 +28,11 @@ pub struct Node {
     /// Mode the host asked for.
     pub mode: NodeMode,
     /// Target applied at the last SYNC (rad).
-    pub target: [f64; 4],
+    pub target: [f64; JOINTS_PER_FINGER],
     /// Newest POSITION_CMD not yet applied.
-    pending: Option<[f64; 4]>,
+    pending: Option<[f64; JOINTS_PER_FINGER]>,
     /// Where the node holds in hold mode, on a watchdog trip or a fault.
-    pub hold_at: [f64; 4],
+    pub hold_at: [f64; JOINTS_PER_FINGER],
     /// Time of the newest POSITION_CMD (or of entering servo mode), ns.
     pub last_cmd_ns: u64,
     /// Set while the watchdog holds the finger; the time it tripped, ns.
@@ -47,7 +48,7 @@ pub struct Node {
 
 impl Node {
     /// A node at rest at `q`, relaxed.
-    pub fn new(finger: u8, params: JointParams, q: [f64; 4]) -> Self {
+    pub fn new(finger: u8, params: JointParams, q: [f64; JOINTS_PER_FINGER]) -> Self {
         Self {
             finger,
             params,
@@ -163,7 +164,7 @@ impl Node {
     }
 
     /// Advances the joints by `dt` against contact torques `tau_c`.
-    pub fn step(&mut self, tau_c: &[f64; 4], dt: f64) {
+    pub fn step(&mut self, tau_c: &[f64; JOINTS_PER_FINGER], dt: f64) {
         let drive = self.drive();
         self.joints.step(&self.params, drive, tau_c, dt);
         let over = self
