@@ -151,6 +151,11 @@ pub fn check_request(cmd: &HandCommand) -> Result<(), Msg> {
             )));
         }
     }
+    check_targets(kind, cmd)
+}
+
+/// Whether the joint or fingertip targets a request of `kind` uses are finite.
+fn check_targets(kind: HandCommandKind, cmd: &HandCommand) -> Result<(), Msg> {
     let uses_targets = matches!(
         kind,
         HandCommandKind::Goto

@@ -174,22 +174,7 @@ impl Grasp {
             self.standing[f] = 0;
             return Ok(Closing::Stopped);
         }
-        let step = v.cfg.grasp_speed_rad_s / v.cfg.rate_hz;
-        let mut all_at_limit = true;
-        let mut reach = 0.0;
-        // The closing joint furthest behind its target: (rad, joint).
-        let mut lag = (0.0f64, 0usize);
-        for j in (0..JOINTS_PER_FINGER).filter(|j| closing & (1 << j) != 0) {
-            let hi = v.limits[f][j].1;
-            v.desired[f][j] = (v.desired[f][j] + step).min(hi);
-            all_at_limit &=
-                v.desired[f][j] >= hi && (inp.joint_rad[f][j] - hi).abs() < AT_LIMIT_RAD;
-            reach += inp.joint_rad[f][j];
-            let behind = v.desired[f][j] - inp.joint_rad[f][j];
-            if behind > lag.0 {
-                lag = (behind, j);
-            }
-        }
+        let (all_at_limit, reach, lag) = close_joints(v, inp, f, closing);
         self.at_limit[f] = if all_at_limit {
             self.at_limit[f] + 1
         } else {
@@ -260,4 +245,31 @@ impl Grasp {
         };
         (Outcome::Failed, note)
     }
+}
+
+/// Steps finger `f`'s closing joints (bit j) toward their upper limits at
+/// the grasp speed. Returns whether every one is at its limit, the sum of
+/// their measured angles (rad), and the one furthest behind its target
+/// (rad, joint).
+fn close_joints(
+    v: &mut StepView<'_>,
+    inp: &Inputs,
+    f: usize,
+    closing: u8,
+) -> (bool, f64, (f64, usize)) {
+    let step = v.cfg.grasp_speed_rad_s / v.cfg.rate_hz;
+    let mut all_at_limit = true;
+    let mut reach = 0.0;
+    let mut lag = (0.0f64, 0usize);
+    for j in (0..JOINTS_PER_FINGER).filter(|j| closing & (1 << j) != 0) {
+        let hi = v.limits[f][j].1;
+        v.desired[f][j] = (v.desired[f][j] + step).min(hi);
+        all_at_limit &= v.desired[f][j] >= hi && (inp.joint_rad[f][j] - hi).abs() < AT_LIMIT_RAD;
+        reach += inp.joint_rad[f][j];
+        let behind = v.desired[f][j] - inp.joint_rad[f][j];
+        if behind > lag.0 {
+            lag = (behind, j);
+        }
+    }
+    (all_at_limit, reach, lag)
 }
