@@ -190,7 +190,11 @@ impl Lifecycle for HandProcess {
     }
 
     fn step(&mut self, _now: Instant, cx: &mut RunContext) -> anyhow::Result<Flow> {
-        self.lp.cycle(cx)?;
+        // The loop's schedule is on the monotonic clock in ns (the clock
+        // `hand/state` is stamped with); the runner's `Instant` is the same
+        // clock without a way to read it as such, so the time is read here,
+        // once, at the step's boundary and passed in.
+        self.lp.cycle(cx, shm_layout::monotonic_ns())?;
         self.cycles += 1;
         Ok(if self.limit != 0 && self.cycles >= self.limit {
             Flow::Stop
