@@ -7,9 +7,12 @@
 //! then the devices stopped and joined, then the PTYs closed).
 //!
 //! The world advances with the hand bus's SYNC frames (the finger-node
-//! emulator steps it with a fixed dt per SYNC, so a run at a fixed servo rate
-//! is deterministic). When no SYNC has come for a while (no hand_ctl running)
+//! emulator steps it with a fixed dt per SYNC; a step owed while another
+//! emulator holds the world is caught up, within a bound, at the next SYNC,
+//! and counted). When no SYNC has come for a while (no hand_ctl running)
 //! the world free-runs at 100 Hz so the arm and falling objects still move.
+//! What repeats from run to run and what depends on scheduling is described
+//! in the `world` module and in docs/architecture.md.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};

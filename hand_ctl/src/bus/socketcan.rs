@@ -107,29 +107,20 @@ impl CanBus for SocketCanBus {
 mod tests {
     use super::*;
 
+    /// Opening an interface this machine cannot give says why: no SocketCAN
+    /// in the kernel (what to use instead), or the interface and the error.
+    /// (The round trip over a real vcan is in `tests/bus_conformance.rs`,
+    /// run when `DEX_VCAN` names one.)
     #[test]
-    fn vcan_round_trip_or_a_clear_refusal() {
-        if !kernel_supports_socketcan() {
-            let e = SocketCanBus::open("socketcan:vcan0", "vcan0").expect_err("must refuse");
-            assert!(matches!(e, BusError::NoSocketCan { .. }));
-            assert!(e.to_string().contains("not available on this kernel"));
-            println!(
-                "skipped: this kernel has no SocketCAN (socket(AF_CAN) fails with EAFNOSUPPORT); checked the refusal message instead"
-            );
-            return;
+    fn an_interface_that_cannot_be_opened_is_refused_saying_why() {
+        let e = SocketCanBus::open("socketcan:dexnone0", "dexnone0")
+            .expect_err("there is no interface dexnone0");
+        if kernel_supports_socketcan() {
+            assert!(matches!(e, BusError::Io { .. }), "{e:?}");
+            assert!(e.to_string().contains("socketcan:dexnone0"), "{e}");
+        } else {
+            assert!(matches!(e, BusError::NoSocketCan { .. }), "{e:?}");
+            assert!(e.to_string().contains("not available on this kernel"), "{e}");
         }
-        let (Ok(mut a), Ok(mut b)) = (
-            SocketCanBus::open("socketcan:vcan0", "vcan0"),
-            SocketCanBus::open("socketcan:vcan0", "vcan0"),
-        ) else {
-            println!(
-                "skipped: SocketCAN works but there is no vcan0 (ip link add dev vcan0 type vcan && ip link set vcan0 up)"
-            );
-            return;
-        };
-        a.send(&CanFrame::new(0x180, &[1, 2, 3, 4, 5, 6, 7, 8]))
-            .expect("send");
-        let got = b.recv_timeout(Duration::from_secs(1)).expect("recv");
-        assert_eq!(got, Some(CanFrame::new(0x180, &[1, 2, 3, 4, 5, 6, 7, 8])));
     }
 }

@@ -184,34 +184,41 @@ mod tests {
         assert_eq!(p.source, SOURCE_SOCKETCAN);
     }
 
+    /// Without SocketCAN the listener refuses at once, saying so.
     #[test]
-    fn a_second_socket_on_vcan0_sees_a_frame_with_a_kernel_stamp() {
-        if !hand_ctl::bus::socketcan::kernel_supports_socketcan() {
-            println!(
-                "skipped: this kernel has no SocketCAN (socket(AF_CAN) fails with EAFNOSUPPORT)"
-            );
+    fn without_socketcan_the_listener_refuses_saying_so() {
+        if hand_ctl::bus::socketcan::kernel_supports_socketcan() {
+            let err = CanListener::start("dexnone0", Arc::default()).expect_err("no such interface");
+            assert!(err.to_string().contains("socketcan:dexnone0"), "{err:#}");
+        } else {
             let err = CanListener::start("vcan0", Arc::default()).expect_err("must refuse");
             assert!(err.to_string().contains("no SocketCAN"), "{err:#}");
-            return;
         }
+    }
+
+    /// On the vcan `DEX_VCAN` names (see `hand_ctl/tests/bus_conformance.rs`),
+    /// a frame another socket sends is logged with a kernel stamp on the
+    /// monotonic clock. Without `DEX_VCAN` it prints `SKIPPED`.
+    #[test]
+    fn a_second_socket_on_vcan_sees_a_frame_with_a_kernel_stamp() {
+        let Some(iface) = std::env::var("DEX_VCAN").ok().filter(|s| !s.is_empty()) else {
+            println!("SKIPPED: needs a virtual CAN bus; set DEX_VCAN=vcan0");
+            return;
+        };
         let records = Arc::new(Mutex::new(Vec::new()));
-        let Ok(listener) = CanListener::start("vcan0", records.clone()) else {
-            println!("skipped: SocketCAN works but there is no vcan0");
-            return;
-        };
-        let Ok(tx) = CanSocket::open("vcan0") else {
-            println!("skipped: cannot open a sending socket on vcan0");
-            return;
-        };
+        let listener = CanListener::start(&iface, records.clone())
+            .unwrap_or_else(|e| panic!("DEX_VCAN={iface} is set but the listener fails: {e:#}"));
+        let tx = CanSocket::open(&iface).expect("a sending socket on the DEX_VCAN interface");
         let sent = shm_layout::monotonic_ns();
         let frame = socketcan::CanFrame::from_raw_id(0x123, &[9, 8, 7]).expect("a valid frame");
-        tx.write_frame(&frame).expect("send on vcan0");
+        tx.write_frame(&frame).expect("send on vcan");
         let deadline = Instant::now() + Duration::from_secs(2);
         loop {
             let got = records.lock().expect("log").first().copied();
             if let Some(p) = got {
                 assert_eq!((p.tag, p.len), (0x123, 3));
                 assert!(p.t_ns + 5_000_000 >= sent, "stamped before it was sent");
+                assert!(p.t_ns <= shm_layout::monotonic_ns(), "stamped in the future");
                 break;
             }
             assert!(Instant::now() < deadline, "the listener saw no frame");
