@@ -30,8 +30,8 @@ use dex_runtime::runner::{Flow, Lifecycle, RunContext};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use shm_layout::arm::{
-    ARM_REPLY_MAX_PARTS, ARM_REPLY_PART_BYTES, ArmCommand, ArmCommandKind, ArmOutcome, ArmOutcomes,
-    ArmReply, ArmRequestOutcome, ArmState, TouchSense,
+    ARM_REPLY_MAX_PARTS, ARM_REPLY_PART_BYTES, ArmCommand, ArmCommandKind, ArmOutcome, ArmReply,
+    ArmRequestOutcome, ArmState, TouchSense,
 };
 use shm_layout::hand::HandState;
 use shm_layout::health::ProcessState;
@@ -123,25 +123,11 @@ struct Bridge {
 /// running one and some to spare.
 const KINDS_KEPT: usize = QUEUE_LIMIT * 2;
 
+/// The state before the first cycle, stamped with this instance's epoch.
 fn empty_state() -> ArmState {
     ArmState {
-        time_ns: 0,
         epoch: dex_runtime::process::start_epoch(),
-        wrist_m: [f64::NAN; 3],
-        wrist_oat_rad: [f64::NAN; 3],
-        joint_rad: [f64::NAN; 6],
-        moving: 0,
-        program_running: 0,
-        link_ok: 0,
-        alter_mode: 0,
-        outcome: ArmOutcome::None.as_u8(),
-        _pad: [0; 3],
-        last_request_id: 0,
-        touch_height_m: f64::NAN,
-        speed_percent: f64::NAN,
-        message: FixedText::empty(),
-        program: FixedText::empty(),
-        recent: ArmOutcomes::new(ArmRequestOutcome::none()),
+        ..ArmState::EMPTY
     }
 }
 

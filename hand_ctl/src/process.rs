@@ -26,7 +26,7 @@ use dex_runtime::ipc::{Ipc, IpcError, IpcService};
 use dex_runtime::runner::RunContext;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use shm_layout::hand::{HandCommand, HandState, NodeStatus};
+use shm_layout::hand::{HandCommand, HandState};
 use shm_layout::health::ProcessState;
 use shm_layout::tactile::TactileScan;
 use shm_layout::{FINGERS, FingerMask, JOINTS_PER_FINGER, monotonic_ns, services};
@@ -151,24 +151,11 @@ pub struct ServoLoop<B: CanBus> {
     fault_text: heapless::String<92>,
 }
 
+/// The state before the first cycle, stamped with this instance's epoch.
 fn empty_state() -> HandState {
     HandState {
-        cycle: 0,
-        time_ns: 0,
         epoch: dex_runtime::process::start_epoch(),
-        joint_rad: [[0.0; JOINTS_PER_FINGER]; FINGERS],
-        desired_rad: [[0.0; JOINTS_PER_FINGER]; FINGERS],
-        flexor_n: [[0.0; JOINTS_PER_FINGER]; FINGERS],
-        extensor_n: [[0.0; JOINTS_PER_FINGER]; FINGERS],
-        tip_m: [[0.0; 3]; FINGERS],
-        node: [NodeStatus::default(); FINGERS],
-        active: shm_layout::hand::RequestStatus::none(),
-        last_done: shm_layout::hand::RequestStatus::none(),
-        recent: shm_layout::hand::HandOutcomes::new(shm_layout::hand::RequestStatus::none()),
-        timing: Default::default(),
-        estop: 0,
-        _pad: [0; 7],
-        fingers: Default::default(),
+        ..HandState::EMPTY
     }
 }
 

@@ -120,7 +120,10 @@ mod tests {
             assert!(e.to_string().contains("socketcan:dexnone0"), "{e}");
         } else {
             assert!(matches!(e, BusError::NoSocketCan { .. }), "{e:?}");
-            assert!(e.to_string().contains("not available on this kernel"), "{e}");
+            assert!(
+                e.to_string().contains("not available on this kernel"),
+                "{e}"
+            );
         }
     }
 }

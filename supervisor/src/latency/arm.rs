@@ -33,7 +33,6 @@ pub(super) struct Arm {
     states: Subscriber<IpcService, ArmState, ()>,
     /// The newest state.
     pub last: Option<ArmState>,
-    next_id: u64,
 }
 
 impl Arm {
@@ -42,7 +41,6 @@ impl Arm {
             commands: ipc.publisher::<ArmCommand>(&services::ARM_COMMAND)?,
             states: ipc.subscriber::<ArmState>(&services::ARM_STATE)?,
             last: None,
-            next_id: (monotonic_ns() << 8) ^ (u64::from(std::process::id()) << 40) | 1,
         };
         let deadline = Instant::now() + Duration::from_secs(3);
         while a.last.is_none() {
@@ -69,8 +67,7 @@ impl Arm {
         timeout: Duration,
         mut f: impl FnMut(&ArmState),
     ) -> anyhow::Result<(u64, Result<(), String>)> {
-        self.next_id = self.next_id.wrapping_add(2);
-        cmd.request_id = self.next_id;
+        cmd.request_id = shm_layout::RequestId::fresh();
         cmd.sent_ns = monotonic_ns();
         let id = cmd.request_id;
         self.commands

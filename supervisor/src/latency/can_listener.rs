@@ -188,7 +188,8 @@ mod tests {
     #[test]
     fn without_socketcan_the_listener_refuses_saying_so() {
         if hand_ctl::bus::socketcan::kernel_supports_socketcan() {
-            let err = CanListener::start("dexnone0", Arc::default()).expect_err("no such interface");
+            let err =
+                CanListener::start("dexnone0", Arc::default()).expect_err("no such interface");
             assert!(err.to_string().contains("socketcan:dexnone0"), "{err:#}");
         } else {
             let err = CanListener::start("vcan0", Arc::default()).expect_err("must refuse");
@@ -218,7 +219,10 @@ mod tests {
             if let Some(p) = got {
                 assert_eq!((p.tag, p.len), (0x123, 3));
                 assert!(p.t_ns + 5_000_000 >= sent, "stamped before it was sent");
-                assert!(p.t_ns <= shm_layout::monotonic_ns(), "stamped in the future");
+                assert!(
+                    p.t_ns <= shm_layout::monotonic_ns(),
+                    "stamped in the future"
+                );
                 break;
             }
             assert!(Instant::now() < deadline, "the listener saw no frame");

@@ -60,7 +60,6 @@ pub(super) struct Hand {
     states: Subscriber<IpcService, HandState, ()>,
     /// The newest state seen.
     pub last: Option<HandState>,
-    next_id: u64,
 }
 
 impl Hand {
@@ -69,7 +68,6 @@ impl Hand {
             commands: ipc.publisher::<HandCommand>(&services::HAND_COMMAND)?,
             states: ipc.subscriber::<HandState>(&services::HAND_STATE)?,
             last: None,
-            next_id: (monotonic_ns() << 8) ^ (u64::from(std::process::id()) << 40) | 1,
         };
         let deadline = Instant::now() + Duration::from_secs(3);
         while h.last.is_none() {
@@ -92,8 +90,7 @@ impl Hand {
 
     /// Sends `cmd` with a fresh id, stamped now; returns the id and the stamp.
     pub(super) fn send(&mut self, mut cmd: HandCommand) -> anyhow::Result<(u64, u64)> {
-        self.next_id = self.next_id.wrapping_add(2);
-        cmd.request_id = self.next_id;
+        cmd.request_id = shm_layout::RequestId::fresh();
         cmd.sent_ns = monotonic_ns();
         self.commands
             .send_copy(cmd)
