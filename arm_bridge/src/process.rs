@@ -1060,16 +1060,43 @@ impl ArmProcess {
     /// senses of a move until touch).
     fn take_inputs(&mut self) {
         let (b, ports) = (&mut self.bridge, &self.ports);
-        while let Ok(Some(s)) = ports.commands.receive() {
-            b.command(*s);
+        // A receive that fails ends that service's drain for this step and
+        // is counted into the faults (dexctl status shows them).
+        loop {
+            match ports.commands.receive() {
+                Ok(Some(s)) => b.command(*s),
+                Ok(None) => break,
+                Err(_) => {
+                    b.faults += 1;
+                    break;
+                }
+            }
         }
-        while let Ok(Some(h)) = ports.hand.receive() {
-            b.hand_ns = h.time_ns;
-            b.hand = Some(*h);
+        loop {
+            match ports.hand.receive() {
+                Ok(Some(h)) => {
+                    b.hand_ns = h.time_ns;
+                    b.hand = Some(*h);
+                }
+                Ok(None) => break,
+                Err(_) => {
+                    b.faults += 1;
+                    break;
+                }
+            }
         }
-        while let Ok(Some(t)) = ports.tactile.receive() {
-            b.tactile_ns = t.publish_ns;
-            b.tactile = Some(*t);
+        loop {
+            match ports.tactile.receive() {
+                Ok(Some(t)) => {
+                    b.tactile_ns = t.publish_ns;
+                    b.tactile = Some(*t);
+                }
+                Ok(None) => break,
+                Err(_) => {
+                    b.faults += 1;
+                    break;
+                }
+            }
         }
     }
 
@@ -1098,7 +1125,9 @@ impl ArmProcess {
         if b.state.outcome == ArmOutcome::Touched.as_u8() && b.state.touch_height_m.is_nan() {
             b.state.touch_height_m = b.state.wrist_m[2];
         }
-        let _ = self.ports.state.send_copy(b.state);
+        if self.ports.state.send_copy(b.state).is_err() {
+            b.faults += 1;
+        }
         self.published += 1;
     }
 }

@@ -303,7 +303,9 @@ impl<B: CanBus> ServoLoop<B> {
         for f in 0..FINGERS {
             s.fingers[f] = self.servo.finger_flags(f);
         }
-        let _ = self.ports.state.send_copy(*s);
+        if self.ports.state.send_copy(*s).is_err() {
+            self.m.ipc_errors += 1;
+        }
     }
 
     /// What the cycle owes the rest of the system but no finger waits for,
@@ -367,7 +369,12 @@ impl<B: CanBus> ServoLoop<B> {
         cx.measured_rate(s.timing.rate_hz);
         cx.figures(
             s.cycle,
-            missed + bus.corrupt + bus.lost + bus.foreign + self.m.decode_errors,
+            missed
+                + bus.corrupt
+                + bus.lost
+                + bus.foreign
+                + self.m.decode_errors
+                + self.m.ipc_errors,
         );
         cx.beat();
     }

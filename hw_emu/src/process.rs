@@ -171,6 +171,8 @@ pub struct EmuProcess {
     step: u64,
     loops: u64,
     fault: String,
+    /// `emu/world` publishes that failed (counted into the faults).
+    publish_errors: u64,
 }
 
 impl std::fmt::Debug for EmuProcess {
@@ -233,6 +235,7 @@ impl Lifecycle for EmuProcess {
             step: 0,
             loops: 0,
             fault: String::new(),
+            publish_errors: 0,
         })
     }
 
@@ -245,7 +248,9 @@ impl Lifecycle for EmuProcess {
             }
         }
         if let Some(s) = self.advance_world()? {
-            let _ = self.world_pub.send_copy(s);
+            if self.world_pub.send_copy(s).is_err() {
+                self.publish_errors += 1;
+            }
             self.last_publish = Instant::now();
         }
         let ps = if self.fault.is_empty() {
@@ -259,7 +264,10 @@ impl Lifecycle for EmuProcess {
             .hand_nodes
             .as_ref()
             .map_or(0, |h| h.foreign_datagrams());
-        cx.figures(self.loops, u64::from(!self.fault.is_empty()) + foreign);
+        cx.figures(
+            self.loops,
+            u64::from(!self.fault.is_empty()) + foreign + self.publish_errors,
+        );
         Ok(Flow::Continue)
     }
 

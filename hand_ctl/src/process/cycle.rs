@@ -115,9 +115,18 @@ impl<B: CanBus> ServoLoop<B> {
     /// contact once it is older than [`TACTILE_STALE_NS`]).
     fn inputs(&mut self, cx: &mut RunContext, start_ns: u64) -> Inputs {
         let estop = cx.estop();
-        while let Ok(Some(s)) = self.ports.tactile.receive() {
-            self.tactile = core::array::from_fn(|f| s.pads[f].contact != 0);
-            self.tactile_ns = start_ns;
+        loop {
+            match self.ports.tactile.receive() {
+                Ok(Some(s)) => {
+                    self.tactile = core::array::from_fn(|f| s.pads[f].contact != 0);
+                    self.tactile_ns = start_ns;
+                }
+                Ok(None) => break,
+                Err(_) => {
+                    self.m.ipc_errors += 1;
+                    break;
+                }
+            }
         }
         if start_ns.saturating_sub(self.tactile_ns) > TACTILE_STALE_NS {
             self.tactile = [false; FINGERS];
@@ -137,8 +146,15 @@ impl<B: CanBus> ServoLoop<B> {
     /// result: CONTROL on mode changes (and every [`super::CONTROL_REFRESH_S`],
     /// or with the clear-fault flag), the four POSITION_CMDs.
     fn compute(&mut self, inputs: &Inputs) -> OutFrames {
-        while let Ok(Some(c)) = self.ports.commands.receive() {
-            self.servo.accept(&c, inputs);
+        loop {
+            match self.ports.commands.receive() {
+                Ok(Some(c)) => self.servo.accept(&c, inputs),
+                Ok(None) => break,
+                Err(_) => {
+                    self.m.ipc_errors += 1;
+                    break;
+                }
+            }
         }
         let desired = *self.servo.step(inputs);
         // Mode changes and the four commands go out together: one datagram

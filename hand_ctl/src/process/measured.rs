@@ -24,6 +24,9 @@ pub(super) struct Measured {
     /// Per node: consecutive complete cycles.
     pub streak: [u32; FINGERS],
     pub decode_errors: u64,
+    /// Shared-memory publishes and receives that failed (counted into the
+    /// heartbeat's faults, so `dexctl status` shows them).
+    pub ipc_errors: u64,
 }
 
 impl Measured {
@@ -36,6 +39,7 @@ impl Measured {
             node: [NodeStatus::default(); FINGERS],
             streak: [0; FINGERS],
             decode_errors: 0,
+            ipc_errors: 0,
         }
     }
 
