@@ -15,7 +15,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs="${1:-2}"
-fn="${CALLGRIND_FN:-hand_ctl::servo::Servo::step}"
+fn="${CALLGRIND_FN:-hand_ctl::servo::step::<impl hand_ctl::servo::Servo>::step}"
 
 if ! command -v valgrind >/dev/null 2>&1; then
   echo "callgrind_servo: valgrind is not installed (apt-get install valgrind)" >&2
