@@ -138,6 +138,7 @@ pub struct EStopWatch {
     seq: u64,
     latched: bool,
     prefix: String,
+    receive_errors: u64,
 }
 
 impl EStopWatch {
@@ -158,21 +159,37 @@ impl EStopWatch {
             seq,
             latched,
             prefix: ipc.prefix().to_string(),
+            receive_errors: 0,
         };
         w.poll();
         Ok(w)
     }
 
     /// Takes every pending sample; returns whether the stop is latched.
-    /// Never blocks; a receive error keeps the last known state.
+    /// Never blocks; a receive error keeps the last known state and is
+    /// counted ([`EStopWatch::receive_errors`]).
     pub fn poll(&mut self) -> bool {
-        while let Ok(Some(sample)) = self.subscriber.receive() {
-            if sample.seq > self.seq {
-                self.seq = sample.seq;
-                self.latched = sample.latched != 0;
+        loop {
+            match self.subscriber.receive() {
+                Ok(Some(sample)) => {
+                    if sample.seq > self.seq {
+                        self.seq = sample.seq;
+                        self.latched = sample.latched != 0;
+                    }
+                }
+                Ok(None) => break,
+                Err(_) => {
+                    self.receive_errors += 1;
+                    break;
+                }
             }
         }
         self.latched
+    }
+
+    /// Receives that failed so far (each kept the last known latch).
+    pub fn receive_errors(&self) -> u64 {
+        self.receive_errors
     }
 
     /// The system prefix.

@@ -183,7 +183,8 @@ impl RunContext {
         self.measured_rate_hz = Some(rate_hz);
     }
 
-    /// Heartbeats that could not be published (counted into the faults).
+    /// Heartbeats that could not be published (counted into the faults, as
+    /// are failed receives of the emergency-stop latch).
     pub fn failed_beats(&self) -> u64 {
         self.failed_beats
     }
@@ -200,10 +201,13 @@ impl RunContext {
         let rate_hz = self
             .measured_rate_hz
             .unwrap_or_else(|| self.window.rate_hz());
+        let estop_errors = self.estop.as_ref().map_or(0, |w| w.receive_errors());
         self.heartbeat.loop_figures(
             rate_hz,
             self.count,
-            self.faults.saturating_add(self.failed_beats),
+            self.faults
+                .saturating_add(self.failed_beats)
+                .saturating_add(estop_errors),
         );
         self.heartbeat.estop(self.estop_seen);
         if self.heartbeat.beat_if_due(force).is_err() {

@@ -195,9 +195,6 @@ impl<B: CanBus> CanBus for LoggedBus<B> {
     fn stats(&self) -> BusStats {
         self.inner.stats()
     }
-    fn corrupt_next(&mut self, n: u32) -> bool {
-        self.inner.corrupt_next(n)
-    }
     fn batches(&self) -> bool {
         self.inner.batches()
     }

@@ -316,7 +316,29 @@ impl<B: CanBus> ServoLoop<B> {
         if self.servo.cycle() % FIGURES_EVERY_CYCLES == 1 {
             self.state.timing = self.stats.refresh();
         }
+        let ps = self.health();
+        cx.report(ps, &self.fault_text);
+        let missed: u64 = self.m.node.iter().map(|n| n.frames_missed).sum();
+        let bus = self.bus.stats();
         let s = &self.state;
+        cx.measured_rate(s.timing.rate_hz);
+        cx.figures(
+            s.cycle,
+            missed
+                + bus.corrupt
+                + bus.lost
+                + bus.foreign
+                + self.m.decode_errors
+                + self.m.ipc_errors,
+        );
+        cx.beat();
+    }
+
+    /// The process state the nodes leave the hand in, with its fault text
+    /// (in `fault_text`; bounded, so a long one is cut): which nodes are
+    /// faulted and why, and the live fault bits per finger as the nodes
+    /// report them ("fault bits 1:0x2 3:0x8").
+    fn health(&mut self) -> ProcessState {
         let faulted = self.m.faulted();
         let n_faulted = faulted.iter().filter(|x| **x).count();
         self.fault_text.clear();
@@ -341,7 +363,6 @@ impl<B: CanBus> ServoLoop<B> {
                 ProcessState::Degraded
             }
         };
-        // Live fault bits per finger, as the nodes report them: "bits 1:0x2 3:0x8".
         // Bits the servo holds a finger for degrade the process; bit 0 alone
         // (a late host) does not.
         if self.m.node.iter().any(|n| n.fault_bits != 0) {
@@ -363,20 +384,7 @@ impl<B: CanBus> ServoLoop<B> {
                 ps = ProcessState::Degraded;
             }
         }
-        cx.report(ps, &self.fault_text);
-        let missed: u64 = self.m.node.iter().map(|n| n.frames_missed).sum();
-        let bus = self.bus.stats();
-        cx.measured_rate(s.timing.rate_hz);
-        cx.figures(
-            s.cycle,
-            missed
-                + bus.corrupt
-                + bus.lost
-                + bus.foreign
-                + self.m.decode_errors
-                + self.m.ipc_errors,
-        );
-        cx.beat();
+        ps
     }
 
     /// Leaves the nodes safe: every finger holds its measured position.

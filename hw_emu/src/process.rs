@@ -279,7 +279,11 @@ impl Lifecycle for EmuProcess {
                 std::thread::sleep(Duration::from_millis(10));
             }
             if d.handle.is_finished() {
-                let _ = d.handle.join();
+                // An error was printed when it happened (`spawn_device`); a
+                // panic printed its message, and is named here.
+                if d.handle.join().is_err() {
+                    eprintln!("hw_emu: the {} emulator panicked", d.name);
+                }
             } else {
                 eprintln!("hw_emu: the {} emulator did not stop within 2 s", d.name);
             }
@@ -341,7 +345,7 @@ fn start_devices(
     emulate: &dyn Fn(&str) -> bool,
 ) -> anyhow::Result<()> {
     if emulate("hand") {
-        let bus = hand_ctl::bus::open(&args.hand_bus)
+        let bus = crate::finger_nodes::NodeBus::open(&args.hand_bus)
             .with_context(|| format!("open the hand bus {}", args.hand_bus))?;
         let robot = kinematics::Robot::from_urdf_file(&args.model)
             .with_context(|| format!("load the robot model {}", args.model.display()))?;

@@ -129,6 +129,13 @@ impl JointMask {
     pub const fn has(self, f: usize, j: usize) -> bool {
         f < FINGERS && j < JOINTS_PER_FINGER && self.0 & (1 << (JOINTS_PER_FINGER * f + j)) != 0
     }
+    /// Every joint of finger `f` (none for a finger the hand does not have).
+    pub const fn whole_finger(f: usize) -> Self {
+        if f >= FINGERS {
+            return Self::NONE;
+        }
+        Self((FINGER_JOINT_BITS as u16) << (JOINTS_PER_FINGER * f))
+    }
     /// Finger `f`'s joints in the set, bit j = joint j.
     pub const fn of_finger(self, f: usize) -> u8 {
         if f >= FINGERS {

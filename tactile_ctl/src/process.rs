@@ -464,8 +464,11 @@ impl Lifecycle for TactileProcess {
     fn stop(self, _cx: &mut RunContext) -> anyhow::Result<()> {
         let Self { mut ctl, link, .. } = self;
         if let Some(mut l) = link {
-            // Leave the board quiet; it may not be there any more.
-            let _ = ctl.send(&mut l, HostMsg::Stop);
+            // Leave the board quiet; it may not be there any more, and then
+            // the failure is only worth a note (the process is stopping).
+            if let Err(e) = ctl.send(&mut l, HostMsg::Stop) {
+                eprintln!("tactile_ctl: note: could not tell the board to stop: {e}");
+            }
         }
         Ok(())
     }

@@ -183,12 +183,6 @@ pub trait CanBus: Send {
     /// What the backend has counted so far.
     fn stats(&self) -> BusStats;
 
-    /// Fault injection for the emulator's tests: make the next `n` outgoing
-    /// datagrams corrupt. Returns false on backends that cannot (a real bus).
-    fn corrupt_next(&mut self, _n: u32) -> bool {
-        false
-    }
-
     /// Whether `send_batch` writes several frames at once (one datagram or
     /// one stream write) rather than frame by frame; such a backend sends or
     /// drops a batch's frames in order, whole chunks at a time.
@@ -215,9 +209,6 @@ impl CanBus for Box<dyn CanBus> {
     }
     fn stats(&self) -> BusStats {
         (**self).stats()
-    }
-    fn corrupt_next(&mut self, n: u32) -> bool {
-        (**self).corrupt_next(n)
     }
     fn batches(&self) -> bool {
         (**self).batches()

@@ -40,8 +40,6 @@ pub struct CannelloniUdp {
     rx: Deque<CanFrame, RX_QUEUE>,
     tx_buf: [u8; MAX_DATAGRAM],
     rx_buf: [u8; 2048],
-    corrupt_pending: u32,
-    corrupt_kind: u32,
     stats: BusStats,
 }
 
@@ -49,6 +47,12 @@ impl CannelloniUdp {
     /// Binds `local` and sends to `remote`.
     pub fn open(uri: &str, local: SocketAddr, remote: SocketAddr) -> Result<Self, BusError> {
         let socket = UdpSocket::bind(local).map_err(|e| BusError::io(uri, "bind UDP socket", e))?;
+        Self::from_socket(uri, socket, remote)
+    }
+
+    /// The bus on a socket the caller bound (with options of its own, or
+    /// keeping a second handle to it), sending to `remote`.
+    pub fn from_socket(uri: &str, socket: UdpSocket, remote: SocketAddr) -> Result<Self, BusError> {
         socket
             .set_nonblocking(true)
             .map_err(|e| BusError::io(uri, "set non-blocking", e))?;
@@ -61,8 +65,6 @@ impl CannelloniUdp {
             rx: Deque::new(),
             tx_buf: [0; MAX_DATAGRAM],
             rx_buf: [0; 2048],
-            corrupt_pending: 0,
-            corrupt_kind: 0,
             stats: BusStats::default(),
         })
     }
@@ -73,27 +75,8 @@ impl CannelloniUdp {
     }
 
     fn send_datagram(&mut self, frames: &[CanFrame]) -> Result<(), BusError> {
-        self.tx_buf[0] = VERSION;
-        self.tx_buf[1] = OP_DATA;
-        self.tx_buf[2] = self.tx_seq;
+        let n = encode_datagram(self.tx_seq, frames, &mut self.tx_buf);
         self.tx_seq = self.tx_seq.wrapping_add(1);
-        self.tx_buf[3..5].copy_from_slice(&(frames.len() as u16).to_be_bytes());
-        let mut n = HEADER;
-        for f in frames {
-            n += codec::put(f, &mut self.tx_buf[n..]);
-        }
-        if self.corrupt_pending > 0 {
-            self.corrupt_pending -= 1;
-            self.corrupt_kind += 1;
-            match self.corrupt_kind % 3 {
-                // A version no peer speaks.
-                0 => self.tx_buf[0] = 7,
-                // A frame count larger than the frames that follow.
-                1 => self.tx_buf[3..5].copy_from_slice(&(frames.len() as u16 + 3).to_be_bytes()),
-                // A length byte no classic frame has.
-                _ => self.tx_buf[HEADER + 4] = 0x0F,
-            }
-        }
         match self.socket.send_to(&self.tx_buf[..n], self.remote) {
             Ok(_) => {
                 self.stats.tx_frames += frames.len() as u64;
@@ -180,6 +163,24 @@ impl CannelloniUdp {
     }
 }
 
+/// The largest datagram [`encode_datagram`] writes for `send_batch`, bytes.
+pub const MAX_DATAGRAM_BYTES: usize = MAX_DATAGRAM;
+
+/// Writes one cannelloni v2 DATA datagram with sequence number `seq`
+/// holding `frames` into `out`; returns its length. `out` must hold the
+/// 5-byte header and 13 bytes per frame.
+pub fn encode_datagram(seq: u8, frames: &[CanFrame], out: &mut [u8]) -> usize {
+    out[0] = VERSION;
+    out[1] = OP_DATA;
+    out[2] = seq;
+    out[3..HEADER].copy_from_slice(&(frames.len() as u16).to_be_bytes());
+    let mut n = HEADER;
+    for f in frames {
+        n += codec::put(f, &mut out[n..]);
+    }
+    n
+}
+
 impl CanBus for CannelloniUdp {
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
         self.send_datagram(core::slice::from_ref(frame))
@@ -218,11 +219,6 @@ impl CanBus for CannelloniUdp {
 
     fn stats(&self) -> BusStats {
         self.stats
-    }
-
-    fn corrupt_next(&mut self, n: u32) -> bool {
-        self.corrupt_pending += n;
-        true
     }
 
     fn batches(&self) -> bool {
@@ -267,15 +263,26 @@ mod tests {
     }
 
     #[test]
-    fn corrupt_datagrams_are_counted_and_skipped() {
-        let (mut a, mut b) = pair();
-        assert!(a.corrupt_next(3));
-        for i in 0..4u8 {
-            a.send(&CanFrame::new(0x80, &[i, 0])).expect("send");
+    fn corrupt_datagrams_from_the_peer_are_counted_and_skipped() {
+        let (a, mut b) = pair();
+        let to = b.socket.local_addr().expect("addr");
+        let mut good = [0u8; 32];
+        let n = encode_datagram(0, &[CanFrame::new(0x80, &[1, 0])], &mut good);
+        let mut bad = [good; 3];
+        // A version no peer speaks.
+        bad[0][0] = 7;
+        // A frame count larger than the frames that follow.
+        bad[1][3..5].copy_from_slice(&3u16.to_be_bytes());
+        // A length byte no classic frame has.
+        bad[2][HEADER + 4] = 0x0F;
+        for d in &bad {
+            a.socket.send_to(&d[..n], to).expect("send raw");
         }
+        a.socket.send_to(&good[..n], to).expect("send raw");
         let got = b.recv_timeout(Duration::from_secs(2)).expect("recv");
-        assert_eq!(got, Some(CanFrame::new(0x80, &[3, 0])));
+        assert_eq!(got, Some(CanFrame::new(0x80, &[1, 0])));
         assert_eq!(b.stats().corrupt, 3);
+        assert_eq!(b.stats().rx_frames, 1);
     }
 
     #[test]

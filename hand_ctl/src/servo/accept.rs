@@ -213,12 +213,16 @@ impl Servo {
     }
 
     pub(super) fn post(&mut self, status: RequestStatus) {
-        if self.done.push_back(status).is_err() {
-            // More than the queue holds ended in one cycle: the oldest is shown late, never lost.
-            if let Some(old) = self.done.pop_front() {
-                self.last_done = old;
-            }
-            let _ = self.done.push_back(status);
+        // More than the queue holds ended in one cycle: the oldest is shown
+        // as the last finished one (late, never lost) to make room.
+        if self.done.is_full()
+            && let Some(old) = self.done.pop_front()
+        {
+            self.last_done = old;
+        }
+        if let Err(status) = self.done.push_back(status) {
+            // Unreachable with a non-zero queue; still, nothing is dropped.
+            self.last_done = status;
         }
     }
 

@@ -10,7 +10,7 @@
 //! Faults can be injected through a [`Handle`] (tests in-process) or the
 //! `emu/control` service (`shm_layout::emu::EmuControl`): drop a fraction of
 //! frames, silence a node, fault a node, push a joint, block a joint,
-//! corrupt datagrams.
+//! corrupt datagrams (on cannelloni UDP, through [`NodeBus`]).
 //!
 //! The bus is the same backend hand_ctl uses: on cannelloni UDP only the
 //! configured peer (hand_ctl's address and port) is heard; datagrams from
@@ -23,6 +23,7 @@
 //! newer finger angles), so a run repeats its world exactly only when
 //! [`Handle::world_steps_owed`] stays 0.
 
+pub mod bus;
 pub mod joint;
 pub mod node;
 
@@ -36,6 +37,7 @@ use shm_layout::emu::{EmuControl, EmuControlKind};
 use shm_layout::{FINGERS, JOINTS_PER_FINGER};
 
 use crate::world::World;
+pub use bus::NodeBus;
 pub use joint::JointParams;
 pub use node::Node;
 
@@ -270,12 +272,12 @@ fn try_lock<T>(m: &Mutex<T>) -> Option<std::sync::MutexGuard<'_, T>> {
 /// watchdogs and STATUS frames, then the report. Time comes from
 /// [`Config::clock`], read once before the wait and once after the frame.
 pub fn serve<W: HandWorld + ?Sized>(
-    bus: Box<dyn CanBus>,
+    bus: impl Into<NodeBus>,
     world: Arc<Mutex<W>>,
     config: Config,
     stop: &AtomicBool,
 ) -> Result<(), FingerNodeError> {
-    let mut e = Emulator::open(bus, world, &config)?;
+    let mut e = Emulator::open(bus.into(), world, &config)?;
     while !stop.load(Ordering::Relaxed) {
         e.pass((config.clock)(), config.clock)?;
     }
@@ -287,7 +289,7 @@ const RECV_WAIT: Duration = Duration::from_millis(2);
 
 /// The finger-node emulator's state between passes.
 struct Emulator<W: HandWorld + ?Sized> {
-    bus: Box<dyn CanBus>,
+    bus: NodeBus,
     world: Arc<Mutex<W>>,
     nodes: [Node; FINGERS],
     /// World step per SYNC (s).
@@ -315,11 +317,7 @@ struct Emulator<W: HandWorld + ?Sized> {
 type ControlFollower = Box<dyn FnMut(&Handle)>;
 
 impl<W: HandWorld + ?Sized> Emulator<W> {
-    fn open(
-        bus: Box<dyn CanBus>,
-        world: Arc<Mutex<W>>,
-        config: &Config,
-    ) -> Result<Self, FingerNodeError> {
+    fn open(bus: NodeBus, world: Arc<Mutex<W>>, config: &Config) -> Result<Self, FingerNodeError> {
         if config.servo_rate_hz.is_nan() || config.servo_rate_hz <= 0.0 {
             return Err(FingerNodeError::BadRate(config.servo_rate_hz));
         }
@@ -416,8 +414,10 @@ impl<W: HandWorld + ?Sized> Emulator<W> {
             injected.corrupt = core::mem::take(&mut i.corrupt);
         }
         let corrupt = core::mem::take(&mut injected.corrupt);
-        if corrupt > 0 {
-            self.bus.corrupt_next(corrupt);
+        if corrupt > 0 && !self.bus.corrupt_next(corrupt) {
+            eprintln!(
+                "hw_emu: finger nodes: {corrupt} corrupt datagram(s) asked for, but this bus backend's bytes are not the emulator's; nothing injected"
+            );
         }
         for (f, bits) in core::mem::take(&mut injected.fault_bits).iter().enumerate() {
             if let Some(b) = bits {

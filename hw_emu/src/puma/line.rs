@@ -12,11 +12,12 @@
 //! A PTY master whose slave is closed reads as an error (EIO/HUP) until a
 //! host opens the slave again; that is the cable being unplugged, not a
 //! fault, so both threads wait and retry. Bytes sent with nobody listening
-//! are lost, as on a real line.
+//! are lost, as on a real line, and counted ([`PacedLine::join`] returns
+//! how many).
 
 use std::io::{Read, Write};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -31,6 +32,7 @@ pub struct PacedLine {
     /// Chunks to send.
     pub tx: Sender<Vec<u8>>,
     threads: Vec<JoinHandle<()>>,
+    lost: Arc<AtomicU64>,
 }
 
 impl PacedLine {
@@ -69,6 +71,8 @@ impl PacedLine {
                 }
             })?;
         let stop_w = stop;
+        let lost = Arc::new(AtomicU64::new(0));
+        let lost_w = lost.clone();
         let per_chunk =
             (Duration::from_millis(1).as_nanos() / byte.as_nanos().max(1)).max(1) as usize;
         let write_thread = std::thread::Builder::new()
@@ -98,7 +102,9 @@ impl PacedLine {
                         let due_bytes = (elapsed / byte.as_nanos().max(1)) as usize;
                         let upto = due_bytes.clamp(sent + 1, chunk.len());
                         // Nobody listening (slave closed): the bytes are lost.
-                        let _ = writer.write_all(&chunk[sent..upto]);
+                        if writer.write_all(&chunk[sent..upto]).is_err() {
+                            lost_w.fetch_add((upto - sent) as u64, Ordering::Relaxed);
+                        }
                         sent = upto;
                     }
                     free_at = start + byte * chunk.len() as u32;
@@ -108,14 +114,19 @@ impl PacedLine {
             rx,
             tx,
             threads: vec![read_thread, write_thread],
+            lost,
         })
     }
 
-    /// Waits for both threads (after `stop` was set).
-    pub fn join(self) {
+    /// Waits for both threads (after `stop` was set); returns how many bytes
+    /// were written while no host had the line open.
+    pub fn join(self) -> u64 {
         drop(self.tx);
         for t in self.threads {
-            let _ = t.join();
+            if t.join().is_err() {
+                eprintln!("hw_emu: a PUMA serial line thread panicked");
+            }
         }
+        self.lost.load(Ordering::Relaxed)
     }
 }

@@ -179,7 +179,14 @@ pub fn serve_probed<W: ArmWorld + ?Sized>(
             if let Some(p) = &mut probe {
                 p.output(&chunk, shm_layout::monotonic_ns(), ctl.in_alter());
             }
-            let _ = line.tx.send(chunk);
+            if line.tx.send(chunk).is_err() {
+                // Only a writer thread that died ends the channel early.
+                line_stop.store(true, Ordering::Relaxed);
+                line.join();
+                return Err(PumaError::Io(std::io::Error::other(
+                    "the serial line's writer thread ended",
+                )));
+            }
         }
         let q = ctl.joints();
         if q != last_q {
@@ -197,7 +204,12 @@ pub fn serve_probed<W: ArmWorld + ?Sized>(
         }
     }
     line_stop.store(true, Ordering::Relaxed);
-    line.join();
+    let lost = line.join();
+    if lost > 0 {
+        eprintln!(
+            "hw_emu: PUMA line: {lost} bytes were sent while no host had the port open (lost, as on a real line)"
+        );
+    }
     Ok(())
 }
 

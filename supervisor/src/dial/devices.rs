@@ -38,6 +38,7 @@ use shm_layout::hand::{
 use shm_layout::health::Health;
 use shm_layout::services;
 use shm_layout::tactile::TactileScan;
+use shm_layout::{FINGERS, FingerMask, JOINTS_PER_FINGER, JointMask};
 
 use super::backend::{Backend, BackendError, Start, Status, Time};
 use super::instr::{Instr, Length};
@@ -556,11 +557,13 @@ impl Backend for DeviceBackend {
                 // The thumb and another finger in contact, each pressing (a
                 // flexor load over 0.5 N on one of its joints).
                 let s = self.fresh_hand()?;
-                let pressing =
-                    |f: usize| (0..4).any(|j| s.flexor_n[f][j] - s.extensor_n[f][j] > 0.5);
+                let pressing = |f: usize| {
+                    (0..JOINTS_PER_FINGER).any(|j| s.flexor_n[f][j] - s.extensor_n[f][j] > 0.5)
+                };
                 let touching =
                     |f: usize| self.scan.as_ref().is_some_and(|t| t.pads[f].contact != 0);
-                let held = touching(0) && pressing(0) && (1..4).any(|f| touching(f) && pressing(f));
+                let held =
+                    touching(0) && pressing(0) && (1..FINGERS).any(|f| touching(f) && pressing(f));
                 f64::from(u8::from(held))
             }
         })
@@ -570,18 +573,18 @@ impl Backend for DeviceBackend {
 /// The fingers a hand request drives: a whole-hand pose or hold drives all,
 /// a grasp the fingers of its masks, the rest those of `finger_mask`.
 fn hand_fingers(c: &HandCommand) -> u8 {
-    let nibbles = |m: u16| (0..4).fold(0u8, |a, f| a | (u8::from((m >> (4 * f)) & 0xF != 0) << f));
+    let fingers_of = |m: u16| JointMask::from_bits(m).fingers().bits();
     match HandCommandKind::try_from(c.kind) {
-        Ok(HandCommandKind::Grasp) => nibbles(c.joint_mask | c.tendon_mask),
-        Ok(HandCommandKind::Limp) => nibbles(c.joint_mask),
+        Ok(HandCommandKind::Grasp) => fingers_of(c.joint_mask | c.tendon_mask),
+        Ok(HandCommandKind::Limp) => fingers_of(c.joint_mask),
         Ok(
             HandCommandKind::TrajectoryJoint
             | HandCommandKind::TrajectoryTip
             | HandCommandKind::Goto
             | HandCommandKind::Guarded
             | HandCommandKind::Stream,
-        ) if c.finger_mask != 0 => c.finger_mask & 0xF,
-        _ => 0xF,
+        ) if c.finger_mask != 0 => FingerMask::from_bits(c.finger_mask).bits(),
+        _ => FingerMask::ALL.bits(),
     }
 }
 

@@ -9,16 +9,18 @@
 //!
 //! Checking a definition against this table is [`super::resolve`].
 
+use shm_layout::{FINGERS, JointMask};
+
 /// Resources an occurrence drives (see the module doc).
 pub type Resources = u32;
 /// All joints of the hand.
-pub const HAND: Resources = 0xFFFF;
+pub const HAND: Resources = JointMask::ALL.bits() as Resources;
 /// The arm.
 pub const ARM: Resources = 1 << 16;
 
 /// The joints of finger `f`.
 pub fn finger(f: u8) -> Resources {
-    0xF << (4 * u32::from(f))
+    Resources::from(JointMask::whole_finger(usize::from(f)).bits())
 }
 
 /// Human-readable name of a resource set ("finger 1", "hand", "arm", …).
@@ -27,8 +29,11 @@ pub fn describe(r: Resources) -> String {
         0 => "-".into(),
         HAND => "hand".into(),
         ARM => "arm".into(),
-        _ if r & ARM == 0 && (0..4).any(|f| r == finger(f)) => {
-            format!("finger {}", (0..4).find(|&f| r == finger(f)).unwrap_or(0))
+        _ if r & ARM == 0 && (0..FINGERS as u8).any(|f| r == finger(f)) => {
+            format!(
+                "finger {}",
+                (0..FINGERS as u8).find(|&f| r == finger(f)).unwrap_or(0)
+            )
         }
         _ => format!("joints 0x{:04x}", r & HAND),
     }

@@ -8,9 +8,9 @@
 use std::collections::HashMap;
 use std::time::Duration;
 
-use shm_layout::FixedText;
 use shm_layout::arm::{ArmCommand, ArmCommandKind, TouchSense};
 use shm_layout::hand::{ContactKind, FingerJoints, HandCommand, HandCommandKind};
+use shm_layout::{FingerMask, FixedText};
 
 use super::instr::{Contact, Instr};
 
@@ -63,14 +63,14 @@ pub fn request(
                 HandCommandKind::TrajectoryJoint
             };
             let mut c = hand(kind);
-            c.finger_mask = 1 << finger;
+            c.finger_mask = FingerMask::one(usize::from(*finger)).bits();
             c.target_rad[usize::from(*finger)] = rad(*joints_cdeg);
             c.duration_s = secs;
             Wire::Hand(c)
         }
         Instr::Tip { finger, tip_mm } => {
             let mut c = hand(HandCommandKind::TrajectoryTip);
-            c.finger_mask = 1 << finger;
+            c.finger_mask = FingerMask::one(usize::from(*finger)).bits();
             c.tip_m[usize::from(*finger)] = tip_mm.map(|v| v / 1000.0);
             c.duration_s = secs;
             Wire::Hand(c)
@@ -87,7 +87,7 @@ pub fn request(
                 Contact::Position => ContactKind::Position,
             }
             .as_u8();
-            c.finger_mask = 1 << finger;
+            c.finger_mask = FingerMask::one(usize::from(*finger)).bits();
             c.target_rad[usize::from(*finger)] = rad(*joints_cdeg);
             c.duration_s = secs;
             Wire::Hand(c)
@@ -95,7 +95,7 @@ pub fn request(
         Instr::HandPose { pose } => match saved.get(pose) {
             Some(q) => {
                 let mut c = hand(HandCommandKind::TrajectoryJoint);
-                c.finger_mask = 0xF;
+                c.finger_mask = FingerMask::ALL.bits();
                 c.target_rad = *q;
                 c.duration_s = secs;
                 Wire::Hand(c)

@@ -14,7 +14,6 @@ use std::time::Duration;
 
 use dex_runtime::ipc::Ipc;
 use dex_tests::{PrefixGuard, Proc, free_udp_port, unique_prefix, wait_until};
-use hand_ctl::bus::CanBus;
 use hw_emu::finger_nodes::{self, Handle, NodeReport};
 use hw_emu::world::World;
 use kinematics::Robot;
@@ -133,7 +132,7 @@ impl HandRig {
         tweak(&mut config);
         let nodes = config.handle.clone();
         let stop = Arc::new(AtomicBool::new(false));
-        let bus: Box<dyn CanBus> = hand_ctl::bus::open(&node_bus).expect("node bus");
+        let bus = finger_nodes::NodeBus::open(&node_bus).expect("node bus");
         let thread = {
             let (world, stop) = (world.clone(), stop.clone());
             std::thread::spawn(move || {
