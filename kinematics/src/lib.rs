@@ -52,6 +52,7 @@ mod jacobian;
 mod load;
 mod model;
 mod shape;
+mod whole_body;
 
 pub use error::{IkError, ModelError};
 pub use fk::Frames;
@@ -59,6 +60,9 @@ pub use home::{project_path, project_root};
 pub use ik::IkOptions;
 pub use model::{JointKind, JointLimit, Robot};
 pub use shape::{LinkShape, Shape};
+pub use whole_body::{
+    HoldReason, Limiter, StepReport, WholeBodyError, WholeBodyIk, WholeBodyOptions,
+};
 
 /// Number of arm joints (`puma_j1`..`puma_j6`), the first entries of `q`.
 pub const ARM_DOF: usize = 6;

@@ -1,0 +1,609 @@
+//! Whole-body differential IK for teleoperation: the arm and the four fingers
+//! as one tree rooted at the shoulder (6 + 16 joints), stepped once per mapper
+//! cycle toward fingertip targets that come and go.
+//!
+//! # Tasks
+//! Each *active* finger (any subset, changing from call to call) has a 3-D
+//! position task: its contact point toward a target in `base_link` (m). The
+//! contact points ([`WholeBodyIk::contact_point`]) are the pad centres
+//! `f{F}_tip` of index, middle and ring; the thumb's is on its *outer*
+//! (dorsal) side, as the multi-touch telemanipulation work chose: the pad
+//! centre mirrored through the thumb distal link's axis, the centre of the
+//! distal link's dorsal face at the pad's height — (0, +9, 15) mm in
+//! `f0_distal` on the shipped model, whose pad is at (0, −9, 15) mm. The
+//! thumb then presses objects with its back, the way a person pushes with the
+//! outside of the thumb on a touch surface.
+//!
+//! # The step
+//! Damped least squares on the stacked task Jacobian J (3 rows per active
+//! finger, one column per joint). The columns are first divided by each
+//! joint's lever arm ℓⱼ (the largest distance from joint j's axis to a
+//! contact point it moves, at mid-range of every joint), so J̃ = J L⁻¹ has
+//! columns of about unit size: the arm's lever arms (~0.5 m) are 10–50 times
+//! the fingers', and the raw stacked Jacobian's condition number is 50–200
+//! at every pose, which would hold the robot everywhere; the scaled one is
+//! 2–12 in ordinary poses and rises past 17 only as directions are lost (all
+//! fingers straight, say). The step is the weighted least-norm
+//! dq = L⁻¹ J̃ᵀ (J̃ J̃ᵀ + λ² I)⁻¹ · gain · e, with e the fingertip errors.
+//!
+//! # Singularities (as MoveIt Servo does)
+//! κ is the condition number σmax/σmin of J̃. λ is `damping_m` below
+//! `slowdown_condition` (17) and grows linearly to `max_damping_m` at
+//! `hold_condition` (30). If κ ≥ 17 and the step would raise κ, the step is
+//! scaled by (30 − κ)/(30 − 17), i.e. held at κ ≥ 30
+//! ([`HoldReason::Singularity`]); a step that lowers κ (leaving the
+//! singularity) moves at full speed. The report gives κ and the
+//! manipulability √det(J Jᵀ) of the unscaled J.
+//!
+//! # Nullspace goals
+//! Projected into the nullspace of the active tasks (J̃ z̃ = 0 up to the
+//! regularisation ε = 1e-12 of the projector, |J dq_null| ≤ √ε/2 |z̃|):
+//! the palm's roll level (its across-palm x axis horizontal: x·ẑ → 0, at
+//! `palm_roll_rate`) and the inactive fingers toward `rest_pose` (at
+//! `rest_rate`; their joints move no active contact point at all).
+//!
+//! # Limits
+//! No joint goes closer than `limit_margin` to a limit; one already inside
+//! the margin may only move away. A joint on its margin that the step would
+//! push past is taken out of the Jacobian and the step solved again (so the
+//! other joints take up its share); then the whole step is scaled uniformly,
+//! keeping its direction, so that no joint crosses its margin and none
+//! exceeds its speed limit over `dt`. A step that would raise the total
+//! residual above both its old value and `residual_tolerance_m` is halved
+//! (up to `max_backtracks` times), so for reachable targets the residual
+//! never grows; out-of-reach targets are sought as far as the limits let
+//! (the least-squares closest point), never NaN, never diverging.
+//!
+//! All buffers are made in [`WholeBodyIk::new`]; [`WholeBodyIk::step`] does
+//! not allocate.
+
+mod options;
+#[cfg(test)]
+mod tests;
+
+use nalgebra::{Const, DMatrix, DVector, Dyn, OMatrix, Point3, SMatrix, SVector, Vector3};
+
+pub use options::{HoldReason, Limiter, StepReport, WholeBodyError, WholeBodyOptions};
+
+use crate::fk::Frames;
+use crate::model::Robot;
+use crate::{FINGER_DOF, FINGERS};
+
+/// Rows of the stacked task (3 per finger).
+const ROWS: usize = 3 * FINGERS;
+type TaskVec = SVector<f64, ROWS>;
+type TaskMat = SMatrix<f64, ROWS, ROWS>;
+/// A transposed task Jacobian: one row per joint, 3 columns per finger.
+type JacT = OMatrix<f64, Dyn, Const<ROWS>>;
+
+/// Regularisation of the nullspace projector (m²).
+const NULLSPACE_EPS: f64 = 1e-12;
+/// Damping μ² of the palm-roll gradient (the scaled roll Jacobian's squared
+/// norm is ~1 in ordinary poses).
+const ROLL_DAMPING: f64 = 1e-2;
+/// A joint this close to its margin counts as on it (rad or m).
+const AT_BOUND: f64 = 1e-9;
+/// Index of the palm among the Jacobian points (after the 4 contacts).
+const PALM_POINT: usize = FINGERS;
+
+/// The reusable whole-body solver; see the module docs for what it solves.
+#[derive(Debug, Clone)]
+pub struct WholeBodyIk {
+    robot: Robot,
+    options: WholeBodyOptions,
+    /// Contact points then the palm origin: (link, point in link frame).
+    points: [(usize, Point3<f64>); FINGERS + 1],
+    /// Lever arm ℓⱼ per joint (m/rad): J̃ = J L⁻¹, dq = L⁻¹ y.
+    lever: Vec<f64>,
+    /// Margin-limited bounds and speed limits per joint.
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    vel: Vec<f64>,
+    frames: Frames,
+    jac: DMatrix<f64>,
+    /// Scaled (J̃ᵀ), unscaled (Jᵀ) and with frozen joints zeroed.
+    jt: JacT,
+    jt_raw: JacT,
+    jt_free: JacT,
+    q0: Vec<f64>,
+    q1: Vec<f64>,
+    dq: Vec<f64>,
+    frozen: Vec<bool>,
+    y_task: DVector<f64>,
+    y_null: DVector<f64>,
+    y_goal: DVector<f64>,
+    /// The last step's nullspace goal motion before and after projection
+    /// (joint units, scaled like the step).
+    goal_step: Vec<f64>,
+    null_step: Vec<f64>,
+}
+
+impl WholeBodyIk {
+    /// A solver for `robot` (which must follow the crate's naming
+    /// convention, as every loaded [`Robot`] does) with `options`.
+    pub fn new(robot: &Robot, options: WholeBodyOptions) -> Result<WholeBodyIk, WholeBodyError> {
+        let n = robot.dof();
+        options.validate(n)?;
+        let mut points = [(robot.palm_link(), Point3::origin()); FINGERS + 1];
+        for (f, p) in points.iter_mut().take(FINGERS).enumerate() {
+            *p = contact_of(robot, f);
+        }
+        let margin = options.limit_margin;
+        let (mut lo, mut hi, mut vel) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        for j in 0..n {
+            let l = robot.limits(j);
+            let (a, b) = (l.lower + margin, l.upper - margin);
+            (lo[j], hi[j]) = if a <= b {
+                (a, b)
+            } else {
+                let mid = 0.5 * (l.lower + l.upper);
+                (mid, mid)
+            };
+            vel[j] = match &options.velocity_limits {
+                Some(v) => v[j],
+                None if l.velocity > 0.0 && l.velocity.is_finite() => l.velocity,
+                None => options.fallback_velocity,
+            };
+        }
+        let lever = lever_arms(robot, &points);
+        Ok(WholeBodyIk {
+            robot: robot.clone(),
+            options,
+            points,
+            lever,
+            lo,
+            hi,
+            vel,
+            frames: robot.new_frames(),
+            jac: DMatrix::zeros(6 * (FINGERS + 1), n),
+            jt: JacT::zeros(n),
+            jt_raw: JacT::zeros(n),
+            jt_free: JacT::zeros(n),
+            q0: vec![0.0; n],
+            q1: vec![0.0; n],
+            dq: vec![0.0; n],
+            frozen: vec![false; n],
+            y_task: DVector::zeros(n),
+            y_null: DVector::zeros(n),
+            y_goal: DVector::zeros(n),
+            goal_step: vec![0.0; n],
+            null_step: vec![0.0; n],
+        })
+    }
+
+    /// The options in force.
+    pub fn options(&self) -> &WholeBodyOptions {
+        &self.options
+    }
+
+    /// Changes the pose inactive fingers move toward (rad, `[f][j]`).
+    pub fn set_rest_pose(&mut self, rest: [[f64; FINGER_DOF]; FINGERS]) {
+        if rest.iter().flatten().all(|x| x.is_finite()) {
+            self.options.rest_pose = rest;
+        }
+    }
+
+    /// The contact point of finger `f` as (link index, position in that
+    /// link's frame, m): what the position task of that finger moves.
+    ///
+    /// # Panics
+    /// If `f >= 4`.
+    pub fn contact_link_point(&self, f: usize) -> (usize, Point3<f64>) {
+        self.points[f]
+    }
+
+    /// Where finger `f`'s contact point is at `q`, in `base_link` (m).
+    /// Allocates a frame buffer; for use outside the loop.
+    ///
+    /// # Panics
+    /// If `f >= 4` or `q.len() != dof()`.
+    pub fn contact_point(&self, q: &[f64], f: usize) -> Point3<f64> {
+        let frames = self.robot.forward(q);
+        self.contact_in(&frames, f)
+    }
+
+    /// Finger `f`'s contact point in `base_link` from already computed frames.
+    ///
+    /// # Panics
+    /// If `f >= 4` or `frames` are of another robot.
+    pub fn contact_in(&self, frames: &Frames, f: usize) -> Point3<f64> {
+        let (link, local) = self.points[f];
+        frames.link(link) * local
+    }
+
+    /// The joint step the last [`Self::step`] took (rad or m per joint, as
+    /// far as the joint limits' clamp against rounding left it: what was
+    /// added to `q`).
+    pub fn last_step(&self) -> &[f64] {
+        &self.dq
+    }
+
+    /// The nullspace part of the last step: (the goals' joint motion before
+    /// projection, its projection into the nullspace of the active tasks),
+    /// both scaled like the step. The projection moves no active contact
+    /// point to first order: |J · projected| ≤ 5·10⁻⁷ |L · unprojected|, L = diag(ℓⱼ).
+    pub fn last_nullspace_step(&self) -> (&[f64], &[f64]) {
+        (&self.goal_step, &self.null_step)
+    }
+
+    /// The lever arm ℓⱼ of each joint (m/rad) that scales the Jacobian's
+    /// columns (see the module docs).
+    pub fn lever_arms(&self) -> &[f64] {
+        &self.lever
+    }
+
+    /// One differential IK step of `dt_s` seconds: moves `q` (the crate's
+    /// ordering, rad/m) toward putting each finger `f` with
+    /// `targets[f] = Some(p)` on `p` (base_link, m); `None` marks an inactive
+    /// finger. A `q` outside its limits is first moved into them. Does not
+    /// allocate.
+    pub fn step(
+        &mut self,
+        q: &mut [f64],
+        targets: &[Option<Point3<f64>>; FINGERS],
+        dt_s: f64,
+    ) -> Result<StepReport, WholeBodyError> {
+        let n = self.robot.dof();
+        if q.len() != n {
+            return Err(WholeBodyError::WrongLength {
+                what: "q",
+                expected: n,
+                found: q.len(),
+            });
+        }
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(WholeBodyError::BadTimeStep { dt_s });
+        }
+        if let Some(finger) = (0..FINGERS)
+            .find(|&f| targets[f].is_some_and(|p| !p.coords.iter().all(|v| v.is_finite())))
+        {
+            return Err(WholeBodyError::NonFiniteTarget { finger });
+        }
+        self.robot.clamp(q);
+        self.q0.copy_from_slice(q);
+        let active = targets.map(|t| t.is_some());
+
+        // Task, Jacobians and conditioning at q0.
+        self.load_task(&active);
+        let residual_before_m = self.residual(targets);
+        let (kappa, manipulability) = self.conditioning(&active);
+        let o = &self.options;
+        let ramp = ((kappa - o.slowdown_condition) / (o.hold_condition - o.slowdown_condition))
+            .clamp(0.0, 1.0);
+        let lambda = o.damping_m + (o.max_damping_m - o.damping_m) * ramp;
+        let mut e = TaskVec::zeros();
+        for (f, target) in targets.iter().enumerate() {
+            if let Some(t) = *target {
+                let p = self.contact_in(&self.frames, f);
+                e.fixed_rows_mut::<3>(3 * f)
+                    .copy_from(&((t - p) * self.options.task_gain));
+            }
+        }
+        self.nullspace_goals(&active, dt_s);
+        self.solve_with_limits(&active, &e, lambda);
+
+        // Uniform scale: limit margins and speeds, then singularity.
+        let (mut scale, mut limited_by, mut largest) = self.limit_scale(dt_s);
+        let mut hold = None;
+        if largest == 0.0 && residual_before_m > self.options.residual_tolerance_m {
+            hold = Some(if self.frozen.iter().any(|&z| z) {
+                HoldReason::JointLimit
+            } else {
+                HoldReason::NoDescent
+            });
+        }
+        let mut singular_factor = 1.0;
+        if kappa >= self.options.slowdown_condition && largest > 0.0 {
+            self.set_candidate(scale);
+            self.robot.forward_into(&self.q1, &mut self.frames);
+            self.load_task_at_frames(&active);
+            let (kappa_after, _) = self.conditioning(&active);
+            if kappa_after >= kappa && ramp > 0.0 {
+                singular_factor = 1.0 - ramp;
+                scale *= singular_factor;
+                limited_by = Some(Limiter::Singularity);
+                if singular_factor == 0.0 {
+                    hold = Some(HoldReason::Singularity);
+                }
+            }
+        }
+
+        // Never raise the residual (above the tolerance): first drop the
+        // nullspace goals (their motion moves the tips to second order),
+        // then halve the step until it does not.
+        let allowed = residual_before_m.max(self.options.residual_tolerance_m);
+        let mut tries = 0;
+        let mut goals_dropped = false;
+        loop {
+            self.set_candidate(scale);
+            self.robot.forward_into(&self.q1, &mut self.frames);
+            if self.residual(targets) <= allowed || scale == 0.0 {
+                break;
+            }
+            if !goals_dropped && self.y_goal.iter().any(|&y| y != 0.0) {
+                goals_dropped = true;
+                self.y_goal.fill(0.0);
+                self.load_task(&active);
+                self.solve_with_limits(&active, &e, lambda);
+                (scale, limited_by, largest) = self.limit_scale(dt_s);
+                scale *= singular_factor;
+                continue;
+            }
+            if tries == self.options.max_backtracks {
+                scale = 0.0;
+                hold.get_or_insert(HoldReason::NoDescent);
+                limited_by = Some(Limiter::Descent);
+                continue;
+            }
+            tries += 1;
+            scale *= 0.5;
+            limited_by = Some(Limiter::Descent);
+        }
+        q.copy_from_slice(&self.q1);
+        let mut residual_m = [None; FINGERS];
+        for f in 0..FINGERS {
+            if let Some(t) = targets[f] {
+                residual_m[f] = Some((t - self.contact_in(&self.frames, f)).norm());
+            }
+        }
+        let max_joint_step = largest * scale;
+        if max_joint_step > 0.0 {
+            hold = None;
+        }
+        for j in 0..n {
+            self.dq[j] *= scale;
+            self.goal_step[j] = scale * self.y_goal[j] / self.lever[j];
+            self.null_step[j] = scale * self.y_null[j] / self.lever[j];
+        }
+        Ok(StepReport {
+            residual_m,
+            residual_before_m,
+            condition_number: kappa,
+            manipulability,
+            damping_m: lambda,
+            speed_scale: scale,
+            limited_by,
+            hold,
+            max_joint_step,
+        })
+    }
+
+    /// The largest fraction (≤ 1) of `dq` that keeps every joint within its
+    /// margins and speed limit over `dt_s`, what set it, and the largest
+    /// joint change of the full `dq`.
+    fn limit_scale(&self, dt_s: f64) -> (f64, Option<Limiter>, f64) {
+        let (mut scale, mut limited_by, mut largest) = (1.0, None, 0.0f64);
+        for (j, &d) in self.dq.iter().enumerate() {
+            largest = largest.max(d.abs());
+            let room = if d > 0.0 {
+                self.hi[j] - self.q0[j]
+            } else {
+                self.lo[j] - self.q0[j]
+            };
+            if d != 0.0 && room / d < scale {
+                (scale, limited_by) = ((room / d).max(0.0), Some(Limiter::JointLimit));
+            }
+            let speed = self.vel[j] * dt_s;
+            if d.abs() * scale > speed {
+                (scale, limited_by) = (speed / d.abs(), Some(Limiter::Velocity));
+            }
+        }
+        (scale, limited_by, largest)
+    }
+
+    /// q1 = q0 + scale · dq, kept within the joint limits against rounding.
+    fn set_candidate(&mut self, scale: f64) {
+        for j in 0..self.q1.len() {
+            let x = self.q0[j] + scale * self.dq[j];
+            let l = self.robot.limits(j);
+            self.q1[j] = x.clamp(l.lower, l.upper);
+        }
+    }
+
+    /// Total residual (m) of the active targets at the current frames.
+    fn residual(&self, targets: &[Option<Point3<f64>>; FINGERS]) -> f64 {
+        (0..FINGERS)
+            .filter_map(|f| {
+                targets[f].map(|t| (t - self.contact_in(&self.frames, f)).norm_squared())
+            })
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    /// FK at q0 and the task Jacobians.
+    fn load_task(&mut self, active: &[bool; FINGERS]) {
+        self.robot.forward_into(&self.q0, &mut self.frames);
+        self.load_task_at_frames(active);
+    }
+
+    /// The scaled and unscaled transposed task Jacobians at the current
+    /// frames (inactive fingers' columns zero).
+    fn load_task_at_frames(&mut self, active: &[bool; FINGERS]) {
+        self.robot
+            .jacobian_into(&self.frames, &self.points, &mut self.jac);
+        for (f, &on) in active.iter().enumerate() {
+            for r in 0..3 {
+                let c = 3 * f + r;
+                for j in 0..self.lever.len() {
+                    let v = if on { self.jac[(6 * f + r, j)] } else { 0.0 };
+                    self.jt_raw[(j, c)] = v;
+                    self.jt[(j, c)] = v * self.lever_inv(j);
+                }
+            }
+        }
+    }
+
+    fn lever_inv(&self, j: usize) -> f64 {
+        1.0 / self.lever[j]
+    }
+
+    /// (condition number of J̃, √det(J Jᵀ)) for the active rows.
+    fn conditioning(&self, active: &[bool; FINGERS]) -> (f64, f64) {
+        if !active.iter().any(|&a| a) {
+            return (1.0, 1.0);
+        }
+        let mut g = TaskMat::zeros();
+        self.jt.tr_mul_to(&self.jt, &mut g);
+        let mut g_raw = TaskMat::zeros();
+        self.jt_raw.tr_mul_to(&self.jt_raw, &mut g_raw);
+        for f in (0..FINGERS).filter(|&f| !active[f]) {
+            for r in 3 * f..3 * f + 3 {
+                // Decoupled sentinel rows: eigenvalue −1 for the condition
+                // number, 1 for the determinant.
+                g[(r, r)] = -1.0;
+                g_raw[(r, r)] = 1.0;
+            }
+        }
+        let eig = g.symmetric_eigenvalues();
+        let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+        for &v in eig.iter().filter(|&&v| v > -0.5) {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+        let kappa = if lo > 0.0 && hi.is_finite() {
+            (hi / lo).sqrt()
+        } else {
+            f64::INFINITY
+        };
+        let manip = match g_raw.cholesky() {
+            Some(c) => c.l_dirty().diagonal().iter().product::<f64>().abs(),
+            None => 0.0,
+        };
+        (kappa, manip)
+    }
+
+    /// The nullspace goals as a scaled joint motion `y_goal` (dq = L⁻¹ y):
+    /// palm roll level and inactive fingers toward the rest pose.
+    fn nullspace_goals(&mut self, active: &[bool; FINGERS], dt_s: f64) {
+        let n = self.lever.len();
+        self.y_goal.fill(0.0);
+        let roll_k = (self.options.palm_roll_rate * dt_s).min(1.0);
+        if roll_k > 0.0 {
+            let x = self.frames.link(self.points[PALM_POINT].0).rotation * Vector3::x();
+            let h = x.z;
+            // d(x·ẑ)/dt = ω · (x × ẑ); ω's Jacobian rows are the palm's angular rows.
+            let axis = x.cross(&Vector3::z());
+            let row = 6 * PALM_POINT + 3;
+            let mut norm2 = 0.0;
+            for j in 0..n {
+                let jr = (axis.x * self.jac[(row, j)]
+                    + axis.y * self.jac[(row + 1, j)]
+                    + axis.z * self.jac[(row + 2, j)])
+                    / self.lever[j];
+                self.y_goal[j] = jr;
+                norm2 += jr * jr;
+            }
+            // Damped (μ² = ROLL_DAMPING) so a palm whose roll no joint can
+            // change asks for no motion rather than a huge one.
+            let k = -roll_k * h / (norm2 + ROLL_DAMPING);
+            self.y_goal.scale_mut(k);
+        }
+        let rest_k = (self.options.rest_rate * dt_s).min(1.0);
+        for f in (0..FINGERS).filter(|&f| !active[f]) {
+            for jj in 0..FINGER_DOF {
+                let j = Robot::finger_joint(f, jj);
+                let target = self.options.rest_pose[f][jj].clamp(self.lo[j], self.hi[j]);
+                self.y_goal[j] += rest_k * (target - self.q0[j]) * self.lever[j];
+            }
+        }
+    }
+
+    /// The step direction dq with joints on their margins taken out.
+    fn solve_with_limits(&mut self, active: &[bool; FINGERS], e: &TaskVec, lambda: f64) {
+        let n = self.lever.len();
+        self.frozen.fill(false);
+        for _ in 0..=n {
+            self.jt_free.copy_from(&self.jt);
+            for j in (0..n).filter(|&j| self.frozen[j]) {
+                self.jt_free.row_mut(j).fill(0.0);
+            }
+            let mut a = TaskMat::zeros();
+            self.jt_free.tr_mul_to(&self.jt_free, &mut a);
+            let mut b = a;
+            for (f, &on) in active.iter().enumerate() {
+                for r in 3 * f..3 * f + 3 {
+                    let (da, db) = if on {
+                        (lambda * lambda, NULLSPACE_EPS)
+                    } else {
+                        (1.0, 1.0)
+                    };
+                    a[(r, r)] += da;
+                    b[(r, r)] += db;
+                }
+            }
+            self.y_task.fill(0.0);
+            if let Some(c) = a.cholesky() {
+                let w = c.solve(e);
+                self.jt_free.mul_to(&w, &mut self.y_task);
+            }
+            // Nullspace part: y_null = z − J̃ᵀ (J̃ J̃ᵀ + ε)⁻¹ J̃ z over free joints.
+            for j in 0..n {
+                self.y_null[j] = if self.frozen[j] { 0.0 } else { self.y_goal[j] };
+            }
+            let mut v = TaskVec::zeros();
+            self.jt_free.tr_mul_to(&self.y_null, &mut v);
+            if let Some(c) = b.cholesky() {
+                let w = c.solve(&v);
+                self.y_null.gemv(-1.0, &self.jt_free, &w, 1.0);
+            } else {
+                self.y_null.fill(0.0);
+            }
+            let mut changed = false;
+            for j in 0..n {
+                let d = (self.y_task[j] + self.y_null[j]) / self.lever[j];
+                let d = if d.is_finite() && !self.frozen[j] {
+                    d
+                } else {
+                    0.0
+                };
+                self.dq[j] = d;
+                let pushes_out = (self.q0[j] <= self.lo[j] + AT_BOUND && d < 0.0)
+                    || (self.q0[j] >= self.hi[j] - AT_BOUND && d > 0.0);
+                if pushes_out {
+                    self.frozen[j] = true;
+                    changed = true;
+                }
+            }
+            if !changed {
+                return;
+            }
+        }
+        self.dq.fill(0.0);
+    }
+}
+
+/// Finger `f`'s contact point: the tip frame, or for the thumb the tip point
+/// mirrored through the distal link's axis (its outer face).
+fn contact_of(robot: &Robot, f: usize) -> (usize, Point3<f64>) {
+    let tip = robot.tip_link(f);
+    if f != 0 {
+        return (tip, Point3::origin());
+    }
+    let distal = robot.parent_link(tip).unwrap_or(tip);
+    let t = robot.links[tip].origin.translation.vector;
+    (distal, Point3::new(t.x, -t.y, t.z))
+}
+
+/// Lever arm ℓⱼ of every joint at mid-range: the largest norm of its
+/// Jacobian column over the contact points; 1 for a joint that moves none.
+fn lever_arms(robot: &Robot, points: &[(usize, Point3<f64>); FINGERS + 1]) -> Vec<f64> {
+    let q: Vec<f64> = (0..robot.dof())
+        .map(|j| {
+            let l = robot.limits(j);
+            if l.lower.is_finite() && l.upper.is_finite() {
+                0.5 * (l.lower + l.upper)
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let jac = robot.jacobian(&q, &points[..FINGERS]);
+    (0..robot.dof())
+        .map(|j| {
+            let l = (0..FINGERS)
+                .map(|f| jac.fixed_view::<3, 1>(6 * f, j).norm())
+                .fold(0.0, f64::max);
+            if l > 1e-6 { l } else { 1.0 }
+        })
+        .collect()
+}
