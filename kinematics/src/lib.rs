@@ -1,7 +1,8 @@
 //! The robot model: arm + hand loaded from URDF, forward kinematics of the whole
-//! tree, geometric Jacobians for any set of points, joint limits, and the
+//! tree, geometric Jacobians for any set of points, joint limits, the
 //! hand-only fingertip kinematics (palm frame) the hand servo runs at its loop
-//! rate.
+//! rate, and the whole-body differential IK ([`WholeBodyIk`], see
+//! [`whole_body`]) that teleoperation steps toward fingertip targets.
 //!
 //! One model drives hand_ctl's fingertip trajectories, the supervisor's IK
 //! mapper and the emulator, so everything that knows where a link is asks this
@@ -52,7 +53,7 @@ mod jacobian;
 mod load;
 mod model;
 mod shape;
-mod whole_body;
+pub mod whole_body;
 
 pub use error::{IkError, ModelError};
 pub use fk::Frames;

@@ -21,9 +21,10 @@
 //! contact point it moves, at mid-range of every joint), so J̃ = J L⁻¹ has
 //! columns of about unit size: the arm's lever arms (~0.5 m) are 10–50 times
 //! the fingers', and the raw stacked Jacobian's condition number is 50–200
-//! at every pose, which would hold the robot everywhere; the scaled one is
-//! 2–12 in ordinary poses and rises past 17 only as directions are lost (all
-//! fingers straight, say). The step is the weighted least-norm
+//! at the arm's ready pose, which would hold the robot everywhere. The scaled
+//! one is 9–16 there with all four fingers active (16 with every finger
+//! straight, 2–6 for one finger), median 12 and 95th percentile 28 over
+//! random in-limit poses: it passes 17 as directions are lost. The step is the weighted least-norm
 //! dq = L⁻¹ J̃ᵀ (J̃ J̃ᵀ + λ² I)⁻¹ · gain · e, with e the fingertip errors.
 //!
 //! # Singularities (as MoveIt Servo does)
@@ -54,8 +55,36 @@
 //! never grows; out-of-reach targets are sought as far as the limits let
 //! (the least-squares closest point), never NaN, never diverging.
 //!
+//! # Use
 //! All buffers are made in [`WholeBodyIk::new`]; [`WholeBodyIk::step`] does
-//! not allocate.
+//! not allocate. The caller (the teleoperation mapper) passes the current `q`,
+//! one optional target per finger and the cycle's `dt`; the [`StepReport`]
+//! says per finger how far it still is, κ, the manipulability, how much the
+//! step was scaled and by what ([`Limiter`]), and why it was held
+//! ([`HoldReason`]). Targets are built from [`WholeBodyIk::contact_point`],
+//! so the mapper, the tests and the solver agree on which point of each
+//! finger is driven. The rest pose comes from the caller
+//! ([`WholeBodyOptions::rest_pose`], [`WholeBodyIk::set_rest_pose`]), e.g. a
+//! pose of `models/poses.toml`.
+//!
+//! ```
+//! use kinematics::{Robot, WholeBodyIk, WholeBodyOptions};
+//! use nalgebra::Vector3;
+//! let robot = Robot::from_urdf_file(&Robot::default_model_path()).unwrap();
+//! let mut ik = WholeBodyIk::new(&robot, WholeBodyOptions::default()).unwrap();
+//! let mut q = vec![0.3; robot.dof()];
+//! // Index fingertip 1 cm down, thumb where it is; middle and ring free.
+//! let index = ik.contact_point(&q, 1) - Vector3::new(0.0, 0.0, 0.01);
+//! let thumb = ik.contact_point(&q, 0);
+//! let targets = [Some(thumb), Some(index), None, None];
+//! for _ in 0..100 {
+//!     let report = ik.step(&mut q, &targets, 0.01).unwrap();
+//!     if let Some(why) = report.hold {
+//!         println!("motion held: {why}");
+//!     }
+//! }
+//! assert!((ik.contact_point(&q, 1) - index).norm() < 1e-3);
+//! ```
 
 mod options;
 #[cfg(test)]
