@@ -206,11 +206,20 @@ impl WholeBodyIk {
         &self.options
     }
 
-    /// Changes the pose inactive fingers move toward (rad, `[f][j]`).
-    pub fn set_rest_pose(&mut self, rest: [[f64; FINGER_DOF]; FINGERS]) {
-        if rest.iter().flatten().all(|x| x.is_finite()) {
-            self.options.rest_pose = rest;
+    /// Changes the pose inactive fingers move toward (rad, `[f][j]`); a
+    /// non-finite angle is refused and the old pose kept.
+    pub fn set_rest_pose(
+        &mut self,
+        rest: [[f64; FINGER_DOF]; FINGERS],
+    ) -> Result<(), WholeBodyError> {
+        if !rest.iter().flatten().all(|x| x.is_finite()) {
+            return Err(WholeBodyError::BadOption {
+                option: "rest_pose",
+                expected: "finite joint angles",
+            });
         }
+        self.options.rest_pose = rest;
+        Ok(())
     }
 
     /// The contact point of finger `f` as (link index, position in that

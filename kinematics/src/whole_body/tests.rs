@@ -314,10 +314,9 @@ fn the_palm_rolls_level_while_the_fingertips_stay_on_target() {
 #[test]
 fn inactive_fingers_move_to_the_rest_pose() {
     let rest = [[0.0, 0.3, 0.4, 0.2]; FINGERS];
-    let mut ik = solver(WholeBodyOptions {
-        rest_pose: rest,
-        ..WholeBodyOptions::default()
-    });
+    let mut ik = solver(WholeBodyOptions::default());
+    assert!(ik.set_rest_pose([[f64::NAN; FINGER_DOF]; FINGERS]).is_err());
+    assert_eq!(ik.set_rest_pose(rest), Ok(()));
     let mut q = start_q([0.1, 1.0, 1.0, 0.8]);
     let t = targets_of(&ik, &q, [false, true, false, false]);
     for _ in 0..600 {
