@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use kinematics::{FINGERS, Robot, WholeBodyIk, WholeBodyOptions};
+use kinematics::{FINGERS, Limiter, Robot, WholeBodyIk, WholeBodyOptions};
 use nalgebra::Point3;
 
 /// Target sets cycled through (contact points of poses near the start).
@@ -30,8 +30,9 @@ struct Problem {
 }
 
 /// The arm at the emulator's READY pose, fingers half bent; targets are the
-/// contact points of poses up to ±0.03 rad (arm) / ±0.08 rad (fingers) away,
-/// a few mm to a few cm: one touch frame's worth of motion and more.
+/// contact points of poses up to ±0.01 rad (arm) / ±0.03 rad (fingers) away,
+/// 1–10 mm per fingertip: one 100 Hz touch frame of brisk finger motion,
+/// which neither this solver's nor pink's speed limits cut short.
 fn problem() -> Problem {
     let robot = match Robot::from_urdf_file(&Robot::default_model_path()) {
         Ok(r) => r,
@@ -56,7 +57,7 @@ fn problem() -> Problem {
             let mut q: Vec<f64> = q0
                 .iter()
                 .enumerate()
-                .map(|(j, x)| x + uniform() * if j < 6 { 0.03 } else { 0.08 })
+                .map(|(j, x)| x + uniform() * if j < 6 { 0.01 } else { 0.03 })
                 .collect();
             robot.clamp(&mut q);
             std::array::from_fn(|f| Some(ik.contact_point(&q, f)))
@@ -92,6 +93,8 @@ fn percentiles_and_export(p: &Problem, ik: &mut WholeBodyIk) {
     let mut q = p.q0.clone();
     let mut ns = Vec::with_capacity(TIMED);
     let mut residuals = vec![0.0; SETS];
+    let mut before = vec![0.0; SETS];
+    let mut limited = [0usize; 5];
     for i in 0..TIMED {
         q.copy_from_slice(&p.q0);
         let t = &p.targets[i % SETS];
@@ -106,6 +109,15 @@ fn percentiles_and_export(p: &Problem, ik: &mut WholeBodyIk) {
                 .map(|x| x * x)
                 .sum::<f64>()
                 .sqrt();
+            before[i % SETS] = r.residual_before_m;
+            let k = match r.limited_by {
+                None => 0,
+                Some(Limiter::Velocity) => 1,
+                Some(Limiter::JointLimit) => 2,
+                Some(Limiter::Singularity) => 3,
+                Some(Limiter::Descent) => 4,
+            };
+            limited[k] += 1;
         }
     }
     ns.sort_by(f64::total_cmp);
@@ -113,6 +125,16 @@ fn percentiles_and_export(p: &Problem, ik: &mut WholeBodyIk) {
     let (p50, p99, max) = (pct(0.5), pct(0.99), pct(1.0));
     println!(
         "whole_body step, {TIMED} steps timed one by one: median {p50:.2} µs, p99 {p99:.2} µs, max {max:.2} µs (goal < 50 µs)"
+    );
+    let median = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    println!(
+        "residual over the 4 tips, median: {:.2} mm before, {:.3} mm after one step; steps limited by nothing / speed / joint limit / singularity / descent: {limited:?}",
+        median(&before) * 1e3,
+        median(&residuals) * 1e3
     );
     let mut json = String::from("{\n  \"urdf\": \"models/dexhand_puma560.urdf\",\n");
     let _ = writeln!(json, "  \"dt_s\": {DT},");
