@@ -13,5 +13,5 @@ cd "$(dirname "$0")/.."
 runs="${1:-10000}"
 json="$PWD/target/ik_bench/whole_body.json"
 IK_BENCH_JSON="$json" cargo bench -p kinematics --bench whole_body 2>&1 |
-  grep -E "whole_body|time:|written" || true
+  grep -E "whole_body|time:|residual|written" || true
 python3 scripts/ik_pink_compare.py "$json" --runs "$runs" 2> >(grep -v "UserWarning\|warnings.warn" >&2)

@@ -406,3 +406,71 @@ fn a_joint_inside_its_margin_only_moves_away_from_its_limit() {
         }
     }
 }
+
+/// A pose (from a fixed pseudo-random sequence of in-limit poses) whose
+/// condition number at the default thresholds lies in `range`, with a nearby
+/// target whose step raises it.
+fn pose_with_condition(
+    range: std::ops::Range<f64>,
+) -> (Vec<f64>, f64, [Option<Point3<f64>>; FINGERS]) {
+    let r = robot();
+    let mut ik = solver(WholeBodyOptions::default());
+    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+    let mut uniform = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for _ in 0..5000 {
+        let q: Vec<f64> = (0..r.dof())
+            .map(|j| {
+                let l = r.limits(j);
+                l.lower + 0.05 + (l.upper - l.lower - 0.1) * uniform()
+            })
+            .collect();
+        let kappa = condition_at(&mut ik, &q);
+        if !range.contains(&kappa) {
+            continue;
+        }
+        for t in nearby_targets(&ik, &q) {
+            let (before, after) = condition_change(&q, &t);
+            if after > before * 1.001 {
+                return (q, kappa, t);
+            }
+        }
+    }
+    panic!("no pose with a condition number in {range:?}");
+}
+
+#[test]
+fn default_thresholds_hold_a_step_deeper_from_a_pose_past_30() {
+    let (q0, kappa, t) = pose_with_condition(30.0..1e9);
+    let mut ik = solver(WholeBodyOptions::default());
+    let mut q = q0.clone();
+    let r = step(&mut ik, &mut q, &t);
+    assert!(kappa >= 30.0);
+    assert_eq!(r.hold, Some(HoldReason::Singularity), "κ {kappa}: {r:?}");
+    assert_eq!(q, q0);
+    assert_eq!(r.damping_m, ik.options().max_damping_m);
+}
+
+#[test]
+fn default_thresholds_slow_a_step_deeper_between_17_and_30() {
+    let (q0, kappa, t) = pose_with_condition(18.0..29.0);
+    let mut ik = solver(WholeBodyOptions::default());
+    let mut q = q0.clone();
+    let r = step(&mut ik, &mut q, &t);
+    assert_eq!(r.limited_by, Some(Limiter::Singularity), "κ {kappa}: {r:?}");
+    assert!(
+        r.speed_scale <= (30.0 - kappa) / 13.0 + 1e-12,
+        "κ {kappa}: {r:?}"
+    );
+    assert!(r.max_joint_step > 0.0 && r.hold.is_none(), "{r:?}");
+}
+
+/// κ at `q` (a step toward where the contacts already are moves nothing).
+fn condition_at(ik: &mut WholeBodyIk, q: &[f64]) -> f64 {
+    let t = targets_of(ik, q, [true; FINGERS]);
+    step(ik, &mut q.to_vec(), &t).condition_number
+}
