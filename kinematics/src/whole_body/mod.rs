@@ -10,9 +10,7 @@
 //! (dorsal) side, as the multi-touch telemanipulation work chose: the pad
 //! centre mirrored through the thumb distal link's axis, the centre of the
 //! distal link's dorsal face at the pad's height — (0, +9, 15) mm in
-//! `f0_distal` on the shipped model, whose pad is at (0, −9, 15) mm. The
-//! thumb then presses objects with its back, the way a person pushes with the
-//! outside of the thumb on a touch surface.
+//! `f0_distal` on the shipped model, whose pad is at (0, −9, 15) mm.
 //!
 //! # The step
 //! Damped least squares on the stacked task Jacobian J (3 rows per active
@@ -21,11 +19,12 @@
 //! contact point it moves, at mid-range of every joint), so J̃ = J L⁻¹ has
 //! columns of about unit size: the arm's lever arms (~0.5 m) are 10–50 times
 //! the fingers', and the raw stacked Jacobian's condition number is 50–200
-//! at the arm's ready pose, which would hold the robot everywhere. The scaled
-//! one is 9–16 there with all four fingers active (16 with every finger
-//! straight, 2–6 for one finger), median 12 and 95th percentile 28 over
-//! random in-limit poses: it passes 17 as directions are lost. The step is the weighted least-norm
-//! dq = L⁻¹ J̃ᵀ (J̃ J̃ᵀ + λ² I)⁻¹ · gain · e, with e the fingertip errors.
+//! at the arm's ready pose, which would hold the robot everywhere. The
+//! scaled one is 9–16 there with all four fingers active (16 with every
+//! finger straight, 2–6 for one finger), median 12 and 95th percentile 28
+//! over random in-limit poses: it passes 17 as directions are lost. The step
+//! is the weighted least-norm dq = L⁻¹ J̃ᵀ (J̃ J̃ᵀ + λ² I)⁻¹ · gain · e, with
+//! e the fingertip errors.
 //!
 //! # Singularities (as MoveIt Servo does)
 //! κ is the condition number σmax/σmin of J̃. λ is `damping_m` below
@@ -50,9 +49,10 @@
 //! other joints take up its share); then the whole step is scaled uniformly,
 //! keeping its direction, so that no joint crosses its margin and none
 //! exceeds its speed limit over `dt`. A step that would raise the total
-//! residual above both its old value and `residual_tolerance_m` is halved
-//! (up to `max_backtracks` times), so for reachable targets the residual
-//! never grows; out-of-reach targets are sought as far as the limits let
+//! residual above both its old value and `residual_tolerance_m` is solved
+//! again without the nullspace goals, then halved (up to `max_backtracks`
+//! times; [`HoldReason::NoDescent`] if none helps), so for reachable targets
+//! the residual never grows; out-of-reach targets are sought as far as the limits let
 //! (the least-squares closest point), never NaN, never diverging.
 //!
 //! # Use
