@@ -21,6 +21,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use dex_runtime::client::PendingRequest;
 use dex_runtime::ipc::Ipc;
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmReply, ArmState, TouchSense};
 use shm_layout::{FixedText, services};
@@ -272,7 +273,9 @@ fn print_outcome(args: &ArmArgs, s: &ArmState, outcome: ArmOutcome, output: Opti
 pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     let ipc = Ipc::open("dexctl", prefix).context("open shared memory")?;
     let states = ipc.subscriber::<ArmState>(&services::ARM_STATE)?;
-    let deadline = Instant::now() + Duration::from_secs_f64(args.timeout_s.max(0.1));
+    let started = Instant::now();
+    let timeout = Duration::from_secs_f64(args.timeout_s.max(0.1));
+    let deadline = started + timeout;
     let id = shm_layout::RequestId::fresh();
     let Some(cmd) = request(args, id)? else {
         // `where`: the newest state.
@@ -313,16 +316,17 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     publisher.send_copy(cmd).context("send arm/command")?;
     let kind = ArmCommandKind::try_from(cmd.kind).map_or("?", |k| k.name());
     let what = format!("request {id} ({kind})");
-    let mut last_state = Instant::now();
+    let mut pending = PendingRequest::new(
+        "arm_bridge",
+        services::ARM_STATE.name,
+        what,
+        epoch,
+        started,
+        timeout,
+    );
     loop {
         while let Ok(Some(s)) = states.receive() {
-            last_state = Instant::now();
-            if s.epoch != epoch {
-                bail!(
-                    "arm_bridge restarted (epoch {epoch:#x} -> {:#x}) while {what} was pending: the request is lost",
-                    s.epoch
-                );
-            }
+            pending.state(s.epoch)?;
             let Some(done) = s.recent.find(id) else {
                 continue;
             };
@@ -342,19 +346,7 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
                 _ => ExitCode::FAILURE,
             });
         }
-        if last_state.elapsed() > SILENT {
-            bail!(
-                "arm/state silent for {:.1} s while {what} was pending: arm_bridge stopped (nothing left to cancel)",
-                last_state.elapsed().as_secs_f64()
-            );
-        }
-        let signalled = dex_runtime::process::terminate_requested();
-        if signalled || Instant::now() > deadline {
-            let why = if signalled {
-                "interrupted (SIGINT/SIGTERM)".to_string()
-            } else {
-                format!("has no outcome after {:.1} s", args.timeout_s)
-            };
+        if let Some(why) = pending.check(Instant::now())? {
             let fate = if cmd.kind == ArmCommandKind::Abort.as_u8() {
                 "nothing to cancel".to_string()
             } else if args.detach {
@@ -362,14 +354,11 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
             } else {
                 cancel(&publisher, &states, epoch)
             };
-            bail!("{what} {why}: {fate}");
+            bail!("{} {why}: {fate}", pending.what());
         }
         std::thread::sleep(Duration::from_millis(5));
     }
 }
-
-/// A state older than this while a request is pending: arm_bridge is gone.
-pub const SILENT: Duration = Duration::from_secs(2);
 
 /// How long a cancelling ABORT is waited for (leaving path mode takes up to 0.5 s).
 const CANCEL_WAIT: Duration = Duration::from_secs(2);

@@ -1,6 +1,8 @@
 //! The process runtime that every process of the dexterous-hand system
 //! shares, kept apart from the shared-memory types of `shm_layout`:
 //!
+//! - [`client`]: what a one-shot client watches while its request is
+//!   pending (the device restarting or falling silent, signals, its timeout);
 //! - [`ipc`]: the iceoryx2 node, per-prefix configuration, typed
 //!   publish/subscribe and event ports, and the file-permission checks of a
 //!   prefix;
@@ -18,6 +20,7 @@
 //! `dex_runtime::runner::run::<TheProcess>(prefix, config)`; everything
 //! that is the same in every process lives here, once.
 
+pub mod client;
 pub mod ipc;
 pub mod process;
 pub mod rundir;

@@ -13,6 +13,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
+use dex_runtime::client::PendingRequest;
 use dex_runtime::ipc::Ipc;
 use shm_layout::hand::{
     ContactKind, HandCommand, HandCommandKind, HandState, Outcome, RequestStatus,
@@ -319,9 +320,6 @@ pub enum OnGiveUp {
     Detach,
 }
 
-/// A state older than this while a request is pending: hand_ctl is gone.
-pub const SILENT: Duration = Duration::from_secs(2);
-
 /// How long a cancelling `hold` is waited for.
 const CANCEL_WAIT: Duration = Duration::from_secs(1);
 
@@ -347,7 +345,7 @@ pub fn send_and_wait(
 ///
 /// Fails at once, naming the restart, when hand_ctl's epoch changes while
 /// the request is pending (the request is lost), and when `hand/state` is
-/// silent for [`SILENT`]. On the timeout, or SIGINT/SIGTERM once a handler
+/// silent for [`dex_runtime::client::SILENT`]. On the timeout, or SIGINT/SIGTERM once a handler
 /// is installed ([`dex_runtime::process::install_termination_handler`]), it
 /// cancels the request with a `hold` unless `on_give_up` is
 /// [`OnGiveUp::Detach`], and says which in the error.
@@ -380,8 +378,14 @@ pub fn send_and_wait_with(
     let open_ended = kind == Some(HandCommandKind::Limp) && cmd.duration_s <= 0.0;
     let mut accepted = false;
     let mut last_send: Option<Instant> = None;
-    let mut last_state = Instant::now();
-    let deadline = t0 + timeout;
+    let mut pending = PendingRequest::new(
+        "hand_ctl",
+        services::HAND_STATE.name,
+        what,
+        epoch,
+        t0,
+        timeout,
+    );
     loop {
         if !accepted && last_send.is_none_or(|t| t.elapsed() > Duration::from_millis(200)) {
             cmd.sent_ns = shm_layout::monotonic_ns();
@@ -391,13 +395,7 @@ pub fn send_and_wait_with(
             last_send = Some(Instant::now());
         }
         while let Ok(Some(s)) = subscriber.receive() {
-            last_state = Instant::now();
-            if s.epoch != epoch {
-                bail!(
-                    "hand_ctl restarted (epoch {epoch:#x} -> {:#x}) while {what} was pending: the request is lost",
-                    s.epoch
-                );
-            }
+            pending.state(s.epoch)?;
             if let Some(done) = s.recent.find(cmd.request_id) {
                 return Ok(*done);
             }
@@ -408,24 +406,12 @@ pub fn send_and_wait_with(
                 }
             }
         }
-        if last_state.elapsed() > SILENT {
-            bail!(
-                "hand/state silent for {:.1} s while {what} was pending: hand_ctl stopped (nothing left to cancel)",
-                last_state.elapsed().as_secs_f64()
-            );
-        }
-        let signalled = dex_runtime::process::terminate_requested();
-        if signalled || Instant::now() > deadline {
-            let why = if signalled {
-                "interrupted (SIGINT/SIGTERM)".to_string()
-            } else {
-                format!("has not ended after {:.1} s", timeout.as_secs_f64())
-            };
+        if let Some(why) = pending.check(Instant::now())? {
             let fate = match on_give_up {
                 OnGiveUp::Detach => "left running (--detach)".to_string(),
                 OnGiveUp::Cancel => cancel(&publisher, &subscriber, epoch),
             };
-            bail!("{what} {why}: {fate}");
+            bail!("{} {why}: {fate}", pending.what());
         }
         std::thread::sleep(Duration::from_millis(2));
     }

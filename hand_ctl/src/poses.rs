@@ -164,7 +164,8 @@ mod tests {
     }
 
     #[test]
-    fn shipped_library_has_the_required_poses_within_limits() {
+    fn the_shipped_library_loads_within_the_models_limits() {
+        // (Which poses the shipped scripts need is DIAL's test, beside them.)
         let robot = kinematics::Robot::from_urdf_file(&kinematics::Robot::default_model_path())
             .expect("model");
         let l = |f: usize, j: usize| {
@@ -172,16 +173,7 @@ mod tests {
             (x.lower, x.upper)
         };
         let lib = PoseLibrary::load(&PoseLibrary::default_path(), &l).expect("library");
-        for p in [
-            "open_hand",
-            "3_fing_preshape",
-            "pitcher_top",
-            "prelight",
-            "unscrew",
-            "ungrasp",
-        ] {
-            assert!(lib.get(p).is_some(), "{p} missing");
-        }
+        assert!(lib.get("open_hand").is_some(), "the start pose is missing");
     }
 
     #[test]

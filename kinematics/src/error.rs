@@ -254,3 +254,25 @@ pub enum IkError {
         best: [f64; 4],
     },
 }
+
+/// Why [`Robot::palm_ik`](crate::Robot::palm_ik) found no arm joints.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PalmIkError {
+    /// The seed is not a full joint vector of this model.
+    #[error("the seed has {got} joints; the model has {want}")]
+    BadSeed {
+        /// Its length.
+        got: usize,
+        /// The model's joints.
+        want: usize,
+    },
+    /// The damped system could not be solved.
+    #[error("the arm's palm Jacobian is singular")]
+    Singular,
+    /// The iterations ended short of the pose.
+    #[error("the palm cannot reach the pose: {residual} left (m and rad, combined)")]
+    Unreachable {
+        /// The remaining error (norm of position m and rotation rad).
+        residual: f64,
+    },
+}

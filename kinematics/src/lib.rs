@@ -52,10 +52,11 @@ mod ik;
 mod jacobian;
 mod load;
 mod model;
+mod palm_ik;
 mod shape;
 pub mod whole_body;
 
-pub use error::{IkError, ModelError};
+pub use error::{IkError, ModelError, PalmIkError};
 pub use fk::Frames;
 pub use home::{project_path, project_root};
 pub use ik::IkOptions;

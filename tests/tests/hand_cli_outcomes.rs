@@ -72,7 +72,7 @@ fn a_hand_client_that_times_out_cancels_its_motion_and_the_hand_holds() {
         .expect("dexctl hand exits");
     assert!(!status.success(), "a timed-out motion is a failure");
     let err = cli.stderr();
-    assert!(err.contains("has not ended after 2.5 s"), "{err}");
+    assert!(err.contains("has no outcome after 2.5 s"), "{err}");
     assert!(err.contains("cancelled it: the hand holds"), "{err}");
     assert!(mcp_deg(&rig) > 3.0, "the move never started: {err}");
     assert_holds(&rig);

@@ -17,7 +17,7 @@ use dex_tests::{PrefixGuard, Proc, free_udp_port, unique_prefix, wait_until};
 use hw_emu::finger_nodes::{self, Handle, NodeReport};
 use hw_emu::world::World;
 use kinematics::Robot;
-use nalgebra::{DMatrix, Isometry3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use shm_layout::hand::{HandCommand, HandState, RequestStatus};
 use shm_layout::services;
 
@@ -53,29 +53,11 @@ pub fn arm_over(robot: &Robot, at: Vector3<f64>) -> [f64; 6] {
         Translation3::from(at - down * Vector3::from(PINCH_IN_PALM)),
         down,
     );
-    let mut full = vec![0.0; robot.dof()];
-    full[..6].copy_from_slice(&ARM_SEED);
-    for _ in 0..200 {
-        let palm = *robot.forward(&full).link(robot.palm_link());
-        let dp = target.translation.vector - palm.translation.vector;
-        let dr = (target.rotation * palm.rotation.inverse()).scaled_axis();
-        let e = Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z);
-        if e.norm() < 1e-10 {
-            break;
-        }
-        let jac = robot.jacobian(&full, &[(robot.palm_link(), Point3::origin())]);
-        let ja: DMatrix<f64> = jac.columns(0, 6).into_owned();
-        let a = &ja * ja.transpose() + DMatrix::identity(6, 6) * 1e-6;
-        let x = a
-            .lu()
-            .solve(&DMatrix::from_column_slice(6, 1, e.as_slice()))
-            .expect("arm Jacobian");
-        let dq = ja.transpose() * x;
-        for (i, d) in dq.iter().enumerate() {
-            full[i] += d;
-        }
-    }
-    core::array::from_fn(|i| full[i])
+    let mut seed = vec![0.0; robot.dof()];
+    seed[..6].copy_from_slice(&ARM_SEED);
+    robot
+        .palm_ik(&target, &seed)
+        .unwrap_or_else(|e| panic!("arm over {at}: {e}"))
 }
 
 /// hand_ctl and the finger nodes of one test.

@@ -6,7 +6,7 @@
 use crate::world::hand::{JointVector, finger_joint};
 use crate::world::{HandModel, World};
 use kinematics::Robot;
-use nalgebra::{DMatrix, Isometry3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use std::f64::consts::PI;
 
 fn robot() -> Robot {
@@ -45,28 +45,10 @@ fn arm_ik_tilted(
     );
     let mut full = vec![0.0; robot.dof()];
     full[..22].copy_from_slice(q);
-    for _ in 0..100 {
-        let palm = *robot.forward(&full).link(robot.palm_link());
-        let dp = target.translation.vector - palm.translation.vector;
-        let dr = (target.rotation * palm.rotation.inverse()).scaled_axis();
-        let e = Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z);
-        if e.norm() < 1e-10 {
-            break;
-        }
-        let jac = robot.jacobian(&full, &[(robot.palm_link(), Point3::origin())]);
-        let ja: DMatrix<f64> = jac.columns(0, 6).into_owned();
-        let a = &ja * ja.transpose() + DMatrix::identity(6, 6) * 1e-6;
-        let Some(x) = a
-            .lu()
-            .solve(&DMatrix::from_column_slice(6, 1, e.as_slice()))
-        else {
-            panic!("singular arm Jacobian at {full:?}");
-        };
-        let dq = ja.transpose() * x;
-        for (i, d) in dq.iter().enumerate() {
-            full[i] += d;
-        }
-    }
+    let arm = robot
+        .palm_ik(&target, &full)
+        .unwrap_or_else(|e| panic!("IK did not reach {at} turned {twist} rad: {e}"));
+    full[..6].copy_from_slice(&arm);
     let mut out = *q;
     out[..6].copy_from_slice(&full[..6]);
     let palm = *robot.forward(&full).link(robot.palm_link());
