@@ -141,11 +141,7 @@ fn run_at(rate_hz: f64, seconds: f64, spin_us: Option<u64>, cpu_time: bool) {
     };
     let robot =
         kinematics::Robot::from_urdf_file(&kinematics::Robot::default_model_path()).expect("robot");
-    let lim = |f: usize, j: usize| {
-        let l = robot.limits(kinematics::Robot::finger_joint(f, j));
-        (l.lower, l.upper)
-    };
-    let poses = PoseLibrary::load(&PoseLibrary::default_path(), &lim).expect("poses");
+    let poses = PoseLibrary::load_for(&PoseLibrary::default_path(), &robot).expect("poses");
     let tips: Vec<[f64; 3]> = (0..4)
         .map(|f| {
             let p = robot.fingertip_in_palm(f, &[0.1, 0.6, 0.8, 0.5]);

@@ -97,11 +97,7 @@ pub fn load_model(
 ) -> anyhow::Result<(kinematics::Robot, PoseLibrary)> {
     let robot = kinematics::Robot::from_urdf_file(model)
         .with_context(|| format!("load the robot model {}", model.display()))?;
-    let lim = |f: usize, j: usize| {
-        let l = robot.limits(kinematics::Robot::finger_joint(f, j));
-        (l.lower, l.upper)
-    };
-    let lib = PoseLibrary::load(poses, &lim)?;
+    let lib = PoseLibrary::load_for(poses, &robot)?;
     Ok((robot, lib))
 }
 

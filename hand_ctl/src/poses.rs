@@ -88,6 +88,16 @@ impl PoseLibrary {
         Self::parse(&text, &path.display().to_string(), limits)
     }
 
+    /// Loads a library file checked against the finger joint limits of
+    /// `robot` (the model the servo runs).
+    pub fn load_for(path: &Path, robot: &kinematics::Robot) -> Result<Self, PoseError> {
+        let limits = |f: usize, j: usize| {
+            let l = robot.limits(kinematics::Robot::finger_joint(f, j));
+            (l.lower, l.upper)
+        };
+        Self::load(path, &limits)
+    }
+
     /// Parses library text (`file` names it in errors).
     pub fn parse(
         text: &str,
@@ -168,11 +178,7 @@ mod tests {
         // (Which poses the shipped scripts need is DIAL's test, beside them.)
         let robot = kinematics::Robot::from_urdf_file(&kinematics::Robot::default_model_path())
             .expect("model");
-        let l = |f: usize, j: usize| {
-            let x = robot.limits(kinematics::Robot::finger_joint(f, j));
-            (x.lower, x.upper)
-        };
-        let lib = PoseLibrary::load(&PoseLibrary::default_path(), &l).expect("library");
+        let lib = PoseLibrary::load_for(&PoseLibrary::default_path(), &robot).expect("library");
         assert!(lib.get("open_hand").is_some(), "the start pose is missing");
     }
 

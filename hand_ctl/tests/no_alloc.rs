@@ -117,11 +117,7 @@ fn the_servo_loop_allocates_nothing_after_start_up() {
     };
     let robot =
         kinematics::Robot::from_urdf_file(&kinematics::Robot::default_model_path()).expect("robot");
-    let lim = |f: usize, j: usize| {
-        let l = robot.limits(kinematics::Robot::finger_joint(f, j));
-        (l.lower, l.upper)
-    };
-    let poses = PoseLibrary::load(&PoseLibrary::default_path(), &lim).expect("poses");
+    let poses = PoseLibrary::load_for(&PoseLibrary::default_path(), &robot).expect("poses");
     let cfg = ServoConfig {
         rate_hz: 1000.0,
         ..ServoConfig::default()

@@ -1,8 +1,11 @@
-//! The calls the hand servo makes inside its loop do not allocate:
-//! `fingertip_in_palm`, the palm-frame Jacobian, the fingertip IK and
-//! `forward_into` / `jacobian_into` with buffers made beforehand. A counting
-//! global allocator (per thread, so the test harness's own threads do not
-//! count) watches them.
+//! The calls made inside the real-time loops do not allocate: the hand
+//! servo's `fingertip_in_palm`, palm-frame Jacobian, fingertip IK and
+//! `forward_into` / `jacobian_into` with buffers made beforehand, and the
+//! teleoperation mapper's whole-body IK step (every buffer is made in
+//! `WholeBodyIk::new`; steps with every active set, a singular hold, a
+//! joint on its limit and an unreachable target). A counting global
+//! allocator (per thread, so the test harness's own threads do not count)
+//! watches them.
 
 mod common;
 
@@ -10,8 +13,8 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use common::robot;
-use kinematics::Robot;
-use nalgebra::{DMatrix, Point3};
+use kinematics::{FINGERS, Robot, WholeBodyIk, WholeBodyOptions};
+use nalgebra::{DMatrix, Point3, Vector3};
 
 struct Counting;
 
@@ -73,4 +76,32 @@ fn servo_loop_calls_do_not_allocate() {
 
     // The counter does count: forward() builds a new buffer.
     assert!(allocations_in(|| drop(std::hint::black_box(r.forward(&q)))) > 0);
+}
+
+#[test]
+fn whole_body_steps_do_not_allocate() {
+    let r = robot();
+    let mut ik = WholeBodyIk::new(r, WholeBodyOptions::default()).expect("default options");
+    let mut q = vec![0.3; r.dof()];
+    q[7] = r.limits(7).upper; // a finger joint on its limit
+    let here: Vec<Point3<f64>> = (0..FINGERS).map(|f| ik.contact_point(&q, f)).collect();
+    let near = |f: usize| Some(here[f] + Vector3::new(0.01, -0.02, 0.005));
+    let cases: [[Option<Point3<f64>>; FINGERS]; 4] = [
+        [near(0), near(1), near(2), near(3)],
+        [None, near(1), None, near(3)],
+        [None; FINGERS],
+        [Some(Point3::new(3.0, 3.0, 3.0)), None, None, None],
+    ];
+    let mut reports = 0;
+    let n = allocations_in(|| {
+        for _ in 0..20 {
+            for t in &cases {
+                if ik.step(&mut q, t, 0.01).is_ok() {
+                    reports += 1;
+                }
+            }
+        }
+    });
+    assert_eq!(reports, 80, "every step was served");
+    assert_eq!(n, 0, "{n} allocations in 80 steps");
 }

@@ -10,15 +10,8 @@ use shm_layout::arm::{ArmCommandKind, ArmOutcome};
 
 #[test]
 fn abort_mid_move_stops_the_arm() {
-    let Setup {
-        prefix: _,
-        dir: _dir,
-        link: _,
-        emu,
-        bridge: _bridge,
-        client: mut c,
-        guard: _guard,
-    } = Setup::start("armabort", |_| vec![]);
+    let mut setup = Setup::start("armabort", |_| vec![]);
+    let Setup { emu, client: c, .. } = &mut setup;
     let s = c.request(
         command(ArmCommandKind::Monitor, "SPEED 10"),
         Duration::from_secs(10),

@@ -17,15 +17,14 @@ use shm_layout::arm::{ArmCommandKind, ArmOutcome};
 
 #[test]
 fn a_bridge_that_stops_answering_makes_the_controller_stop_and_time_out() {
+    let mut setup = Setup::start("armalter", |_| vec![]);
     let Setup {
         prefix,
-        dir: _dir,
-        link: _,
         emu,
         bridge,
-        client: mut c,
-        guard: _guard,
-    } = Setup::start("armalter", |_| vec![]);
+        client: c,
+        ..
+    } = &mut setup;
     let start = c.request(
         command(ArmCommandKind::StreamStart, ""),
         Duration::from_secs(10),
@@ -48,18 +47,18 @@ fn a_bridge_that_stops_answering_makes_the_controller_stop_and_time_out() {
         })
     };
     let z = |emu: &Emu| arm_bridge::puma560::forward(&emu.q()).translation.z;
-    let z0 = z(&emu);
+    let z0 = z(emu);
     assert!(
-        wait_until(Duration::from_secs(5), || z0 - z(&emu) > 0.005),
+        wait_until(Duration::from_secs(5), || z0 - z(emu) > 0.005),
         "the arm does not follow the stream"
     );
 
     // The bridge stops answering.
     bridge.signal(Signal::SIGSTOP);
     std::thread::sleep(Duration::from_millis(60));
-    let z_stopped = z(&emu);
+    let z_stopped = z(emu);
     std::thread::sleep(Duration::from_millis(600));
-    let z_later = z(&emu);
+    let z_later = z(emu);
     assert!(
         (z_stopped - z_later).abs() < 0.0005,
         "the arm went on {} mm without answers",

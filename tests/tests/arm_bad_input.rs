@@ -14,16 +14,14 @@ use shm_layout::arm::{ArmCommandKind, ArmOutcome, TouchSense};
 
 #[test]
 fn lines_with_control_bytes_are_refused_by_the_cli_and_the_bridge() {
+    let mut setup = Setup::start("armsmuggle", |_| vec![]);
     let Setup {
         prefix,
-        dir: _dir,
-        link: _,
         emu,
-        bridge: _bridge,
-        client: mut c,
-        guard: _guard,
-    } = Setup::start("armsmuggle", |_| vec![]);
-    let mut watch = MotionWatch::new(&emu);
+        client: c,
+        ..
+    } = &mut setup;
+    let mut watch = MotionWatch::new(emu);
 
     // The CLI refuses before sending.
     for args in [
@@ -33,7 +31,7 @@ fn lines_with_control_bytes_are_refused_by_the_cli_and_the_bridge() {
         &["arm", "ex", "move_to_object\r"],
         &["arm", "move", "block_place\x1b"],
     ] {
-        let (status, out, err) = run("dexctl", args, &prefix);
+        let (status, out, err) = run("dexctl", args, prefix);
         assert!(!status.success(), "{args:?} accepted: {out}");
         assert!(err.contains("not printable ASCII"), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{err}");
@@ -59,7 +57,7 @@ fn lines_with_control_bytes_are_refused_by_the_cli_and_the_bridge() {
         assert_eq!(s.link_ok, 1, "{text:?} dropped the link");
     }
     assert!(
-        !watch.moved_within(&emu, Duration::from_millis(1000)),
+        !watch.moved_within(emu, Duration::from_millis(1000)),
         "the arm moved"
     );
     // And the link answers at once.
@@ -73,16 +71,14 @@ fn lines_with_control_bytes_are_refused_by_the_cli_and_the_bridge() {
 
 #[test]
 fn nan_and_absurd_touch_values_are_refused_naming_the_field() {
+    let mut setup = Setup::start("armtouchnan", |_| vec![]);
     let Setup {
         prefix,
-        dir: _dir,
-        link: _,
         emu,
-        bridge: _bridge,
-        client: mut c,
-        guard: _guard,
-    } = Setup::start("armtouchnan", |_| vec![]);
-    let mut watch = MotionWatch::new(&emu);
+        client: c,
+        ..
+    } = &mut setup;
+    let mut watch = MotionWatch::new(emu);
 
     for (args, flag) in [
         (&["arm", "touch", "--force", "0x0020", "NaN"][..], "--force"),
@@ -97,7 +93,7 @@ fn nan_and_absurd_touch_values_are_refused_naming_the_field() {
         (&["arm", "touch", "--floor-mm", "1e12"], "--floor-mm"),
         (&["arm", "touch", "--tactile", "--area", "5000"], "--area"),
     ] {
-        let (status, out, err) = run("dexctl", args, &prefix);
+        let (status, out, err) = run("dexctl", args, prefix);
         assert!(!status.success(), "{args:?} accepted: {out}");
         assert!(err.contains(flag), "{args:?}: {err}");
         assert!(err.contains("nothing was sent"), "{args:?}: {err}");
@@ -125,7 +121,7 @@ fn nan_and_absurd_touch_values_are_refused_naming_the_field() {
         assert_eq!(s.alter_mode, 0, "{field}: the path mode was entered");
     }
     assert!(
-        !watch.moved_within(&emu, Duration::from_millis(500)),
+        !watch.moved_within(emu, Duration::from_millis(500)),
         "the arm moved"
     );
     emu.shutdown();

@@ -28,15 +28,13 @@ fn code(c: ExitCode) -> String {
 
 #[test]
 fn arm_subcommands_report_outcomes_and_exit_codes() {
+    let mut setup = Setup::start("armcli", |_| vec![]);
     let Setup {
         prefix,
-        dir: _dir,
-        link: _,
         emu,
-        bridge: _bridge,
-        client: mut c,
-        guard: _guard,
-    } = Setup::start("armcli", |_| vec![]);
+        client: c,
+        ..
+    } = &mut setup;
     let ok = code(ExitCode::SUCCESS);
     let fail = code(ExitCode::FAILURE);
 
@@ -44,7 +42,7 @@ fn arm_subcommands_report_outcomes_and_exit_codes() {
         &args(ArmCmd::Ex {
             program: "move_to_object".into(),
         }),
-        &prefix,
+        prefix,
     )
     .unwrap();
     assert_eq!(code(ex), ok);
@@ -52,7 +50,7 @@ fn arm_subcommands_report_outcomes_and_exit_codes() {
         &args(ArmCmd::Ex {
             program: "no_such".into(),
         }),
-        &prefix,
+        prefix,
     )
     .unwrap();
     assert_eq!(code(bad), fail);
@@ -60,7 +58,7 @@ fn arm_subcommands_report_outcomes_and_exit_codes() {
         &args(ArmCmd::Cmd {
             line: "SPEED 40".into(),
         }),
-        &prefix,
+        prefix,
     )
     .unwrap();
     assert_eq!(code(raw), ok);
@@ -68,20 +66,20 @@ fn arm_subcommands_report_outcomes_and_exit_codes() {
         &args(ArmCmd::Move {
             location: "final_arm_pos".into(),
         }),
-        &prefix,
+        prefix,
     )
     .unwrap();
     assert_eq!(code(mv), ok);
     let mut w = args(ArmCmd::Where);
     w.json = true;
-    assert_eq!(code(run(&w, &prefix).unwrap()), ok);
+    assert_eq!(code(run(&w, prefix).unwrap()), ok);
 
     // `abort` stops the move under way: slow, so it is still going.
     let slow = run(
         &args(ArmCmd::Cmd {
             line: "SPEED 10".into(),
         }),
-        &prefix,
+        prefix,
     )
     .unwrap();
     assert_eq!(code(slow), ok);
@@ -91,7 +89,7 @@ fn arm_subcommands_report_outcomes_and_exit_codes() {
         wait_until(Duration::from_secs(10), || emu.q() != q0),
         "the move to abort never started"
     );
-    assert_eq!(code(run(&args(ArmCmd::Abort), &prefix).unwrap()), ok);
+    assert_eq!(code(run(&args(ArmCmd::Abort), prefix).unwrap()), ok);
     let q1 = emu.q();
     let t = Instant::now();
     while t.elapsed() < Duration::from_millis(500) {

@@ -29,17 +29,15 @@ fn many_locations(dir: &std::path::Path, n: usize) -> std::path::PathBuf {
 
 #[test]
 fn arm_cmd_prints_the_whole_output_and_the_speed_stays_true() {
+    let mut setup = Setup::start("armcmdout", |dir| vec![many_locations(dir, 40)]);
     let Setup {
         prefix,
-        dir: _dir,
-        link: _,
         emu,
-        bridge: _bridge,
-        client: mut c,
-        guard: _guard,
-    } = Setup::start("armcmdout", |dir| vec![many_locations(dir, 40)]);
+        client: c,
+        ..
+    } = &mut setup;
 
-    let (status, out, err) = run("dexctl", &["arm", "cmd", "WHERE"], &prefix);
+    let (status, out, err) = run("dexctl", &["arm", "cmd", "WHERE"], prefix);
     assert!(status.success(), "{out}{err}");
     let lines: Vec<&str> = out.lines().collect();
     let header = lines
@@ -58,7 +56,7 @@ fn arm_cmd_prints_the_whole_output_and_the_speed_stays_true() {
         "the joints line is missing: {out}"
     );
 
-    let (status, out, err) = run("dexctl", &["arm", "cmd", "LISTL"], &prefix);
+    let (status, out, err) = run("dexctl", &["arm", "cmd", "LISTL"], prefix);
     assert!(status.success(), "{out}{err}");
     assert!(
         out.len() > 2 * shm_layout::arm::ARM_REPLY_PART_BYTES,
@@ -69,12 +67,12 @@ fn arm_cmd_prints_the_whole_output_and_the_speed_stays_true() {
     }
     assert!(!out.contains("cut"), "{out}");
 
-    let (status, out, err) = run("dexctl", &["arm", "cmd", "WHERE", "--json"], &prefix);
+    let (status, out, err) = run("dexctl", &["arm", "cmd", "WHERE", "--json"], prefix);
     assert!(status.success(), "{out}{err}");
     let j: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!(j["output"].as_array().map(Vec::len), Some(3), "{j}");
 
-    let (status, out, err) = run("dexctl", &["arm", "cmd", "SPEED 37"], &prefix);
+    let (status, out, err) = run("dexctl", &["arm", "cmd", "SPEED 37"], prefix);
     assert!(status.success(), "{out}{err}");
     assert!(
         c.wait_state(Duration::from_secs(2), |s| s.speed_percent == 37.0)
@@ -82,7 +80,7 @@ fn arm_cmd_prints_the_whole_output_and_the_speed_stays_true() {
         "arm/state.speed_percent stale after SPEED 37: {:?}",
         c.last.map(|s| s.speed_percent)
     );
-    let (_, out, _) = run("dexctl", &["arm", "where"], &prefix);
+    let (_, out, _) = run("dexctl", &["arm", "where"], prefix);
     assert!(out.contains("speed 37%"), "{out}");
     emu.shutdown();
 }
@@ -93,7 +91,7 @@ fn output_into_a_closed_pipe_ends_quietly() {
     let _guard = PrefixGuard(prefix.clone());
     let dir = tempfile::tempdir().unwrap();
     let link = dir.path().join("arm");
-    let emu = Emu::start(&link, &[]);
+    let mut emu = Emu::start(&link, &[]);
     let _bridge = bridge(&prefix, &link, dir.path());
     Client::new(&prefix).wait_link();
 

@@ -36,15 +36,13 @@ fn set_estop(
 
 #[test]
 fn a_latched_estop_aborts_the_arm_and_refuses_requests_until_cleared() {
+    let mut setup = Setup::start("armestop", |_| vec![]);
     let Setup {
-        prefix: _,
-        dir: _dir,
-        link: _,
         emu,
         bridge,
-        client: mut c,
-        guard: _guard,
-    } = Setup::start("armestop", |_| vec![]);
+        client: c,
+        ..
+    } = &mut setup;
     let health = c
         .ipc
         .subscriber::<Health>(&services::SYSTEM_HEALTH)

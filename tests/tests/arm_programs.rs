@@ -38,7 +38,7 @@ fn ex_ends_at_the_programs_location_and_errors_are_typed() {
     let far = dir.path().join("far.v2");
     std::fs::write(&far, ".LOCATIONS\nmoon 3000 0 500 0 180 0\n.END\n").unwrap();
     let link = dir.path().join("arm");
-    let emu = Emu::start(&link, &[far]);
+    let mut emu = Emu::start(&link, &[far]);
     let _bridge = bridge(&prefix, &link, dir.path());
     let mut c = Client::new(&prefix);
     c.wait_link();

@@ -10,15 +10,13 @@ use shm_layout::arm::{ArmCommandKind, ArmOutcome};
 
 #[test]
 fn the_bridge_reconnects_when_the_port_comes_back() {
+    let mut setup = Setup::start("armreconn", |_| vec![]);
     let Setup {
-        prefix: _,
-        dir: _dir,
         link,
         emu,
-        bridge: _bridge,
-        client: mut c,
-        guard: _guard,
-    } = Setup::start("armreconn", |_| vec![]);
+        client: c,
+        ..
+    } = &mut setup;
 
     emu.shutdown();
     let down = c.wait_state(Duration::from_secs(10), |s| s.link_ok == 0);
@@ -34,7 +32,7 @@ fn the_bridge_reconnects_when_the_port_comes_back() {
     assert_eq!(outcome(&s), ArmOutcome::Failed);
     assert!(s.message.as_str().contains("link down"), "{}", s.message);
 
-    let emu = Emu::start(&link, &[]);
+    let mut emu = Emu::start(link, &[]);
     c.wait_link();
     let s = c.request(
         command(ArmCommandKind::MoveTo, "block_grasp"),

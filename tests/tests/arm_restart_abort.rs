@@ -20,25 +20,26 @@ use shm_layout::monotonic_ns;
 /// bridge and checks by the emulated joints that the arm stops by the time
 /// the new bridge's link is up; prints the delays.
 fn kill_bridge_mid_program(tag: &str, latch: bool) {
+    let mut setup = Setup::start(tag, |dir| vec![long_program(dir)]);
     let Setup {
         prefix,
         dir,
         link,
         emu,
-        bridge: mut first,
-        client: mut c,
-        guard: _guard,
-    } = Setup::start(tag, |dir| vec![long_program(dir)]);
+        bridge: first,
+        client: c,
+        ..
+    } = &mut setup;
     let s = c.request(
         command(ArmCommandKind::Monitor, "SPEED 10"),
         Duration::from_secs(10),
     );
     assert_eq!(outcome(&s), ArmOutcome::Done, "{}", s.message);
 
-    let mut watch = MotionWatch::new(&emu);
-    let _ex = Proc::spawn("dexctl", &["arm", "ex", "long_sweep"], &prefix, dir.path());
+    let mut watch = MotionWatch::new(emu);
+    let _ex = Proc::spawn("dexctl", &["arm", "ex", "long_sweep"], prefix, dir.path());
     assert!(
-        wait_until(Duration::from_secs(10), || watch.sample(&emu)),
+        wait_until(Duration::from_secs(10), || watch.sample(emu)),
         "long_sweep did not start: {}",
         first.stderr()
     );
@@ -53,7 +54,7 @@ fn kill_bridge_mid_program(tag: &str, latch: bool) {
     }
     // With no bridge, nothing stops the controller: the program goes on.
     assert!(
-        watch.moved_within(&emu, Duration::from_millis(300)),
+        watch.moved_within(emu, Duration::from_millis(300)),
         "the arm stopped by itself: the test shows nothing"
     );
 
@@ -62,7 +63,7 @@ fn kill_bridge_mid_program(tag: &str, latch: bool) {
     c.last = None;
     let restart = Instant::now();
     let restart_ns = monotonic_ns();
-    let second = bridge(&prefix, &link, dir.path());
+    let second = bridge(prefix, link, dir.path());
     assert!(
         c.wait_state(Duration::from_secs(20), |s| s.link_ok == 1
             && s.time_ns > restart_ns)
@@ -72,7 +73,7 @@ fn kill_bridge_mid_program(tag: &str, latch: bool) {
     );
     let linked = restart.elapsed();
     // Stopped by the time the link is up (ABORT goes first), and stays so.
-    watch.moved_within(&emu, Duration::from_millis(1500));
+    watch.moved_within(emu, Duration::from_millis(1500));
     let stopped = watch.last_change.duration_since(restart);
     assert!(
         stopped < linked + Duration::from_millis(100),

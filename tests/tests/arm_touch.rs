@@ -74,15 +74,14 @@ fn sensing(prefix: String, emu: Arc<std::sync::Mutex<arm_common::Joints>>, stop:
 
 #[test]
 fn move_until_touch_stops_on_the_table_and_the_floor_limit_fails() {
+    let mut setup = Setup::start("armtouch", |_| vec![]);
     let Setup {
         prefix,
-        dir: _dir,
-        link: _,
         emu,
         bridge,
-        client: mut c,
-        guard: _guard,
-    } = Setup::start("armtouch", |_| vec![]);
+        client: c,
+        ..
+    } = &mut setup;
     let stop = Arc::new(AtomicBool::new(false));
     let sim = {
         let (p, j, s) = (prefix.clone(), emu.joints.clone(), stop.clone());

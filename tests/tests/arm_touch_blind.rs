@@ -11,15 +11,8 @@ use shm_layout::arm::{ArmCommandKind, ArmOutcome, TouchSense};
 
 #[test]
 fn move_until_touch_without_its_sense_fails_without_descending() {
-    let Setup {
-        prefix: _,
-        dir: _dir,
-        link: _,
-        emu,
-        bridge: _bridge,
-        client: mut c,
-        guard: _guard,
-    } = Setup::start("armblind", |_| vec![]);
+    let mut setup = Setup::start("armblind", |_| vec![]);
+    let Setup { emu, client: c, .. } = &mut setup;
     for (sense, service) in [
         (TouchSense::Force, "hand/state"),
         (TouchSense::Tactile, "tactile/scan"),

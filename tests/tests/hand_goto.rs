@@ -17,12 +17,9 @@ fn goto_a_named_pose_arrives_at_the_library_angles() {
     assert_eq!(done.outcome, Outcome::Reached.as_u8(), "{:?}", done.message);
     // The pose as the shipped library gives it (degrees).
     let robot = hand_support::robot();
-    let lim = |f: usize, j: usize| {
-        let l = robot.limits(kinematics::Robot::finger_joint(f, j));
-        (l.lower, l.upper)
-    };
-    let lib = hand_ctl::poses::PoseLibrary::load(&hand_support::models().join("poses.toml"), &lim)
-        .expect("pose library");
+    let lib =
+        hand_ctl::poses::PoseLibrary::load_for(&hand_support::models().join("poses.toml"), &robot)
+            .expect("pose library");
     let want: [[f64; 4]; 4] = lib
         .get("3_fing_preshape")
         .expect("3_fing_preshape")

@@ -69,11 +69,7 @@ impl Plant {
 
 fn servo(p: &Plant) -> Servo {
     let robot = Robot::from_urdf_file(&Robot::default_model_path()).expect("model");
-    let lim = |f: usize, j: usize| {
-        let l = robot.limits(Robot::finger_joint(f, j));
-        (l.lower, l.upper)
-    };
-    let poses = PoseLibrary::load(&PoseLibrary::default_path(), &lim).expect("poses");
+    let poses = PoseLibrary::load_for(&PoseLibrary::default_path(), &robot).expect("poses");
     Servo::new(ServoConfig::default(), robot, poses, &p.q)
 }
 

@@ -82,7 +82,7 @@ impl Emu {
     }
 
     /// Stops the controller and closes the PTY (the port goes away).
-    pub fn shutdown(mut self) {
+    pub fn shutdown(&mut self) {
         self.stop.store(true, Ordering::SeqCst);
         if let Some(t) = self.thread.take() {
             let _ = t.join();
