@@ -6,8 +6,11 @@
 //!   running set (`status`, `stop`, `clean`, `world`);
 //! - [`dial`]: the DIAL timeline-script engine (`dexctl check`, `dexctl run`);
 //! - [`latency`]: end-to-end latency measurement (`dexctl latency`) and its
-//!   echo process.
+//!   echo process;
+//! - [`teleop`]: the teleoperation front end: TUIO input, finger
+//!   registration, the touch → target mapping, touch traces.
 
 pub mod dial;
 pub mod latency;
 pub mod launch;
+pub mod teleop;

@@ -80,6 +80,8 @@ enum Command {
     Run(supervisor::dial::cli::RunArgs),
     /// Measure the latency of every path of the running set: table, plots, JSON.
     Latency(supervisor::latency::LatencyArgs),
+    /// Teleoperation from a TUIO touch surface: record or replay a touch trace.
+    Teleop(supervisor::teleop::cli::TeleopArgs),
 }
 
 fn prefix(cli: &Option<String>, loaded: Option<&manifest::Loaded>) -> String {
@@ -114,6 +116,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             up::up(&loaded, plan).map(|()| ExitCode::SUCCESS)
         }
         Command::Check(args) => supervisor::dial::cli::check(&args),
+        Command::Teleop(args) => supervisor::teleop::cli::run(&args).map(|()| ExitCode::SUCCESS),
         tool => {
             let prefix = prefix(&cli.prefix, None);
             let ok = |r: anyhow::Result<()>| r.map(|()| ExitCode::SUCCESS);
@@ -141,7 +144,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 Command::World { json } => ok(world_cmd::world(&prefix, json)),
                 Command::Stop { clear } => ok(stop::stop(&prefix, clear)),
                 Command::Clean => ok(clean::clean(&prefix)),
-                Command::Up { .. } | Command::Check(_) => unreachable!("handled above"),
+                Command::Up { .. } | Command::Check(_) | Command::Teleop(_) => {
+                    unreachable!("handled above")
+                }
             };
             // A tool that finds no set running must not leave the prefix's
             // shared memory behind (refused while any process of it lives).

@@ -57,6 +57,8 @@ pub struct Manifest {
     pub hand_ctl: HandCfg,
     #[serde(default)]
     pub arm_bridge: ArmCfg,
+    /// Teleoperation (`[teleop]`); absent: the defaults of `dexctl teleop`.
+    pub teleop: Option<crate::teleop::config::TeleopConfig>,
 }
 
 /// How the supervisor watches the set.
@@ -395,6 +397,14 @@ impl Loaded {
     /// Checks values that TOML types alone don't pin down.
     pub fn validate(&self) -> Result<(), ManifestError> {
         let m = &self.manifest;
+        if let Some(Err(e)) = m.teleop.as_ref().map(|t| t.validate()) {
+            return Err(ManifestError {
+                file: self.file.clone(),
+                line_col: None,
+                key: format!("teleop.{}", e.key),
+                message: e.message,
+            });
+        }
         if let Some(p) = &m.prefix
             && dex_runtime::ipc::validate_prefix(p.get_ref()).is_err()
         {
@@ -631,6 +641,24 @@ mod tests {
         assert!(l.manifest.hw_emu.enabled);
         assert_eq!(l.manifest.hw_emu.emulate.get_ref().len(), 3);
         assert_eq!(*l.manifest.hand_ctl.rate_hz.get_ref(), 250);
+    }
+
+    #[test]
+    fn a_teleop_table_is_read_and_its_values_checked_at_their_line() {
+        let l = parse("[teleop]\nrate_hz = 50\n", "set.toml", Path::new("/lab")).unwrap();
+        let t = l.manifest.teleop.unwrap();
+        assert_eq!((t.rate_hz, t.stale_s), (50, 0.1));
+        assert!(builtin().manifest.teleop.is_none());
+        let e = err("[teleop]\nrate_hz = 50\ntilt_alpha = 2.0\n");
+        assert!(
+            e.starts_with("set.toml:3:14: key `teleop.tilt_alpha`"),
+            "{e}"
+        );
+        assert!(e.contains("found 2"), "{e}");
+        let e = err("[teleop]\nscroll = 1\n");
+        assert!(e.starts_with("set.toml:2:1: key `teleop.scroll`"), "{e}");
+        let e = err("[teleop]\nheight_min_m = 0.3\nheight_max_m = 0.2\n");
+        assert!(e.starts_with("set.toml: key `teleop.height_max_m`"), "{e}");
     }
 
     #[test]

@@ -1,0 +1,105 @@
+//! `dexctl teleop --record FILE` and `--replay FILE`: touch traces through
+//! the real UDP path. Recording listens on the TUIO address and writes every
+//! datagram with its arrival time (until Ctrl-C or `--count`); replaying
+//! sends each one to the TUIO address at its recorded time. Both print a
+//! one-line summary on stderr, decoded by the same decoder the mapper uses.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+
+use super::config::DEFAULT_TUIO;
+use super::listener::TuioListener;
+use super::trace::{TraceWriter, load_trace, record, replay};
+use super::tuio::TuioDecoder;
+
+/// Arguments of `dexctl teleop`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TeleopArgs {
+    /// UDP address of the TUIO input: listened on, or sent to by --replay
+    /// (default 127.0.0.1:3333; another address only when given here).
+    #[arg(long, value_name = "ADDR:PORT")]
+    pub tuio: Option<SocketAddr>,
+    /// Record the TUIO datagrams arriving on --tuio into FILE (until Ctrl-C or --count).
+    #[arg(long, value_name = "FILE", conflicts_with = "replay")]
+    pub record: Option<PathBuf>,
+    /// Send the datagrams of trace FILE to --tuio at their recorded times.
+    #[arg(long, value_name = "FILE")]
+    pub replay: Option<PathBuf>,
+    /// With --record: stop after this many datagrams.
+    #[arg(long, requires = "record")]
+    pub count: Option<u64>,
+}
+
+impl TeleopArgs {
+    fn addr(&self) -> SocketAddr {
+        self.tuio.unwrap_or(DEFAULT_TUIO)
+    }
+}
+
+/// Runs `dexctl teleop` with `--record` or `--replay`.
+pub fn run(args: &TeleopArgs) -> anyhow::Result<()> {
+    if let Some(path) = &args.record {
+        return record_cmd(args.addr(), path, args.count);
+    }
+    if let Some(path) = &args.replay {
+        return replay_cmd(args.addr(), path);
+    }
+    bail!(
+        "the teleoperation mapper is not part of this build yet: use --record FILE or --replay FILE"
+    )
+}
+
+fn record_cmd(addr: SocketAddr, path: &Path, count: Option<u64>) -> anyhow::Result<()> {
+    let stop = dex_runtime::process::install_termination_handler();
+    let mut listener = TuioListener::bind(addr)?;
+    let file =
+        File::create(path).with_context(|| format!("--record: create {}", path.display()))?;
+    let mut writer = TraceWriter::new(BufWriter::new(file))
+        .with_context(|| format!("--record: write {}", path.display()))?;
+    eprintln!(
+        "recording TUIO on {} into {} (Ctrl-C stops)",
+        listener.local_addr()?,
+        path.display()
+    );
+    let n = record(
+        &mut listener,
+        &mut writer,
+        Duration::from_millis(100),
+        |n| stop.load(std::sync::atomic::Ordering::Relaxed) || count.is_some_and(|c| n >= c),
+    )
+    .with_context(|| format!("--record: {}", path.display()))?;
+    let mut out = writer
+        .finish()
+        .with_context(|| format!("--record: write {}", path.display()))?;
+    out.flush()?;
+    eprintln!("recorded {n} datagrams into {}", path.display());
+    Ok(())
+}
+
+fn replay_cmd(addr: SocketAddr, path: &Path) -> anyhow::Result<()> {
+    let trace = load_trace(path).context("--replay")?;
+    let mut dec = TuioDecoder::new();
+    let mut frames = Vec::new();
+    for r in &trace {
+        dec.feed(&r.datagram, r.t_ns, &mut frames);
+    }
+    let span = trace.last().map_or(0, |r| r.t_ns) as f64 * 1e-9;
+    eprintln!(
+        "replaying {} datagrams ({} TUIO frames, {} dropped by the decoder) over {span:.2} s to {addr}",
+        trace.len(),
+        frames.len(),
+        dec.counters().dropped()
+    );
+    let stats = replay(&trace, addr).with_context(|| format!("--replay: send to {addr}"))?;
+    eprintln!(
+        "sent {} datagrams, worst lateness {:.2} ms",
+        stats.sent,
+        stats.max_late.as_secs_f64() * 1e3
+    );
+    Ok(())
+}

@@ -1,0 +1,161 @@
+//! The UDP socket TUIO arrives on. It binds loopback by default
+//! ([`super::config::DEFAULT_TUIO_ADDR`]); another address only when the
+//! caller passes one (`--tuio`, the manifest's `teleop.tuio`).
+//!
+//! The mapper loop waits on "a datagram arrived or the next tick is due":
+//! [`TuioListener::recv_until`] returns the next datagram, or `None` once the
+//! deadline passes, so the loop steps on a frame at once and on its tick
+//! otherwise. Blocking std sockets with a read timeout serve: one socket,
+//! one thread, nothing to multiplex.
+
+use std::io;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::Instant;
+
+/// Largest datagram accepted (the UDP maximum); longer ones are truncated
+/// by the kernel and then fail to decode, which the decoder counts.
+pub const MAX_DATAGRAM: usize = 65_536;
+
+/// A bound TUIO socket.
+#[derive(Debug)]
+pub struct TuioListener {
+    socket: UdpSocket,
+    buf: Vec<u8>,
+}
+
+/// A datagram from [`TuioListener::recv_until`].
+#[derive(Debug)]
+pub struct Datagram<'a> {
+    pub bytes: &'a [u8],
+    pub from: SocketAddr,
+    /// When `recv` returned it (monotonic).
+    pub at: Instant,
+}
+
+impl TuioListener {
+    /// Binds `addr` (port 0: an ephemeral port, see [`Self::local_addr`]).
+    pub fn bind(addr: SocketAddr) -> io::Result<Self> {
+        let socket = UdpSocket::bind(addr).map_err(|e| {
+            io::Error::new(e.kind(), format!("cannot bind the TUIO socket {addr}: {e}"))
+        })?;
+        Ok(Self {
+            socket,
+            buf: vec![0; MAX_DATAGRAM],
+        })
+    }
+
+    /// The address actually bound.
+    pub fn local_addr(&self) -> io::Result<SocketAddr> {
+        self.socket.local_addr()
+    }
+
+    /// The next datagram, waiting at most until `deadline`; `Ok(None)` when
+    /// it passed first (a deadline already past still takes a datagram
+    /// that is waiting). Errors are the socket's, not the sender's.
+    pub fn recv_until(&mut self, deadline: Instant) -> io::Result<Option<Datagram<'_>>> {
+        let now = Instant::now();
+        let wait = deadline.saturating_duration_since(now);
+        if wait.is_zero() {
+            self.socket.set_nonblocking(true)?;
+        } else {
+            self.socket.set_nonblocking(false)?;
+            self.socket.set_read_timeout(Some(wait))?;
+        }
+        match self.socket.recv_from(&mut self.buf) {
+            Ok((n, from)) => Ok(Some(Datagram {
+                bytes: &self.buf[..n],
+                from,
+                at: Instant::now(),
+            })),
+            // Timed out, or a signal (Ctrl-C) interrupted the wait.
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock
+                        | io::ErrorKind::TimedOut
+                        | io::ErrorKind::Interrupted
+                ) =>
+            {
+                Ok(None)
+            }
+            // A previous send_to on this socket that bounced; not ours to act on.
+            Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::Duration;
+
+    use super::*;
+    use crate::teleop::builder::{SetArgs, cursor_bundle};
+    use crate::teleop::tuio::{CursorEvent, TuioDecoder};
+
+    fn loopback() -> TuioListener {
+        TuioListener::bind(SocketAddr::from(([127, 0, 0, 1], 0))).unwrap()
+    }
+
+    #[test]
+    fn real_udp_datagrams_decode_into_cursors() {
+        let mut l = loopback();
+        let to = l.local_addr().unwrap();
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let sets = [
+            SetArgs::at(7, 0.25, 0.5),
+            SetArgs::at(9, 0.75, 0.5).moving(0.1, 0.0),
+        ];
+        tx.send_to(&cursor_bundle(Some("pad@127.0.0.1"), &[7, 9], &sets, 1), to)
+            .unwrap();
+        tx.send_to(
+            &cursor_bundle(Some("pad@127.0.0.1"), &[9], &sets[1..], 2),
+            to,
+        )
+        .unwrap();
+        let mut dec = TuioDecoder::new();
+        let mut frames = Vec::new();
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while frames.len() < 2 {
+            let d = l
+                .recv_until(deadline)
+                .unwrap()
+                .expect("datagrams within 5 s");
+            assert_eq!(d.from, tx.local_addr().unwrap());
+            dec.feed(d.bytes, 0, &mut frames);
+        }
+        assert_eq!(frames[0].events.len(), 2);
+        assert!(matches!(frames[1].events[0], CursorEvent::Removed(c) if c.key.session == 7));
+        let live: Vec<_> = dec.cursors().collect();
+        assert_eq!(live.len(), 1);
+        assert_eq!((live[0].x, live[0].vx), (0.75, 0.1));
+        assert_eq!(dec.source_name(live[0].key.source), Some("pad@127.0.0.1"));
+    }
+
+    #[test]
+    fn recv_until_returns_none_when_the_deadline_passes() {
+        let mut l = loopback();
+        let deadline = Instant::now() + Duration::from_millis(20);
+        assert!(l.recv_until(deadline).unwrap().is_none());
+        assert!(Instant::now() >= deadline);
+        // A deadline in the past polls.
+        assert!(l.recv_until(deadline).unwrap().is_none());
+    }
+
+    #[test]
+    fn a_waiting_datagram_is_taken_even_past_the_deadline() {
+        let mut l = loopback();
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        tx.send_to(b"x", l.local_addr().unwrap()).unwrap();
+        // Wait for it to be queued, then poll with a past deadline.
+        let until = Instant::now() + Duration::from_secs(5);
+        let got = loop {
+            if let Some(d) = l.recv_until(Instant::now()).unwrap() {
+                break d.bytes.to_vec();
+            }
+            assert!(Instant::now() < until, "datagram never arrived");
+            std::thread::yield_now();
+        };
+        assert_eq!(got, b"x");
+    }
+}
