@@ -21,6 +21,9 @@
 //!   the robot holds. The next touch closes it ([`RegEvent::ClutchClosed`]):
 //!   the mapping re-anchors (see `mapping`). The clutch starts open.
 //!
+//! Cursors of every source compete for the same four fingers, first come
+//! first served: two trackers at once drive one hand, never two.
+//!
 //! Pure logic: time comes in with each frame (`Frame::now_ns`).
 
 use super::tuio::{CursorEvent, CursorKey, Frame};

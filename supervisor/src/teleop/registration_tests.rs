@@ -244,3 +244,48 @@ fn the_last_non_zero_velocity_is_kept_when_a_touch_stops() {
     p.frame(200, &[(1, 0.6, 0.5)]);
     assert_eq!(p.reg.touch(Finger::Thumb).unwrap().last_motion, Some(m));
 }
+
+mod properties {
+    use proptest::prelude::*;
+
+    use super::*;
+
+    proptest! {
+        /// Whatever touches come and go, a session keeps its finger while it
+        /// touches, no finger has two sessions, and the clutch is open
+        /// exactly when no finger touches.
+        #[test]
+        fn identity_follows_the_session_while_it_touches(
+            frames in proptest::collection::vec(
+                proptest::collection::btree_map(0i32..7, (0.0f32..=1.0, 0.0f32..=1.0), 0..6),
+                1..60,
+            ),
+            gaps_ms in proptest::collection::vec(1u64..400, 60),
+        ) {
+            let mut p = Pad::new();
+            let mut t = 0;
+            let mut seen: std::collections::BTreeMap<i32, Finger> = Default::default();
+            for (i, touches) in frames.iter().enumerate() {
+                t += gaps_ms[i];
+                let list: Vec<_> = touches.iter().map(|(&s, &(x, y))| (s, x, y)).collect();
+                p.frame(t, &list);
+                let mut fingers = Vec::new();
+                for touch in p.reg.touching() {
+                    let s = touch.key.session;
+                    if let Some(f) = seen.get(&s) {
+                        prop_assert_eq!(*f, touch.finger, "session {} changed finger", s);
+                    }
+                    seen.insert(s, touch.finger);
+                    fingers.push(touch.finger);
+                }
+                // Sessions no longer touching may come back as new touches.
+                seen.retain(|s, _| touches.contains_key(s));
+                let n = fingers.len();
+                fingers.dedup();
+                prop_assert_eq!(fingers.len(), n);
+                prop_assert_eq!(p.reg.clutch_open(), n == 0);
+                prop_assert!(n <= touches.len().min(FINGER_COUNT));
+            }
+        }
+    }
+}

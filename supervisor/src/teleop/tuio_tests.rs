@@ -427,3 +427,59 @@ fn velocities_and_acceleration_are_passed_through() {
         (0.25, -0.75, 2.5, 1_000)
     );
 }
+
+mod properties {
+    use proptest::prelude::*;
+
+    use super::*;
+
+    fn any_set() -> impl Strategy<Value = SetArgs> {
+        let coord = prop_oneof![
+            8 => 0.0f32..=1.0,
+            1 => -0.2f32..1.2,
+            1 => Just(f32::NAN),
+        ];
+        (0i32..6, coord.clone(), coord, -2.0f32..2.0)
+            .prop_map(|(s, x, y, v)| SetArgs::at(s, x, y).moving(v, -v))
+    }
+
+    fn any_frame() -> impl Strategy<Value = (Option<&'static str>, Vec<i32>, Vec<SetArgs>, i32)> {
+        (
+            prop_oneof![Just(None), Just(Some("a@x")), Just(Some("b@y"))],
+            proptest::collection::vec(0i32..6, 0..5),
+            proptest::collection::vec(any_set(), 0..5),
+            -1i32..300,
+        )
+    }
+
+    proptest! {
+        #[test]
+        fn arbitrary_bytes_never_panic_and_are_counted(data in proptest::collection::vec(any::<u8>(), 0..256)) {
+            let mut dec = TuioDecoder::new();
+            let mut frames = Vec::new();
+            dec.feed(&data, 0, &mut frames);
+            prop_assert!(frames.len() <= 1);
+            prop_assert_eq!(dec.cursors().count(), frames.first().map_or(0, |f| f.events.len()));
+        }
+
+        #[test]
+        fn live_cursors_are_always_on_the_surface_and_alive(frames in proptest::collection::vec(any_frame(), 1..40)) {
+            let mut dec = TuioDecoder::new();
+            let mut out = Vec::new();
+            for (src, alive, sets, fseq) in &frames {
+                out.clear();
+                dec.feed(&cursor_bundle(*src, alive, sets, *fseq), 0, &mut out);
+                for f in &out {
+                    // After an applied frame its source's cursors are all in its alive list.
+                    for c in dec.cursors().filter(|c| c.key.source == f.source) {
+                        prop_assert!(alive.contains(&c.key.session), "{c:?} not in {alive:?}");
+                    }
+                }
+            }
+            for c in dec.cursors() {
+                prop_assert!((0.0..=1.0).contains(&c.x) && (0.0..=1.0).contains(&c.y), "{c:?}");
+                prop_assert!(c.vx.is_finite() && c.vy.is_finite());
+            }
+        }
+    }
+}
