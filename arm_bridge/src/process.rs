@@ -18,9 +18,21 @@
 //! restarted stops whatever its predecessor started, and a latched e-stop
 //! is enforced at once however it was latched while the bridge was gone.
 //!
+//! Streaming: `stream_start` enters the real-time path mode (and ends
+//! `done` at once); each `stream_increment` is the pose change of the next
+//! 28 ms cycle (newest wins; a cycle without one gets zero, so a stream
+//! that stops sending stops the arm). `stream_stop` and a second
+//! `stream_start` act at once, not through the queue (which waits while
+//! the path mode runs): the stop leaves the mode, the arm holds, and the
+//! stop ends `done` with the final pose; the second start is answered
+//! `done`, naming the stream that goes on. ABORT and the e-stop leave the
+//! mode too, failing the stream start's id. In the path mode the joints in
+//! `arm/state` are solved from the status packets' poses.
+//!
 //! Text for the controller (raw lines, program and location names) must be
-//! printable ASCII, and move-until-touch fields sane: checked on receipt,
-//! refused with the reason.
+//! printable ASCII, move-until-touch fields sane, and stream increments
+//! finite and within one cycle's reach ([`check_increment`]): checked on
+//! receipt, refused with the reason.
 
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
@@ -41,6 +53,7 @@ use shm_layout::{FixedText, monotonic_ns, services};
 use crate::alter::AlterSession;
 use crate::link::{Link, SerialLink};
 use crate::protocol::{LEAVE, WhereReply};
+use crate::puma560;
 use crate::touch::{DEFAULT_DEPTH_M, TouchSpec, TouchWatch};
 use crate::val2::{Val2, Val2Error};
 
@@ -299,6 +312,14 @@ impl Bridge {
                 } = &mut self.active
                 {
                     let i = c.increment;
+                    let a_rad = session
+                        .last
+                        .map_or(0.0, |p| p.location().oat_deg[1].to_radians());
+                    if let Err(e) = check_turn(&i, a_rad) {
+                        let m = format!("refused: {e}");
+                        self.finish(c.request_id, ArmOutcome::Failed, &m);
+                        return;
+                    }
                     let mm_deg = [
                         i[0] * 1000.0,
                         i[1] * 1000.0,
@@ -316,6 +337,18 @@ impl Bridge {
                     );
                 }
             }
+            // The stream's own controls act on the path mode at once: the
+            // queue is not served while it runs.
+            ArmCommandKind::StreamStop if self.stream_id().is_some() => {
+                self.stop_stream(c.request_id);
+            }
+            ArmCommandKind::StreamStart if let Some(running) = self.stream_id() => self.finish(
+                c.request_id,
+                ArmOutcome::Done,
+                &format!(
+                    "already streaming (the real-time path mode of request {running} goes on; send stream_stop to end it)"
+                ),
+            ),
             _ if self.estop => self.finish(
                 c.request_id,
                 ArmOutcome::Failed,
@@ -325,6 +358,54 @@ impl Bridge {
                 self.finish(c.request_id, ArmOutcome::Failed, "arm command queue full")
             }
             _ => self.queue.push_back(c),
+        }
+    }
+
+    /// The id of the stream start whose path mode runs (not a descent).
+    fn stream_id(&self) -> Option<u64> {
+        match &self.active {
+            Active::Alter {
+                id, touch: None, ..
+            } => Some(*id),
+            _ => None,
+        }
+    }
+
+    /// `stream_stop` of the running stream: the path mode left at once
+    /// (the arm holds where the last cycle put it); the request ends once a
+    /// WHERE has the final pose and joints. Requests queued behind the
+    /// stream run after it.
+    fn stop_stream(&mut self, id: u64) {
+        let Active::Alter {
+            id: start, session, ..
+        } = std::mem::replace(&mut self.active, Active::Idle)
+        else {
+            return;
+        };
+        self.state.alter_mode = 0;
+        self.state.moving = 0;
+        let Some(v) = self.client.as_mut() else {
+            self.finish(id, ArmOutcome::Failed, "serial link down: no stream to stop");
+            return;
+        };
+        if let Err(e) = session.leave(v, Duration::from_millis(500)) {
+            let m = format!("stream_stop: {e}");
+            self.finish(id, ArmOutcome::Failed, &m);
+            self.idle_known = false;
+            self.link_down(&m);
+            return;
+        }
+        let msg = format!("stream of request {start} stopped: path mode left, arm holds");
+        match v.start("WHERE", Duration::from_millis(500)) {
+            Ok(()) => {
+                self.active = Active::Where {
+                    then: Some((id, ArmOutcome::Done, msg)),
+                }
+            }
+            Err(e) => {
+                self.finish(id, ArmOutcome::Done, &msg);
+                self.link_down(&e.to_string());
+            }
         }
     }
 
@@ -770,9 +851,17 @@ impl Bridge {
             Ok(fresh) => {
                 if fresh && let Some(p) = session.last {
                     let loc = p.location();
-                    let t = loc.to_pose().translation.vector;
+                    let pose = loc.to_pose();
+                    let t = pose.translation.vector;
                     self.state.wrist_m = [t.x, t.y, t.z];
                     self.state.wrist_oat_rad = loc.oat_deg.map(f64::to_radians);
+                    // The packets carry the pose only: the joints are the
+                    // controller's own solution, in the configuration and
+                    // nearest the joints it had (as the controller moves).
+                    let near = self.state.joint_rad;
+                    if let Ok(q) = puma560::inverse(&pose, puma560::config_of(&near), &near) {
+                        self.state.joint_rad = q;
+                    }
                 }
                 true
             }
@@ -892,7 +981,8 @@ fn speed_set_by(line: &str) -> Option<f64> {
 }
 
 /// Checks a request on receipt: text for the controller is printable
-/// ASCII, a move until touch has sane fields, an increment is finite.
+/// ASCII, a move until touch has sane fields, an increment is finite and
+/// bounded ([`check_increment`]).
 pub fn check_request(kind: ArmCommandKind, c: &ArmCommand) -> Result<(), String> {
     match kind {
         ArmCommandKind::Monitor => {
@@ -901,15 +991,75 @@ pub fn check_request(kind: ArmCommandKind, c: &ArmCommand) -> Result<(), String>
         ArmCommandKind::MoveTo => crate::protocol::check_line_text("location", c.text.as_str()),
         ArmCommandKind::Execute => crate::protocol::check_line_text("program", c.text.as_str()),
         ArmCommandKind::MoveUntilTouch => TouchSpec::from_command(c).map(|_| ()),
-        ArmCommandKind::StreamIncrement => {
-            if c.increment.iter().all(|v| v.is_finite()) {
-                Ok(())
-            } else {
-                Err(format!("stream increment {:?} is not finite", c.increment))
-            }
-        }
+        ArmCommandKind::StreamIncrement => check_increment(&c.increment),
         ArmCommandKind::Abort | ArmCommandKind::StreamStart | ArmCommandKind::StreamStop => Ok(()),
     }
+}
+
+/// Largest translation of one stream increment (one 28 ms path cycle), m:
+/// 0.36 m/s, about the PUMA 560's top tool speed.
+pub const MAX_INCREMENT_M: f64 = 0.010;
+
+/// Largest turn of the tool in one stream increment, rad (2°: 71°/s,
+/// within the wrist joints' speed), as [`increment_turn_rad`] measures it.
+pub const MAX_INCREMENT_TURN_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
+
+/// Largest change of any one of O, A, T in an increment, rad: what the
+/// correction packet carries (±32.7°, saturated beyond). Near A = 180°
+/// (the tool pointing down) O and T change together by large amounts for
+/// a small turn, so this bounds the packet, not the motion.
+pub const MAX_INCREMENT_ANGLE_RAD: f64 = 30.0 * std::f64::consts::PI / 180.0;
+
+/// The angle the tool turns through for an O, A, T increment `i[3..6]`
+/// (rad) at tool angle `a_rad` (to first order: for Z–Y–Z angles the turn
+/// is √(dO² + dA² + dT² + 2·dO·dT·cos A)).
+pub fn increment_turn_rad(i: &[f64; 6], a_rad: f64) -> f64 {
+    let (o, a, t) = (i[3], i[4], i[5]);
+    (o * o + a * a + t * t + 2.0 * o * t * a_rad.cos())
+        .max(0.0)
+        .sqrt()
+}
+
+/// Checks a stream increment on receipt: finite, its translation at most
+/// [`MAX_INCREMENT_M`] long, each angle at most [`MAX_INCREMENT_ANGLE_RAD`]
+/// (the turn is checked against the controller's pose in the path mode:
+/// [`check_turn`]). A larger one is refused, not cut: a sender that asks
+/// for it is wrong about the units or the rate, and moving part of the way
+/// would hide that.
+pub fn check_increment(i: &[f64; 6]) -> Result<(), String> {
+    if !i.iter().all(|v| v.is_finite()) {
+        return Err(format!("stream increment {i:?} is not finite"));
+    }
+    let d = (i[0] * i[0] + i[1] * i[1] + i[2] * i[2]).sqrt();
+    if d > MAX_INCREMENT_M {
+        return Err(format!(
+            "stream increment moves {:.1} mm in one 28 ms cycle; at most {:.1} mm (x, y, z are in m)",
+            d * 1000.0,
+            MAX_INCREMENT_M * 1000.0
+        ));
+    }
+    if let Some(a) = i[3..].iter().find(|a| a.abs() > MAX_INCREMENT_ANGLE_RAD) {
+        return Err(format!(
+            "stream increment changes an angle by {:.1}° in one 28 ms cycle; at most {:.0}° for each of O, A, T (they are in rad)",
+            a.to_degrees(),
+            MAX_INCREMENT_ANGLE_RAD.to_degrees()
+        ));
+    }
+    Ok(())
+}
+
+/// Checks the turn of increment `i` at tool angle `a_rad` (the newest
+/// status packet's A): at most [`MAX_INCREMENT_TURN_RAD`].
+pub fn check_turn(i: &[f64; 6], a_rad: f64) -> Result<(), String> {
+    let turn = increment_turn_rad(i, a_rad);
+    if turn > MAX_INCREMENT_TURN_RAD {
+        return Err(format!(
+            "stream increment turns the tool {:.2}° in one 28 ms cycle; at most {:.1}°",
+            turn.to_degrees(),
+            MAX_INCREMENT_TURN_RAD.to_degrees()
+        ));
+    }
+    Ok(())
 }
 
 /// The parts of a raw command's output for `arm/reply` (cut, and marked
@@ -1129,5 +1279,41 @@ impl ArmProcess {
             b.faults += 1;
         }
         self.published += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn increments_beyond_one_cycles_reach_or_not_finite_are_refused() {
+        assert_eq!(
+            check_increment(&[0.005, -0.005, 0.005, 0.01, -0.03, 0.0]),
+            Ok(())
+        );
+        let e = check_increment(&[0.0, 0.0, 0.02, 0.0, 0.0, 0.0]).unwrap_err();
+        assert!(e.contains("20.0 mm") && e.contains("in m"), "{e}");
+        // 8 mm on each axis: each within the bound, 13.9 mm together.
+        assert!(check_increment(&[0.008, 0.008, 0.008, 0.0, 0.0, 0.0]).is_err());
+        let e = check_increment(&[0.0, 0.0, 0.0, 0.0, 0.0, -0.6]).unwrap_err();
+        assert!(e.contains("-34.4°") && e.contains("in rad"), "{e}");
+        let e = check_increment(&[f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]).unwrap_err();
+        assert!(e.contains("not finite"), "{e}");
+        assert!(check_increment(&[0.0, 0.0, 0.0, f64::INFINITY, 0.0, 0.0]).is_err());
+    }
+
+    #[test]
+    fn a_turn_is_measured_at_the_tools_angle() {
+        let d = 10f64.to_radians();
+        // O and T together, the tool pointing down (A = 180°): they cancel.
+        let i = [0.0, 0.0, 0.0, d, 0.0, d];
+        assert!(increment_turn_rad(&i, std::f64::consts::PI) < 1e-9);
+        assert_eq!(check_turn(&i, std::f64::consts::PI), Ok(()));
+        // The same at A = 90°: a real 14° turn, refused.
+        assert!((increment_turn_rad(&i, std::f64::consts::FRAC_PI_2) - 2f64.sqrt() * d).abs() < 1e-12);
+        let e = check_turn(&i, std::f64::consts::FRAC_PI_2).unwrap_err();
+        assert!(e.contains("14.14°"), "{e}");
+        assert_eq!(check_turn(&[0.0, 0.0, 0.0, 0.0, 0.03, 0.0], 1.0), Ok(()));
     }
 }

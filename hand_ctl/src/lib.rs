@@ -76,6 +76,11 @@ pub struct Args {
     /// Largest tendon tension a command may load further, N.
     #[arg(long, default_value_t = 120.0)]
     pub tendon_limit_n: f64,
+    /// A `stream` target not refreshed for longer than this holds, ms
+    /// (rounded up to whole servo cycles; the teleoperation mapper
+    /// refreshes every 10 ms).
+    #[arg(long, default_value_t = 1000.0 * servo::STREAM_STALE_S)]
+    pub stream_stale_ms: f64,
     /// Bus bit rate, bit/s (for the bus-load figure).
     #[arg(long, default_value_t = 1_000_000)]
     pub bitrate: u32,
@@ -150,6 +155,12 @@ impl Lifecycle for HandProcess {
                 args.rate_hz
             );
         }
+        if !(args.stream_stale_ms > 0.0 && args.stream_stale_ms <= 1000.0) {
+            anyhow::bail!(
+                "--stream-stale-ms {} is out of range: use more than 0 and at most 1000",
+                args.stream_stale_ms
+            );
+        }
         let (robot, poses) = load_model(&args.model, &args.poses)?;
         announce_bus_load(&args);
         let ports = Ports::open(ipc)?;
@@ -157,6 +168,10 @@ impl Lifecycle for HandProcess {
         let servo_cfg = ServoConfig {
             rate_hz: args.rate_hz,
             tendon_limit_n: args.tendon_limit_n,
+            stream_stale_cycles: servo::stream_stale_cycles(
+                args.rate_hz,
+                args.stream_stale_ms / 1000.0,
+            ),
             ..ServoConfig::default()
         };
         let mut lp = ServoLoop::start(

@@ -40,7 +40,7 @@ wire_enum! {
         Limp = 8 => "limp",
         /// RELAX: the finger nodes go to relaxed mode (no servo torque).
         Relax = 9 => "relax",
-        /// Streamed joint targets (teleoperation): newest wins; stale for more than 3 cycles → hold.
+        /// Streamed joint targets (teleoperation): newest wins; not refreshed for 30 ms (hand_ctl's `--stream-stale-ms`) → hold.
         Stream = 10 => "stream",
         /// Planned motions (joint, pose and fingertip trajectories, guarded
         /// moves) of requests driving a finger in `finger_mask` (0: any)

@@ -6,8 +6,11 @@
 //!   running set (`status`, `stop`, `clean`, `world`);
 //! - [`dial`]: the DIAL timeline-script engine (`dexctl check`, `dexctl run`);
 //! - [`latency`]: end-to-end latency measurement (`dexctl latency`) and its
-//!   echo process.
+//!   echo process;
+//! - [`teleop`]: teleoperation (`dexctl teleop`): the mapper's streams to
+//!   the hand and the arm.
 
 pub mod dial;
 pub mod latency;
 pub mod launch;
+pub mod teleop;

@@ -9,10 +9,11 @@ use dex_tests::{EmulatedSet, PrefixGuard, run, unique_prefix};
 use serde_json::Value;
 
 /// The figures every run on the emulated set must have samples of.
-const FIGURES: [&str; 10] = [
+const FIGURES: [&str; 11] = [
     "shm",
     "shm-raw",
     "command-can",
+    "stream-can",
     "sync-state",
     "arm-command",
     "arm-motion",

@@ -198,7 +198,8 @@ pub struct ServoConfig {
     pub goto_timeout_s: f64,
     /// Closing speed of GRASP WITH FORCE (rad/s).
     pub grasp_speed_rad_s: f64,
-    /// A streamed target older than this many cycles is stale: hold.
+    /// A streamed target older than this many cycles is stale: hold
+    /// ([`stream_stale_cycles`] of [`STREAM_STALE_S`] by default).
     pub stream_stale_cycles: u64,
     /// POSITION CONTACT threshold when the request gives none (m).
     pub position_contact_m: f64,
@@ -209,6 +210,19 @@ pub struct ServoConfig {
     pub contact_lag_cycles: usize,
 }
 
+/// How long a streamed target lasts without a newer one, s. The
+/// teleoperation mapper refreshes at 100 Hz (10 ms) and may be a few
+/// milliseconds late on a loaded machine: 3 of its periods, so one or two
+/// late or lost refreshes do not end the stream, and a mapper that stopped
+/// is held within 30 ms. (Counted in servo cycles, 3 cycles at 250 Hz were
+/// 12 ms, which a 100 Hz mapper's 10 ms period with any jitter overran.)
+pub const STREAM_STALE_S: f64 = 0.030;
+
+/// Servo cycles at `rate_hz` that cover `stale_s` (at least one).
+pub fn stream_stale_cycles(rate_hz: f64, stale_s: f64) -> u64 {
+    ((rate_hz * stale_s).ceil() as u64).max(1)
+}
+
 impl Default for ServoConfig {
     fn default() -> Self {
         Self {
@@ -217,7 +231,7 @@ impl Default for ServoConfig {
             goto_tolerance_rad: 0.02,
             goto_timeout_s: 5.0,
             grasp_speed_rad_s: 0.4,
-            stream_stale_cycles: 3,
+            stream_stale_cycles: stream_stale_cycles(250.0, STREAM_STALE_S),
             position_contact_m: 0.008,
             force_contact_n: 1.5,
             contact_lag_cycles: 2,

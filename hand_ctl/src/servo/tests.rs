@@ -272,7 +272,10 @@ fn a_stale_stream_holds_and_newest_target_wins() {
     c2.request_id = 8;
     c2.target_rad = [[0.0, 0.6, 0.6, 0.6]; 4];
     s.accept(&c2, &p.inputs());
-    run(&mut s, &mut p, 2);
+    let stale = s.config().stream_stale_cycles as usize;
+    // 30 ms at 250 Hz: a 100 Hz refresh (every 2.5 cycles) keeps it going.
+    assert_eq!(stale, 8);
+    run(&mut s, &mut p, stale);
     assert_eq!(s.desired()[1], [0.0, 0.6, 0.6, 0.6]);
     assert_eq!(s.active().request_id, 8);
     run(&mut s, &mut p, 2);

@@ -1,6 +1,8 @@
 //! The hand's paths, observed on the bus by the emulated finger nodes
 //! (`emu/probe` CAN records) and matched exactly:
 //!
+//! - `stream-can`: the same with the thumb's targets streamed (`stream`)
+//!   as the teleoperation drive sends them;
 //! - `command-can`: a GOTO of the thumb on `hand/command` (its `sent_ns`) →
 //!   the first POSITION_CMD for the thumb carrying its targets. Each probe's
 //!   targets differ from the previous one's by ≥ 1 mrad (1e-4 rad on the
@@ -142,18 +144,28 @@ pub(super) fn pose(hand: &mut Hand, name: &str, duration_s: f64) -> anyhow::Resu
     }
 }
 
-/// `command-can`: `count` thumb GOTOs.
+/// `command-can`: `count` thumb GOTOs; `stream-can` (`stream`): `count`
+/// thumb targets streamed as the teleoperation drive streams them
+/// ([`crate::teleop::drive::stream_command`]).
 pub(super) fn command_can(
     hand: &mut Hand,
     log: &ProbeLog,
     count: u64,
     clock: &RunClock,
     tick: &dyn Fn(),
+    stream: bool,
 ) -> anyhow::Result<Figure> {
-    let mut fig = Figure::new(
-        "command-can",
-        "hand/command sent (sent_ns) → first POSITION_CMD on the bus carrying it",
-    );
+    let mut fig = if stream {
+        Figure::new(
+            "stream-can",
+            "hand/command stream of the teleoperation drive sent (sent_ns) → first POSITION_CMD on the bus carrying it",
+        )
+    } else {
+        Figure::new(
+            "command-can",
+            "hand/command sent (sent_ns) → first POSITION_CMD on the bus carrying it",
+        )
+    };
     let base = hand
         .last
         .map(|s| s.desired_rad[0])
@@ -162,9 +174,16 @@ pub(super) fn command_can(
         let mut target = base;
         // 8 distinct abduction offsets of ±3.5 mrad round where the thumb stands.
         target[0] += ((k % 8) as f64 - 3.5) * 1e-3;
-        let mut cmd = HandCommand::new(0, HandCommandKind::Goto);
-        cmd.finger_mask = 1;
-        cmd.target_rad[0] = target;
+        let cmd = if stream {
+            let mut q = hand.last.map_or([[0.0; 4]; 4], |s| s.desired_rad);
+            q[0] = target;
+            crate::teleop::drive::stream_command(q, shm_layout::FingerMask::one(0))
+        } else {
+            let mut cmd = HandCommand::new(0, HandCommandKind::Goto);
+            cmd.finger_mask = 1;
+            cmd.target_rad[0] = target;
+            cmd
+        };
         let mark = log.mark();
         let (_, sent) = hand.send(cmd)?;
         let deadline = Instant::now() + Duration::from_millis(300);

@@ -4,7 +4,7 @@
 //! The pipeline: open the set's services and the bus listener
 //! ([`probes`], `emu/probe` of hw_emu); start the platform's wake-up
 //! measurement ([`platform`]) for the whole run; measure each chosen path
-//! in turn — [`shm`], the hand's ([`hand`]: `command-can`, `sync-state`,
+//! in turn — [`shm`], the hand's ([`hand`]: `command-can`, `stream-can`, `sync-state`,
 //! `tactile-halt`), `touch-can` (not available until teleoperation exists),
 //! the arm's ([`arm`]: `arm-command`, `arm-rt`) — each probe tagged so its
 //! sample is matched exactly and an unmatched probe is counted as lost;
@@ -44,6 +44,8 @@ pub enum PathName {
     Shm,
     /// `hand/command` → the POSITION_CMD carrying it on the bus.
     CommandCan,
+    /// `hand/command` stream (the teleoperation drive's) → the POSITION_CMD carrying it.
+    StreamCan,
     /// SYNC on the bus → `hand/state` of that cycle.
     SyncState,
     /// First tactile scan in contact → the frame stopping the guarded finger.
@@ -56,9 +58,10 @@ pub enum PathName {
     ArmRt,
 }
 
-const ALL_PATHS: [PathName; 7] = [
+const ALL_PATHS: [PathName; 8] = [
     PathName::Shm,
     PathName::CommandCan,
+    PathName::StreamCan,
     PathName::SyncState,
     PathName::ArmCommand,
     PathName::ArmRt,
@@ -71,6 +74,7 @@ impl PathName {
         match self {
             PathName::Shm => "shm",
             PathName::CommandCan => "command-can",
+            PathName::StreamCan => "stream-can",
             PathName::SyncState => "sync-state",
             PathName::TactileHalt => "tactile-halt",
             PathName::TouchCan => "touch-can",
@@ -83,7 +87,7 @@ impl PathName {
     fn default_count(self, quick: bool) -> u64 {
         let (full, q) = match self {
             PathName::Shm => (2000, 100),
-            PathName::CommandCan => (300, 20),
+            PathName::CommandCan | PathName::StreamCan => (300, 20),
             PathName::SyncState => (1500, 250),
             PathName::TactileHalt => (6, 1),
             PathName::TouchCan => (0, 0),
@@ -146,7 +150,10 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
     let needs_hand = paths.iter().any(|p| {
         matches!(
             p,
-            PathName::CommandCan | PathName::SyncState | PathName::TactileHalt
+            PathName::CommandCan
+                | PathName::StreamCan
+                | PathName::SyncState
+                | PathName::TactileHalt
         )
     });
     let needs_arm = paths.iter().any(|p| {
@@ -202,7 +209,10 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
         let frac = |f: f64| bar.set_position(base + (f.clamp(0.0, 1.0) * n as f64) as u64);
         let bus_paths = matches!(
             p,
-            PathName::CommandCan | PathName::SyncState | PathName::TactileHalt
+            PathName::CommandCan
+                | PathName::StreamCan
+                | PathName::SyncState
+                | PathName::TactileHalt
         );
         if bus_paths && !wait_for_bus(&log, listen_mark) {
             bail!(
@@ -221,7 +231,15 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
             PathName::CommandCan => {
                 let h = h.context("hand")?;
                 figures.push(
-                    hand::command_can(h, &log, n, &clock, &tick).context("path command-can")?,
+                    hand::command_can(h, &log, n, &clock, &tick, false)
+                        .context("path command-can")?,
+                );
+            }
+            PathName::StreamCan => {
+                let h = h.context("hand")?;
+                figures.push(
+                    hand::command_can(h, &log, n, &clock, &tick, true)
+                        .context("path stream-can")?,
                 );
             }
             PathName::SyncState => {
@@ -403,14 +421,16 @@ fn goals(run: &Run, scan_period_ms: Option<f64>) -> Vec<Goal> {
             detail: format!("p50 {r50:.2}×, p99 {r99:.2}×"),
         });
     }
-    if let (Some(f), Some(p)) = (fig("command-can"), servo_ms) {
-        let limit = p + 1.0;
-        let v = f.quantile_us(0.99) / 1e3;
-        goals.push(Goal {
-            goal: "command-can p99 ≤ one servo period + 1 ms".into(),
-            met: Some(v <= limit),
-            detail: format!("p99 {v:.2} ms, limit {limit:.2} ms"),
-        });
+    for name in ["command-can", "stream-can"] {
+        if let (Some(f), Some(p)) = (fig(name), servo_ms) {
+            let limit = p + 1.0;
+            let v = f.quantile_us(0.99) / 1e3;
+            goals.push(Goal {
+                goal: format!("{name} p99 ≤ one servo period + 1 ms"),
+                met: Some(v <= limit),
+                detail: format!("p99 {v:.2} ms, limit {limit:.2} ms"),
+            });
+        }
     }
     if let (Some(f), Some(p), Some(s)) = (fig("tactile-halt"), servo_ms, scan_period_ms) {
         let limit = p + s;

@@ -1,6 +1,7 @@
 //! Streamed joint targets (teleoperation): the newest target wins; a
-//! stream not refreshed for more than `stream_stale_cycles` holds where the
-//! fingers are measured and ends.
+//! stream not refreshed for more than `stream_stale_cycles` (30 ms by
+//! default, `hand_ctl --stream-stale-ms`) holds where the fingers are
+//! measured and ends.
 
 use shm_layout::FingerMask;
 use shm_layout::hand::{FingerJoints, HandCommand, Outcome};
