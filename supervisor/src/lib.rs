@@ -7,8 +7,9 @@
 //! - [`dial`]: the DIAL timeline-script engine (`dexctl check`, `dexctl run`);
 //! - [`latency`]: end-to-end latency measurement (`dexctl latency`) and its
 //!   echo process;
-//! - [`teleop`]: the teleoperation front end: TUIO input, finger
-//!   registration, the touch → target mapping, touch traces.
+//! - [`teleop`]: teleoperation (`dexctl teleop`): TUIO input, finger
+//!   registration, the touch → target mapping, touch traces, and the
+//!   streams to the hand and the arm.
 
 pub mod dial;
 pub mod latency;

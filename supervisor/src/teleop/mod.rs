@@ -18,6 +18,10 @@
 //!    (record, replay in real time) and synthesised ones for tests and
 //!    task traces; [`cli`] — `dexctl teleop --record` / `--replay`.
 //!
+//! 7. [`drive`] — streams the IK's joint targets to the devices
+//!    (`hand/command` stream, `arm/command` stream start/increment/stop)
+//!    and reads back what they reached.
+//!
 //! A mapper cycle is: `listener.recv_until(next_tick)` → `decoder.feed` →
 //! for each frame `registration.apply` → `mapping.step` (also on a tick with
 //! no frame, for scrolling, tilt and holding).
@@ -25,6 +29,7 @@
 pub mod builder;
 pub mod cli;
 pub mod config;
+pub mod drive;
 pub mod listener;
 pub mod mapping;
 pub mod registration;
