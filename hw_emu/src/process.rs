@@ -87,7 +87,14 @@ pub fn load_world(world: &std::path::Path, model: &std::path::Path) -> anyhow::R
 pub fn world_state(world: &World, file: &str, step: u64) -> WorldState {
     let outcome = world.outcome();
     let mut objects = [ObjectState::default(); MAX_OBJECTS];
+    let index = |name: &str| outcome.objects.iter().position(|o| o.name == name);
     for (slot, o) in objects.iter_mut().zip(outcome.objects.iter()) {
+        let touching = o
+            .touching
+            .iter()
+            .filter_map(|n| index(n))
+            .filter(|&j| j < MAX_OBJECTS.min(16))
+            .fold(0u16, |m, j| m | (1u16 << j));
         *slot = ObjectState {
             name: FixedText::new(&o.name),
             kind: FixedText::new(&o.kind),
@@ -99,7 +106,9 @@ pub fn world_state(world: &World, file: &str, step: u64) -> WorldState {
                 .fold(0u8, |m, f| m | (1u8 << (*f as u8 & 7))),
             on_table: u8::from(o.on_table),
             in_socket: u8::from(o.in_socket),
-            _pad: [0; 5],
+            touched_by_robot: u8::from(outcome.collisions_with(&o.name).next().is_some()),
+            touching,
+            _pad: [0; 2],
             unscrewed_deg: o.unscrewed_deg,
             max_tilt_deg: o.max_tilt_deg,
         };
@@ -109,7 +118,7 @@ pub fn world_state(world: &World, file: &str, step: u64) -> WorldState {
         sim_time_s: outcome.time_s,
         table_top_m: world.table().top_height,
         n_objects: outcome.objects.len().min(MAX_OBJECTS) as u32,
-        _pad: 0,
+        table_touches: outcome.collisions_with("table").count() as u32,
         world_file: FixedText::new(file),
         objects,
         joint_rad: core::array::from_fn(|i| world.joints()[i]),

@@ -43,6 +43,7 @@
 //! assert!((flange.translation.z - (0.6718 + 0.4318)).abs() < 1e-9);
 //! ```
 
+pub mod collision;
 mod error;
 mod fk;
 mod hand;
@@ -53,6 +54,7 @@ mod load;
 mod model;
 mod shape;
 
+pub use collision::{CollisionChecker, Scene};
 pub use error::{IkError, ModelError};
 pub use fk::Frames;
 pub use home::{project_path, project_root};

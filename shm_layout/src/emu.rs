@@ -28,8 +28,12 @@ pub struct ObjectState {
     pub on_table: u8,
     /// 1 while a bulb is still in its socket.
     pub in_socket: u8,
+    /// 1 once any robot link (finger, palm, arm) has touched it in the run.
+    pub touched_by_robot: u8,
+    /// The other objects it touches now: bit j = `objects[j]`.
+    pub touching: u16,
     #[cfg_attr(feature = "serde", serde(skip))]
-    pub _pad: [u8; 5],
+    pub _pad: [u8; 2],
     /// Unscrewing so far (bulbs), degrees.
     pub unscrewed_deg: f64,
     /// Largest tilt from upright seen during the run, degrees.
@@ -41,7 +45,7 @@ const _: () = assert!(core::mem::size_of::<ObjectState>() == 32 + 16 + 48 + 8 + 
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dex.WorldState.v2")]
+#[type_name("dex.WorldState.v3")]
 pub struct WorldState {
     /// World steps since start.
     pub step: u64,
@@ -51,8 +55,9 @@ pub struct WorldState {
     pub table_top_m: f64,
     /// Number of valid entries in `objects`.
     pub n_objects: u32,
-    #[cfg_attr(feature = "serde", serde(skip))]
-    pub _pad: u32,
+    /// Robot links that have touched the table during the run (each link
+    /// solid counted once; fingertips pressing on it count too).
+    pub table_touches: u32,
     /// The world file it was loaded from.
     pub world_file: FixedText<60>,
     /// The objects.

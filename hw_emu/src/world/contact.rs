@@ -1,5 +1,8 @@
 //! Contacts between the finger links and the environment (objects, bulb
-//! sockets, the table), and the loads they put on the fingers.
+//! sockets, the table), and the loads they put on the fingers; contacts of
+//! the palm and arm links (which load no finger joint); and the record of
+//! every robot link that has touched something during the run (what a task
+//! that must not collide is judged by).
 //!
 //! Contact geometry comes from parry3d's `contact` query between each
 //! finger-link solid and each environment solid whose bounding boxes
@@ -69,6 +72,54 @@ pub struct LinkForce {
     pub point: Point3<f64>,
 }
 
+/// One contact between a palm or arm link and the environment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyContact {
+    /// Index of the link solid in [`super::HandModel::body_links`].
+    pub link: usize,
+    /// What it touches.
+    pub body: Body,
+    /// Contact point on the link's surface (m, base frame).
+    pub point: Point3<f64>,
+    /// Unit direction of the force on the link (base frame).
+    pub normal: Vector3<f64>,
+    /// Penetration depth (m, > 0).
+    pub depth_m: f64,
+    /// Normal force magnitude (N): stiffness × depth.
+    pub force_n: f64,
+}
+
+/// Which robot link solid a [`Collision`] is of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RobotSolid {
+    /// Index into [`super::HandModel::links`].
+    Finger(usize),
+    /// Index into [`super::HandModel::body_links`].
+    Body(usize),
+}
+
+/// A robot link that touched something during the run: one entry per (link
+/// solid, body) pair, kept from its first contact on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Collision {
+    /// The link solid.
+    pub solid: RobotSolid,
+    /// The link's name in the model.
+    pub link: String,
+    /// What it touched.
+    pub body: Body,
+    /// World time at the start of the first step in contact (s).
+    pub first_s: f64,
+    /// World time at the start of the last step in contact (s).
+    pub last_s: f64,
+    /// Number of the last step in contact (the world's steps count from 1).
+    pub last_step: u64,
+    /// Steps in contact.
+    pub steps: u64,
+    /// Deepest penetration seen (m).
+    pub max_depth_m: f64,
+}
+
 impl World {
     /// Recomputes the contact list from the current poses.
     pub(super) fn update_contacts(&mut self, dt: f64) {
@@ -121,8 +172,93 @@ impl World {
                 });
             }
         }
+        self.body_contacts.clear();
+        for (bi, bl) in self.hand.body_links.iter().enumerate() {
+            let link_pose = self.poses[bl.link];
+            let link_aabb = bl.solid.aabb(&link_pose);
+            for (ci, c) in self.colliders.iter().enumerate() {
+                if !link_aabb.intersects(&aabbs[ci]) {
+                    continue;
+                }
+                let solid = self.collider_solid(c);
+                let Some(hit) = contact(&bl.solid, &link_pose, solid, &self.body_pose(c.body))
+                else {
+                    continue;
+                };
+                let depth = -hit.dist;
+                if depth <= 0.0 || (c.body == Body::Table && !self.over_table(&hit.point1)) {
+                    continue;
+                }
+                self.body_contacts.push(BodyContact {
+                    link: bi,
+                    body: c.body,
+                    point: hit.point1,
+                    normal: -hit.normal1,
+                    depth_m: depth,
+                    force_n: self.params.stiffness * depth,
+                });
+            }
+        }
         self.depth_buf = std::mem::replace(&mut self.last_depth, depths);
         self.aabb_buf = aabbs;
+        self.record_collisions();
+    }
+
+    /// Adds this step's contacts to the run's collision record.
+    fn record_collisions(&mut self) {
+        let (now, step) = (self.time_s, self.step_count);
+        let found = self
+            .contacts
+            .iter()
+            .map(|c| (RobotSolid::Finger(c.link), c.body, c.depth_m))
+            .chain(
+                self.body_contacts
+                    .iter()
+                    .map(|c| (RobotSolid::Body(c.link), c.body, c.depth_m)),
+            );
+        for (solid, body, depth) in found {
+            match self
+                .collisions
+                .iter_mut()
+                .find(|r| r.solid == solid && r.body == body)
+            {
+                Some(r) => {
+                    if r.last_step != step {
+                        r.steps += 1;
+                    }
+                    r.last_s = now;
+                    r.last_step = step;
+                    r.max_depth_m = r.max_depth_m.max(depth);
+                }
+                None => {
+                    let link = match solid {
+                        RobotSolid::Finger(i) => self.hand.links[i].name.clone(),
+                        RobotSolid::Body(i) => self.hand.body_links[i].name.clone(),
+                    };
+                    self.collisions.push(Collision {
+                        solid,
+                        link,
+                        body,
+                        first_s: now,
+                        last_s: now,
+                        last_step: step,
+                        steps: 1,
+                        max_depth_m: depth,
+                    });
+                }
+            }
+        }
+    }
+
+    /// Contacts of the palm and arm links found at the last step.
+    pub fn body_contacts(&self) -> &[BodyContact] {
+        &self.body_contacts
+    }
+
+    /// Every robot link that has touched something since the world was
+    /// made, in the order of first contact.
+    pub fn collisions(&self) -> &[Collision] {
+        &self.collisions
     }
 
     /// Every contact found at the last step.

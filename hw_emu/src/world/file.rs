@@ -17,7 +17,9 @@
 //! stiffness = 2000.0         # N/m, finger and pad contacts
 //! damping = 5.0              # N·s/m
 //! grasp_force = 0.2          # N, least normal force that counts for a grasp
-//! friction = 0.8             # grip friction coefficient
+//! friction = 0.8             # finger–object friction (grip, pinning)
+//! table_friction = 0.5       # object–table friction (pushing, sliding)
+//! touch_distance = 0.001     # m: objects this close count as touching
 //! gravity = 9.81             # m/s²
 //!
 //! [[object]]
@@ -29,6 +31,7 @@
 //! yaw = 0.0                  # degrees, optional
 //! mass = 0.1                 # kg
 //! on = "other"               # optional: stands on an earlier object
+//! friction = 0.5             # optional: this object's table friction
 //! ```
 //! A cylinder and a pitcher have `radius` and `height`; a pitcher may have a
 //! `[object.lid]` table (`name`, `radius`, `thickness`, `knob_radius`,
@@ -118,8 +121,14 @@ pub struct ContactParams {
     pub damping: f64,
     /// Least normal force for a contact to take part in a grasp (N).
     pub grasp_force: f64,
-    /// Friction coefficient between fingers and a held object.
+    /// Friction coefficient between the fingers and an object: what a grip
+    /// holds and what a fingertip pinning an object drags it with.
     pub friction: f64,
+    /// Friction coefficient between an object and the table top: what
+    /// resists pushing and sliding (an object's own `friction` overrides it).
+    pub table_friction: f64,
+    /// Objects closer than this (m) count as touching in the outcome.
+    pub touch_distance: f64,
     /// Gravity (m/s², downwards).
     pub gravity: f64,
 }
@@ -131,6 +140,8 @@ impl Default for ContactParams {
             damping: 5.0,
             grasp_force: 0.2,
             friction: 0.8,
+            table_friction: 0.5,
+            touch_distance: 0.001,
             gravity: 9.81,
         }
     }
@@ -370,7 +381,15 @@ impl Parser<'_> {
         self.keys(
             t,
             place,
-            &["stiffness", "damping", "grasp_force", "friction", "gravity"],
+            &[
+                "stiffness",
+                "damping",
+                "grasp_force",
+                "friction",
+                "table_friction",
+                "touch_distance",
+                "gravity",
+            ],
         )?;
         let d = ContactParams::default();
         let non_negative = |key: &str, default: f64| -> Result<f64, WorldError> {
@@ -385,6 +404,8 @@ impl Parser<'_> {
             damping: non_negative("damping", d.damping)?,
             grasp_force: non_negative("grasp_force", d.grasp_force)?,
             friction: non_negative("friction", d.friction)?,
+            table_friction: non_negative("table_friction", d.table_friction)?,
+            touch_distance: non_negative("touch_distance", d.touch_distance)?,
             gravity: non_negative("gravity", d.gravity)?,
         })
     }

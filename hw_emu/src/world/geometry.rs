@@ -92,6 +92,21 @@ pub fn contact(a: &Solid, pa: &Isometry3<f64>, b: &Solid, pb: &Isometry3<f64>) -
     })
 }
 
+/// Whether solid `a` of a body at `pa` and solid `b` of a body at `pb`
+/// are no further apart than `gap` (m), touching or penetrating.
+pub fn within(a: &Solid, pa: &Isometry3<f64>, b: &Solid, pb: &Isometry3<f64>, gap: f64) -> bool {
+    parry3d::query::contact(
+        &a.parry_pose(pa),
+        a.shape(),
+        &b.parry_pose(pb),
+        b.shape(),
+        mm(gap.max(0.0)),
+    )
+    .ok()
+    .flatten()
+    .is_some()
+}
+
 /// A primitive solid placed in some body frame: what parry3d queries run on.
 #[derive(Clone)]
 pub struct Solid {

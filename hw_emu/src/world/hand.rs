@@ -1,6 +1,7 @@
 //! What the world needs to know about the arm and hand: link poses from the
 //! 22 joint angles, a Jacobian for turning contact forces into joint
-//! torques, the collision solids of the finger links, the palm link that
+//! torques, the collision solids of the finger links (and of the palm and
+//! arm links, which push and collide but load no finger), the palm link that
 //! held objects ride on, and where the four tactile pads sit.
 //!
 //! The world never walks a kinematic tree itself; it asks a [`Kinematics`]
@@ -81,6 +82,20 @@ pub struct HandLink {
     pub solid: Solid,
 }
 
+/// One collision solid of a link that belongs to no finger: the palm and
+/// the arm links that move (the fixed base is left out: it stands where the
+/// table was set up around it). These push objects and report collisions,
+/// but load no finger joint.
+#[derive(Debug, Clone)]
+pub struct BodyLink {
+    /// The link's name in the robot model (`"palm"`, `"puma_link3"`).
+    pub name: String,
+    /// Index of the link's pose in [`Kinematics::forward`]'s output.
+    pub link: usize,
+    /// The solid, in the link frame.
+    pub solid: Solid,
+}
+
 /// Where a 16×16 tactile pad sits: pad frame origin at the corner of taxel
 /// (0, 0), x along the columns, y along the rows, z the outward normal;
 /// taxel (r, c) is centred at (c + 0.5, r + 0.5, 0) mm.
@@ -101,6 +116,8 @@ pub struct HandModel {
     pub palm_link: usize,
     /// Collision solids of the finger links.
     pub links: Vec<HandLink>,
+    /// Collision solids of the palm and the moving arm links.
+    pub body_links: Vec<BodyLink>,
     /// The tactile pad of each finger.
     pub pads: [PadMount; FINGERS],
 }

@@ -15,17 +15,24 @@
 //! at their own wall-clock pace. One step:
 //! 1. forward kinematics of the new joint angles;
 //! 2. objects move: held ones with the palm (a bulb only turns in its socket
-//!    until it is free; nothing held is pushed into the table), objects
-//!    standing on another object ride along, released ones fall and land;
+//!    until it is free; nothing held is pushed into the table), released
+//!    ones fall and land, objects on the table are pushed by the finger,
+//!    palm and arm links, slid by a fingertip pinning them from above, and
+//!    push each other out of the way (a quasi-static model against the
+//!    table's friction, see `push.rs`), objects standing on another object
+//!    ride along;
 //! 3. contacts between every finger-link solid and every object, socket and
-//!    the table are found with parry3d, with a compliant normal force;
+//!    the table are found with parry3d, with a compliant normal force; so
+//!    are the palm's and arm links' ([`World::body_contacts`]); every link
+//!    that touches something is kept in [`World::collisions`];
 //! 4. grasps start and end from those contacts ([`grasp`]).
 //!
-//! What it does not model, on purpose: objects that are not held are not
-//! pushed or slid by the fingers (the fingers press into them and feel it);
-//! a held object only stays out of what it is pressed onto (the table,
-//! sockets, objects at rest), not out of other held or falling ones; a
-//! released object is set upright and drops straight down (no tumbling).
+//! What it does not model, on purpose: pushed objects only translate (no
+//! yaw, no tipping over) and the friction of objects pushed along in a
+//! chain does not load the first; a held object only stays out of what it
+//! is pressed onto (the table, sockets, objects at rest), not out of other
+//! held or falling ones; a released object is set upright and drops
+//! straight down (no tumbling).
 //!
 //! Queries for the emulators built on it: [`World::contacts`],
 //! [`World::finger_link_forces`] and [`World::joint_contact_torques`] for
@@ -42,6 +49,7 @@ pub mod objects;
 pub mod outcome;
 pub mod pads;
 pub use pads::PadScene;
+mod push;
 /// The test rig (a simple gripper with the hand's joint numbering): for
 /// tests only, so the emulator itself carries no test fixture.
 #[cfg(any(test, feature = "test-rig"))]
@@ -50,12 +58,12 @@ pub mod robot;
 #[cfg(test)]
 mod tests;
 
-pub use contact::{Body, Contact, LinkForce};
+pub use contact::{Body, BodyContact, Collision, Contact, LinkForce, RobotSolid};
 pub use file::{ContactParams, TableSpec, WorldError, WorldSpec};
 pub use geometry::{ShapeSpec, Solid};
-pub use hand::{DOF, FINGERS, HandLink, HandModel, JointVector, Kinematics, PadMount};
+pub use hand::{BodyLink, DOF, FINGERS, HandLink, HandModel, JointVector, Kinematics, PadMount};
 pub use objects::{Hold, Motion, Object, ObjectKind, Socket, Support};
-pub use outcome::{ObjectOutcome, Outcome};
+pub use outcome::{CollisionOutcome, ObjectOutcome, Outcome};
 
 use nalgebra::{Isometry3, Vector3};
 use std::path::Path;
@@ -78,7 +86,14 @@ pub struct World {
     colliders: Vec<Collider>,
     q: JointVector,
     poses: Vec<Isometry3<f64>>,
+    /// Link poses at the step before, for how far a pinning tip moved.
+    prev_poses: Vec<Isometry3<f64>>,
     contacts: Vec<Contact>,
+    body_contacts: Vec<BodyContact>,
+    collisions: Vec<Collision>,
+    /// Scratch for [`World::push_objects`].
+    moved_buf: Vec<bool>,
+    step_count: u64,
     /// Penetration of each (hand link, collider) pair at the last step (m),
     /// for contact damping.
     last_depth: Vec<f64>,
@@ -138,8 +153,13 @@ impl World {
             q: [0.0; DOF],
             arm_start,
             hand_start,
+            prev_poses: poses.clone(),
             poses,
             contacts: Vec::new(),
+            body_contacts: Vec::new(),
+            collisions: Vec::new(),
+            moved_buf: Vec::new(),
+            step_count: 0,
             last_depth,
             depth_buf: Vec::new(),
             aabb_buf: Vec::new(),
@@ -156,6 +176,7 @@ impl World {
             }
         }
         world.hand.kinematics.forward(&world.q, &mut world.poses);
+        world.prev_poses.copy_from_slice(&world.poses);
         world
     }
 
@@ -215,6 +236,8 @@ impl World {
     /// non-finite `dt` counts as 0 (the hand moves, nothing falls).
     pub fn step(&mut self, dt: f64) {
         let dt = if dt.is_finite() { dt.max(0.0) } else { 0.0 };
+        self.step_count += 1;
+        self.prev_poses.copy_from_slice(&self.poses);
         self.hand.kinematics.forward(&self.q, &mut self.poses);
         self.move_objects(dt);
         self.update_contacts(dt);

@@ -3,7 +3,8 @@
 //! objects are never pushed into what is below them (the support pushes
 //! back on the fingers, and the grip slips when that push exceeds friction),
 //! objects standing on another object ride along with it (and slide off
-//! when it tilts too far), and released objects fall and land.
+//! when it tilts too far), released objects fall and land, and objects on
+//! the table are pushed and slid by the links ([`super::push`]).
 //!
 //! Landing uses parry3d shape casts straight down against the table, the
 //! sockets and the other objects; objects are set upright when let go, so
@@ -51,6 +52,7 @@ impl World {
                 self.fall(i, exclude, dt);
             }
         }
+        self.push_objects();
         self.carry_riders();
         for o in &mut self.objects {
             o.max_tilt_deg = o.max_tilt_deg.max(tilt_deg(&o.pose));

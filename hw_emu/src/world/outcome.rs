@@ -1,10 +1,12 @@
 //! The task outcome: where every object ended up, who holds it, whether it
-//! stands on the table, how far a bulb was unscrewed and how far anything
-//! was tilted — what a script's success is checked against, printed by
-//! `dexctl world --json` or as a table for people.
+//! stands on the table, which other objects it touches, how far a bulb was
+//! unscrewed and how far anything was tilted, and every robot link that
+//! touched something during the run — what a script's success is checked
+//! against, printed by `dexctl world --json` or as a table for people.
 
 use super::World;
-use super::geometry::rpy_deg;
+use super::contact::Body;
+use super::geometry::{rpy_deg, within};
 use super::objects::{Motion, Support};
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -33,6 +35,26 @@ pub struct ObjectOutcome {
     pub unscrewed_deg: f64,
     /// Largest tilt from the vertical seen during the run (degrees).
     pub max_tilt_deg: f64,
+    /// The other objects it touches now (within the world's
+    /// `touch_distance`), by name, in world-file order.
+    pub touching: Vec<String>,
+}
+
+/// A robot link that touched something during the run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CollisionOutcome {
+    /// The link's name in the model (`f1_distal`, `palm`, `puma_link3`).
+    pub link: String,
+    /// What it touched: `table`, an object's name, or `<bulb> socket`.
+    pub with: String,
+    /// World time of the first contact (s).
+    pub first_s: f64,
+    /// World time of the last contact (s).
+    pub last_s: f64,
+    /// Steps in contact.
+    pub steps: u64,
+    /// Deepest penetration (mm).
+    pub max_depth_mm: f64,
 }
 
 /// Every object's outcome, in world-file order.
@@ -42,12 +64,25 @@ pub struct Outcome {
     pub time_s: f64,
     /// The objects.
     pub objects: Vec<ObjectOutcome>,
+    /// Every (robot link, body) pair that touched during the run, in the
+    /// order of first contact: fingertips pinning or pushing an object show
+    /// here too, so a task that must not touch something checks `with`.
+    pub collisions: Vec<CollisionOutcome>,
 }
 
 impl Outcome {
     /// The object with this name.
     pub fn object(&self, name: &str) -> Option<&ObjectOutcome> {
         self.objects.iter().find(|o| o.name == name)
+    }
+
+    /// The collisions of robot links with the body named `with` (an object's
+    /// name, `table`).
+    pub fn collisions_with<'a>(
+        &'a self,
+        with: &'a str,
+    ) -> impl Iterator<Item = &'a CollisionOutcome> + 'a {
+        self.collisions.iter().filter(move |c| c.with == with)
     }
 
     /// A table for people, one object per line.
@@ -91,6 +126,16 @@ impl Outcome {
                 o.max_tilt_deg
             );
         }
+        for o in self.objects.iter().filter(|o| !o.touching.is_empty()) {
+            let _ = writeln!(s, "{} touches {}", o.name, o.touching.join(", "));
+        }
+        for c in &self.collisions {
+            let _ = writeln!(
+                s,
+                "{} touched {} ({:.3}–{:.3} s, {} steps, {:.1} mm deep)",
+                c.link, c.with, c.first_s, c.last_s, c.steps, c.max_depth_mm
+            );
+        }
         s
     }
 }
@@ -101,7 +146,8 @@ impl World {
         let objects = self
             .objects
             .iter()
-            .map(|o| {
+            .enumerate()
+            .map(|(i, o)| {
                 let t = o.pose.translation.vector;
                 let resting_on = match o.motion {
                     Motion::Held(_) => "held".to_string(),
@@ -130,12 +176,54 @@ impl World {
                     in_socket: o.in_socket(),
                     unscrewed_deg: o.socket.as_ref().map_or(0.0, |s| s.unscrewed_deg),
                     max_tilt_deg: o.max_tilt_deg,
+                    touching: self.touching(i),
                 }
+            })
+            .collect();
+        let collisions = self
+            .collisions
+            .iter()
+            .map(|c| CollisionOutcome {
+                link: c.link.clone(),
+                with: self.body_name(c.body),
+                first_s: c.first_s,
+                last_s: c.last_s,
+                steps: c.steps,
+                max_depth_mm: c.max_depth_m * 1e3,
             })
             .collect();
         Outcome {
             time_s: self.time_s,
             objects,
+            collisions,
+        }
+    }
+
+    /// The names of the objects that object `i` touches.
+    fn touching(&self, i: usize) -> Vec<String> {
+        let gap = self.params.touch_distance;
+        let a = &self.objects[i];
+        self.objects
+            .iter()
+            .enumerate()
+            .filter(|&(j, b)| {
+                j != i
+                    && a.solids.iter().any(|sa| {
+                        b.solids
+                            .iter()
+                            .any(|sb| within(sa, &a.pose, sb, &b.pose, gap))
+                    })
+            })
+            .map(|(_, b)| b.name.clone())
+            .collect()
+    }
+
+    /// A body's name in reports.
+    fn body_name(&self, body: Body) -> String {
+        match body {
+            Body::Table => "table".to_string(),
+            Body::Object(i) => self.objects[i].name.clone(),
+            Body::Socket(i) => format!("{} socket", self.objects[i].name),
         }
     }
 

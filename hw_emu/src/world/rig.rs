@@ -104,8 +104,29 @@ pub fn rig_model() -> HandModel {
         kinematics: Box::new(RigKinematics),
         palm_link: 0,
         links,
+        body_links: Vec::new(),
         pads,
     }
+}
+
+/// Half extents of the palm block of [`rig_model_with_palm`] (m).
+pub const PALM_HALF: [f64; 3] = [0.04, 0.06, 0.01];
+
+/// The rig with a palm block centred on the palm frame (the finger pivots
+/// inside it, so its underside is below fingers curled level): for tests
+/// of palm pushes and collisions. The plain rig has no palm solid, so the grasp tests never
+/// meet one.
+pub fn rig_model_with_palm() -> HandModel {
+    let mut m = rig_model();
+    m.body_links.push(super::hand::BodyLink {
+        name: "palm".into(),
+        link: 0,
+        solid: Solid::cuboid(
+            Vector3::new(PALM_HALF[0], PALM_HALF[1], PALM_HALF[2]),
+            Vector3::zeros(),
+        ),
+    });
+    m
 }
 
 #[cfg(test)]

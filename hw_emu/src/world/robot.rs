@@ -1,11 +1,11 @@
 //! The project's URDF robot model ([`kinematics::Robot`]) as the world's
 //! arm and hand: its forward kinematics and analytic Jacobian, the collision
-//! shapes of every link below a finger's first joint, the palm, and the pad
-//! frames.
+//! shapes of every link below a finger's first joint, those of the palm and
+//! the moving arm links, the palm, and the pad frames.
 
 use super::geometry::{ShapeSpec, Solid};
 use super::hand::{
-    DOF, FINGERS, HandLink, HandModel, JointVector, Kinematics, PadMount, finger_joint,
+    BodyLink, DOF, FINGERS, HandLink, HandModel, JointVector, Kinematics, PadMount, finger_joint,
 };
 use kinematics::{Frames, Robot, Shape};
 use nalgebra::{DMatrix, Isometry3, Matrix3x4, Point3};
@@ -126,6 +126,35 @@ fn finger_of(robot: &Robot, link: usize) -> Option<usize> {
     None
 }
 
+/// Whether a link moves with some actuated joint (it is the child of one,
+/// or hangs below one); the fixed base does not.
+fn moves(robot: &Robot, link: usize) -> bool {
+    let children: Vec<usize> = (0..robot.dof()).map(|j| robot.joint_link(j)).collect();
+    let mut node = Some(link);
+    while let Some(n) = node {
+        if children.contains(&n) {
+            return true;
+        }
+        node = robot.parent_link(n);
+    }
+    false
+}
+
+fn solid_of(s: &kinematics::LinkShape) -> Solid {
+    let spec = match s.shape {
+        Shape::Box { half_extents } => ShapeSpec::Box { half_extents },
+        Shape::Cylinder {
+            radius,
+            half_length,
+        } => ShapeSpec::Cylinder {
+            radius,
+            half_length,
+        },
+        Shape::Sphere { radius } => ShapeSpec::Sphere { radius },
+    };
+    Solid::new(spec, s.origin)
+}
+
 impl HandModel {
     /// The arm and hand of a URDF robot model.
     pub fn from_robot(robot: Robot) -> Result<HandModel, RobotHandError> {
@@ -136,27 +165,23 @@ impl HandModel {
             });
         }
         let mut links = Vec::new();
+        let mut body_links = Vec::new();
         for s in robot.collision_shapes() {
-            let Some(finger) = finger_of(&robot, s.link) else {
-                continue;
-            };
-            let spec = match s.shape {
-                Shape::Box { half_extents } => ShapeSpec::Box { half_extents },
-                Shape::Cylinder {
-                    radius,
-                    half_length,
-                } => ShapeSpec::Cylinder {
-                    radius,
-                    half_length,
-                },
-                Shape::Sphere { radius } => ShapeSpec::Sphere { radius },
-            };
-            links.push(HandLink {
-                finger,
-                name: robot.link_name(s.link).to_string(),
-                link: s.link,
-                solid: Solid::new(spec, s.origin),
-            });
+            let name = robot.link_name(s.link).to_string();
+            match finger_of(&robot, s.link) {
+                Some(finger) => links.push(HandLink {
+                    finger,
+                    name,
+                    link: s.link,
+                    solid: solid_of(s),
+                }),
+                None if moves(&robot, s.link) => body_links.push(BodyLink {
+                    name,
+                    link: s.link,
+                    solid: solid_of(s),
+                }),
+                None => {}
+            }
         }
         if let Some(finger) = (0..FINGERS).find(|&f| links.iter().all(|l| l.finger != f)) {
             return Err(RobotHandError::FingerWithoutShapes {
@@ -171,6 +196,7 @@ impl HandModel {
         Ok(HandModel {
             palm_link: robot.palm_link(),
             links,
+            body_links,
             pads,
             kinematics: Box::new(RobotKinematics::new(robot)),
         })

@@ -11,7 +11,7 @@ use toml::{Table, Value};
 /// What `kind` may be.
 const KINDS: &str = "block, cylinder, pitcher or bulb";
 /// Keys every object has.
-const COMMON: [&str; 6] = ["name", "kind", "position", "yaw", "mass", "on"];
+const COMMON: [&str; 7] = ["name", "kind", "position", "yaw", "mass", "on", "friction"];
 
 impl Parser<'_> {
     /// Parses one `[[object]]` (and its lid) onto `out`.
@@ -29,6 +29,11 @@ impl Parser<'_> {
         let known: Vec<&str> = COMMON.iter().chain(extra).copied().collect();
         self.keys(t, place, &known)?;
         let mass_kg = self.positive(t, "mass", place, "kg")?;
+        let table_friction = match self.num(t, "friction", place)? {
+            None => None,
+            Some(x) if x >= 0.0 && x.is_finite() => Some(x),
+            Some(x) => return Err(self.err(place, "friction", "a number ≥ 0", x.to_string())),
+        };
         let socket_table = self.sub(t, "socket", place)?;
         let socket_place = format!("{place} socket");
         let socket_height = match &socket_table {
@@ -48,14 +53,9 @@ impl Parser<'_> {
         };
         let lid = self.sub(t, "lid", place)?;
         let index = out.len();
-        out.push(new_object(
-            name.clone(),
-            kind,
-            mass_kg,
-            pose,
-            motion,
-            socket,
-        ));
+        let mut object = new_object(name.clone(), kind, mass_kg, pose, motion, socket);
+        object.table_friction = table_friction;
+        out.push(object);
         if let (Some(lid), ObjectKind::Pitcher { radius, height }) = (lid, kind) {
             self.lid(
                 &lid,
@@ -300,6 +300,7 @@ fn new_object(
         motion,
         socket,
         max_tilt_deg: 0.0,
+        table_friction: None,
         solids: kind.solids(),
     }
 }

@@ -25,6 +25,10 @@ fn every_shipped_world_loads_with_objects_in_reach_on_the_table() {
         "pitcher.toml",
         "light_bulb.toml",
         "guarded.toml",
+        "slide.toml",
+        "task_a.toml",
+        "task_c.toml",
+        "pick_and_place_step.toml",
     ];
     for name in names {
         let spec = load(name);
@@ -68,6 +72,49 @@ fn the_task_worlds_hold_what_their_tasks_need() {
     let bulb = load("light_bulb.toml");
     let s = bulb.objects.iter().find_map(|o| o.socket.as_ref());
     assert!(s.is_some_and(|s| s.engaged && s.free_after_deg > 0.0));
+}
+
+#[test]
+fn the_teleoperation_task_worlds_hold_what_their_tasks_need() {
+    let slide = load("slide.toml");
+    assert_eq!(slide.contact.table_friction, 0.4);
+    assert_eq!(slide.objects.len(), 1);
+    let c = load("task_c.toml");
+    let y: Vec<f64> = c.objects.iter().map(|o| o.pose.translation.y).collect();
+    assert_eq!(y, [-0.06, 0.0, 0.06]);
+    let a = load("task_a.toml");
+    assert_eq!(a.objects.len(), 3);
+    let step = load("pick_and_place_step.toml");
+    assert!(
+        step.objects
+            .iter()
+            .any(|o| o.name == "step" && o.height() == 0.05)
+    );
+}
+
+#[test]
+fn friction_keys_default_to_what_older_files_meant_and_can_be_set_per_object() {
+    let base = "[table]\ntop_height = 0.1\nsize = [1.0, 1.0]\n";
+    let object = "[[object]]\nname = \"b\"\nkind = \"block\"\nsize = [0.04, 0.04, 0.04]\n\
+                  position = [0.5, 0.0]\nmass = 0.1\n";
+    let plain = match WorldSpec::parse(&format!("{base}{object}"), "w.toml") {
+        Ok(s) => s,
+        Err(e) => panic!("{e}"),
+    };
+    assert_eq!(plain.contact, crate::world::ContactParams::default());
+    assert_eq!(plain.objects[0].table_friction, None);
+    let text = format!(
+        "{base}[contact]\ntable_friction = 0.3\ntouch_distance = 0.002\n{object}friction = 0.9\n"
+    );
+    let set = match WorldSpec::parse(&text, "w.toml") {
+        Ok(s) => s,
+        Err(e) => panic!("{e}"),
+    };
+    assert_eq!(set.contact.table_friction, 0.3);
+    assert_eq!(set.contact.touch_distance, 0.002);
+    assert_eq!(set.objects[0].table_friction, Some(0.9));
+    let bad = parse_err(&format!("{base}{object}friction = -1\n"));
+    assert!(bad.contains("friction") && bad.contains("≥ 0"), "{bad}");
 }
 
 fn parse_err(text: &str) -> String {

@@ -8,6 +8,7 @@ mod invariants;
 mod loads;
 mod outcome;
 mod pads;
+mod push;
 mod robot;
 mod robot_task;
 mod scenarios;

@@ -83,12 +83,25 @@ fn the_outcome_serializes_every_field_and_reads_as_a_table() {
         "in_socket",
         "unscrewed_deg",
         "max_tilt_deg",
+        "touching",
+        "collisions",
+        "with",
+        "max_depth_mm",
     ] {
         assert!(text.contains(key), "{key} missing in\n{text}");
     }
     let report = w.report();
     let lines: Vec<&str> = report.lines().collect();
-    assert_eq!(lines.len(), 4, "{report}");
+    // The object table, then the robot links that touched something: here
+    // the pinching thumb and index distal links, on the top block.
+    assert_eq!(lines.len(), 4 + out.collisions.len(), "{report}");
+    assert!(
+        lines[4..]
+            .iter()
+            .all(|l| l.starts_with('f') && l.contains(" touched top (")),
+        "{report}"
+    );
+    assert!(!out.collisions.is_empty(), "{report}");
     assert!(
         lines[2].starts_with("bottom") && lines[2].contains("on table"),
         "{report}"

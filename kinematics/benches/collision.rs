@@ -1,0 +1,79 @@
+//! Timing of the mapper's collision check on the shipped 22-joint model
+//! with a table and four objects: the free case (every pair tested, nothing
+//! found: the common step) and a colliding one (stops at the first pair).
+//! Run: `cargo bench -p kinematics --bench collision`.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use kinematics::collision::{CheckerOptions, ObjectDesc, SceneDesc, TableDesc};
+use kinematics::{CollisionChecker, Robot, Scene};
+
+fn block(name: &str, x: f64, y: f64) -> ObjectDesc {
+    ObjectDesc::Block {
+        name: name.into(),
+        size: [0.04, 0.04, 0.04],
+        position: [x, y, 0.10],
+        yaw_deg: 0.0,
+    }
+}
+
+fn benches(c: &mut Criterion) {
+    let robot = match Robot::from_urdf_file(&Robot::default_model_path()) {
+        Ok(r) => r,
+        Err(e) => panic!("shipped model: {e}"),
+    };
+    let desc = SceneDesc {
+        table: Some(TableDesc {
+            top_height: 0.10,
+            size: [0.9, 1.2],
+            centre: [0.55, 0.0],
+        }),
+        objects: vec![
+            block("a", 0.5, 0.1),
+            block("b", 0.5, -0.1),
+            block("c", 0.6, 0.0),
+            ObjectDesc::Cylinder {
+                name: "can".into(),
+                radius: 0.018,
+                height: 0.1,
+                position: [0.45, 0.0, 0.10],
+                yaw_deg: 0.0,
+            },
+        ],
+    };
+    let scene = match Scene::from_desc(&desc) {
+        Ok(s) => s,
+        Err(e) => panic!("{e}"),
+    };
+    let mut checker = match CollisionChecker::new(&robot, &CheckerOptions::default()) {
+        Ok(c) => c,
+        Err(e) => panic!("{e}"),
+    };
+    // A working pose: arm bent, fingers half closed, clear of everything.
+    let mut q: Vec<f64> = vec![0.0; robot.dof()];
+    q[1] = 0.3;
+    q[2] = -0.6;
+    for f in 0..4 {
+        q[Robot::finger_joint(f, 1)] = 0.4;
+        q[Robot::finger_joint(f, 2)] = 0.3;
+    }
+    assert!(
+        checker.check(&robot, &q, &scene).is_none(),
+        "bench pose collides"
+    );
+    c.bench_function(
+        "collision check (22 joints, table + 4 objects, free)",
+        |b| b.iter(|| checker.check(&robot, black_box(&q), &scene)),
+    );
+    let mut curled = vec![0.0; robot.dof()];
+    curled[Robot::finger_joint(0, 1)] = 1.5;
+    curled[Robot::finger_joint(0, 2)] = 1.7;
+    curled[Robot::finger_joint(0, 3)] = 1.3;
+    c.bench_function("collision check (thumb curled into the palm)", |b| {
+        b.iter(|| checker.check(&robot, black_box(&curled), &scene))
+    });
+}
+
+criterion_group!(collision, benches);
+criterion_main!(collision);
