@@ -77,14 +77,14 @@ impl World {
         let mut moved = std::mem::take(&mut self.moved_buf);
         moved.clear();
         moved.resize(self.objects.len(), false);
-        for i in 0..self.objects.len() {
+        for (i, m) in moved.iter_mut().enumerate() {
             if !self.on_table(i) {
                 continue;
             }
             let shift = self.link_shift(i);
             if shift.norm_squared() > 0.0 {
                 self.objects[i].pose = Translation3::from(shift) * self.objects[i].pose;
-                moved[i] = true;
+                *m = true;
             }
         }
         if moved.iter().any(|&m| m) {
@@ -190,14 +190,14 @@ impl World {
                 if !moved[i] || !self.on_table(i) {
                     continue;
                 }
-                for j in 0..n {
+                for (j, pushed) in moved.iter_mut().enumerate() {
                     if j == i || !self.on_table(j) {
                         continue;
                     }
                     if let Some(out) = self.overlap(i, j) {
                         // i pushes j out of itself.
                         self.objects[j].pose = Translation3::from(out) * self.objects[j].pose;
-                        moved[j] = true;
+                        *pushed = true;
                         any = true;
                     }
                 }
