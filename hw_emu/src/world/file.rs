@@ -18,7 +18,7 @@
 //! damping = 5.0              # N·s/m
 //! grasp_force = 0.2          # N, least normal force that counts for a grasp
 //! friction = 0.8             # finger–object friction (grip, pinning)
-//! table_friction = 0.5       # object–table friction (pushing, sliding)
+//! table_friction = 0.5       # object–table friction; default: none, see below
 //! touch_distance = 0.001     # m: objects this close count as touching
 //! gravity = 9.81             # m/s²
 //!
@@ -44,6 +44,13 @@
 //! the glass radius; socket 30 mm tall, radius the base's + 8 mm, thread
 //! pitch 3.6 mm per turn. Every pose is of the object's bottom-face centre
 //! (a bulb's: where it leaves the socket).
+//!
+//! Pushing and sliding ([`super::World`] step 2) are for the worlds that ask
+//! for them: an object is pushed by the links, slid by pinning and pushed by
+//! other objects only if it has a table friction, its own `friction` or the
+//! `[contact]` `table_friction`. Without either (every world written before
+//! pushing existed) it stays where it is unless held, as it always did, and
+//! is an obstacle the pushed ones stop at.
 //!
 //! Errors name the file, the object (by number and name) or table, the key,
 //! what was expected and what was found.
@@ -125,8 +132,9 @@ pub struct ContactParams {
     /// holds and what a fingertip pinning an object drags it with.
     pub friction: f64,
     /// Friction coefficient between an object and the table top: what
-    /// resists pushing and sliding (an object's own `friction` overrides it).
-    pub table_friction: f64,
+    /// resists pushing and sliding (an object's own `friction` overrides
+    /// it). `None`: objects without their own are never pushed.
+    pub table_friction: Option<f64>,
     /// Objects closer than this (m) count as touching in the outcome.
     pub touch_distance: f64,
     /// Gravity (m/s², downwards).
@@ -140,7 +148,7 @@ impl Default for ContactParams {
             damping: 5.0,
             grasp_force: 0.2,
             friction: 0.8,
-            table_friction: 0.5,
+            table_friction: None,
             touch_distance: 0.001,
             gravity: 9.81,
         }
@@ -404,7 +412,10 @@ impl Parser<'_> {
             damping: non_negative("damping", d.damping)?,
             grasp_force: non_negative("grasp_force", d.grasp_force)?,
             friction: non_negative("friction", d.friction)?,
-            table_friction: non_negative("table_friction", d.table_friction)?,
+            table_friction: match t.get("table_friction") {
+                None => d.table_friction,
+                Some(_) => Some(non_negative("table_friction", 0.0)?),
+            },
             touch_distance: non_negative("touch_distance", d.touch_distance)?,
             gravity: non_negative("gravity", d.gravity)?,
         })

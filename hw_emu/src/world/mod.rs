@@ -16,11 +16,11 @@
 //! 1. forward kinematics of the new joint angles;
 //! 2. objects move: held ones with the palm (a bulb only turns in its socket
 //!    until it is free; nothing held is pushed into the table), released
-//!    ones fall and land, objects on the table are pushed by the finger,
-//!    palm and arm links, slid by a fingertip pinning them from above, and
-//!    push each other out of the way (a quasi-static model against the
-//!    table's friction, see `push.rs`), objects standing on another object
-//!    ride along;
+//!    ones fall and land, objects on the table (in worlds that give them a
+//!    table friction) are pushed by the finger, palm and arm links, slid by
+//!    a fingertip pinning them from above, and push each other out of the
+//!    way (a quasi-static model against the table's friction, see
+//!    `push.rs`), objects standing on another object ride along;
 //! 3. contacts between every finger-link solid and every object, socket and
 //!    the table are found with parry3d, with a compliant normal force; so
 //!    are the palm's and arm links' ([`World::body_contacts`]); every link

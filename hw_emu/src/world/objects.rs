@@ -198,7 +198,8 @@ pub struct Object {
     /// Largest tilt of its axis from the vertical seen so far (degrees).
     pub max_tilt_deg: f64,
     /// Friction coefficient against the table, if the world file gives the
-    /// object its own (else [`super::ContactParams::table_friction`]).
+    /// object its own (else [`super::ContactParams::table_friction`]; with
+    /// neither it is never pushed).
     pub table_friction: Option<f64>,
     /// The solids it is made of, in its frame.
     pub solids: Vec<Solid>,

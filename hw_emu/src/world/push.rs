@@ -23,12 +23,14 @@
 //!    nothing: the grasp forms as before.
 //! 5. Objects moved that way push the objects on the table that they now
 //!    penetrate out of themselves in the table plane, as a chain (a pushed
-//!    block pushes the next one), and are pushed back out of sockets, so
-//!    nothing interpenetrates. The friction of the objects pushed along is
+//!    block pushes the next one), and are pushed back out of sockets and of
+//!    objects that are never pushed, so nothing interpenetrates. The friction of the objects pushed along is
 //!    not added to the first one's (the fingers are position-servoed: the
 //!    extra load would only show in the contact forces).
 //! 6. An object pushed until its centre leaves the table top falls.
 //!
+//! Only objects with a table friction (their own or the world's, see the
+//! world file format) are pushed; worlds without one behave as before.
 //! Objects only translate (no yaw from off-centre pushes) and stay upright;
 //! held, falling and stacked objects are never pushed here (held ones ride
 //! on the palm, stacked ones ride on what they stand on).
@@ -59,8 +61,7 @@ impl World {
         fingers.chain(body)
     }
 
-    /// Whether object `i` stands on the table, so links and other objects
-    /// push it.
+    /// Whether object `i` stands on the table.
     fn on_table(&self, i: usize) -> bool {
         matches!(
             self.objects[i].motion,
@@ -71,6 +72,13 @@ impl World {
         )
     }
 
+    /// Whether object `i` stands on the table and has a table friction, so
+    /// links and other objects push it.
+    fn pushable(&self, i: usize) -> bool {
+        self.on_table(i)
+            && (self.objects[i].table_friction.is_some() || self.params.table_friction.is_some())
+    }
+
     /// Pushes and slides the objects on the table for this step (see the
     /// module documentation).
     pub(super) fn push_objects(&mut self) {
@@ -78,7 +86,7 @@ impl World {
         moved.clear();
         moved.resize(self.objects.len(), false);
         for (i, m) in moved.iter_mut().enumerate() {
-            if !self.on_table(i) {
+            if !self.pushable(i) {
                 continue;
             }
             let shift = self.link_shift(i);
@@ -105,7 +113,9 @@ impl World {
     fn link_shift(&self, i: usize) -> Vector3<f64> {
         let obj = &self.objects[i];
         let k = self.params.stiffness;
-        let mu_table = obj.table_friction.unwrap_or(self.params.table_friction);
+        let Some(mu_table) = obj.table_friction.or(self.params.table_friction) else {
+            return Vector3::zeros();
+        };
         let mu_finger = self.params.friction;
         let weight = obj.mass_kg * self.params.gravity;
         let mut side = Vector3::zeros();
@@ -187,19 +197,25 @@ impl World {
         for _ in 0..SEPARATION_ROUNDS * n.max(1) {
             let mut any = false;
             for i in 0..n {
-                if !moved[i] || !self.on_table(i) {
+                if !moved[i] || !self.pushable(i) {
                     continue;
                 }
                 for (j, pushed) in moved.iter_mut().enumerate() {
                     if j == i || !self.on_table(j) {
                         continue;
                     }
-                    if let Some(out) = self.overlap(i, j) {
+                    let Some(out) = self.overlap(i, j) else {
+                        continue;
+                    };
+                    if self.pushable(j) {
                         // i pushes j out of itself.
                         self.objects[j].pose = Translation3::from(out) * self.objects[j].pose;
                         *pushed = true;
-                        any = true;
+                    } else {
+                        // j does not move: i stops at it.
+                        self.objects[i].pose = Translation3::from(-out) * self.objects[i].pose;
                     }
+                    any = true;
                 }
                 let back = self.out_of_sockets(i);
                 if back.norm_squared() > 0.0 {

@@ -77,7 +77,7 @@ fn the_task_worlds_hold_what_their_tasks_need() {
 #[test]
 fn the_teleoperation_task_worlds_hold_what_their_tasks_need() {
     let slide = load("slide.toml");
-    assert_eq!(slide.contact.table_friction, 0.4);
+    assert_eq!(slide.contact.table_friction, Some(0.4));
     assert_eq!(slide.objects.len(), 1);
     let c = load("task_c.toml");
     let y: Vec<f64> = c.objects.iter().map(|o| o.pose.translation.y).collect();
@@ -93,7 +93,7 @@ fn the_teleoperation_task_worlds_hold_what_their_tasks_need() {
 }
 
 #[test]
-fn friction_keys_default_to_what_older_files_meant_and_can_be_set_per_object() {
+fn friction_keys_default_to_no_pushing_as_older_files_meant_and_can_be_set_per_object() {
     let base = "[table]\ntop_height = 0.1\nsize = [1.0, 1.0]\n";
     let object = "[[object]]\nname = \"b\"\nkind = \"block\"\nsize = [0.04, 0.04, 0.04]\n\
                   position = [0.5, 0.0]\nmass = 0.1\n";
@@ -110,7 +110,7 @@ fn friction_keys_default_to_what_older_files_meant_and_can_be_set_per_object() {
         Ok(s) => s,
         Err(e) => panic!("{e}"),
     };
-    assert_eq!(set.contact.table_friction, 0.3);
+    assert_eq!(set.contact.table_friction, Some(0.3));
     assert_eq!(set.contact.touch_distance, 0.002);
     assert_eq!(set.objects[0].table_friction, Some(0.9));
     let bad = parse_err(&format!("{base}{object}friction = -1\n"));

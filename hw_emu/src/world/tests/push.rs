@@ -11,9 +11,11 @@ use crate::world::{Body, JointVector, Motion, Support, World};
 /// Palm height that puts the rig's fingertips 15 mm above a table at 0.10.
 const PALM_Z: f64 = 0.10 + 0.015 + 0.08;
 
-/// A table at 0.10 m and the given objects.
+/// A table at 0.10 m with table friction 0.5, and the given objects.
 fn table_with(objects: &str) -> String {
-    format!("[table]\ntop_height = 0.10\nsize = [1.0, 1.0]\n{objects}")
+    format!(
+        "[table]\ntop_height = 0.10\nsize = [1.0, 1.0]\n[contact]\ntable_friction = 0.5\n{objects}"
+    )
 }
 
 fn block(name: &str, x: f64, mass: f64) -> String {
@@ -173,7 +175,9 @@ fn a_pushed_block_pushes_the_next_until_all_three_touch() {
 
 #[test]
 fn a_block_pushed_off_the_edge_falls_to_the_floor() {
-    let text = "[table]\ntop_height = 0.10\nsize = [0.2, 1.0]\ncentre = [0.45, 0.0]\n".to_string()
+    let text = "[table]\ntop_height = 0.10\nsize = [0.2, 1.0]\ncentre = [0.45, 0.0]\n\
+                [contact]\ntable_friction = 0.5\n"
+        .to_string()
         + &block("block", 0.5, 0.1);
     let mut w = rig_world(&text);
     sweep(

@@ -62,10 +62,7 @@ fn an_object_pinched_between_opposing_fingertips_follows_the_hand() {
 
 #[test]
 fn fingers_that_only_touch_one_side_do_not_lift_the_object() {
-    // The hand comes down with the index finger in the block: a block this
-    // grippy on the table is not pushed away by it, so the index keeps
-    // pressing on one side only.
-    let mut w = rig_world(&format!("{BLOCK}friction = 1000.0\n"));
+    let mut w = rig_world(BLOCK);
     // Offset the hand so only the index finger presses on the block.
     close_on(&mut w, [0.5 + 0.03, 0.0, PALM_Z], 0.0, 0.08);
     assert!(
