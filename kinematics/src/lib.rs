@@ -44,6 +44,7 @@
 //! assert!((flange.translation.z - (0.6718 + 0.4318)).abs() < 1e-9);
 //! ```
 
+pub mod collision;
 mod error;
 mod fk;
 mod hand;
@@ -56,6 +57,7 @@ mod palm_ik;
 mod shape;
 pub mod whole_body;
 
+pub use collision::{CollisionChecker, Scene};
 pub use error::{IkError, ModelError, PalmIkError};
 pub use fk::Frames;
 pub use home::{project_path, project_root};
