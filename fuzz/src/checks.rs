@@ -17,6 +17,8 @@ use hand_ctl::bus::codec::{self, Record};
 use hand_ctl::bus::tcp::{BANNER, CannelloniTcp};
 use hand_ctl::bus::udp::CannelloniUdp;
 use supervisor::dial::{Library, load_str};
+use supervisor::teleop::builder::{SetArgs, cursor_bundle};
+use supervisor::teleop::tuio::{MAX_CURSORS_PER_SOURCE, MAX_SOURCES, TuioDecoder};
 use tactile_ctl::protocol::{BoardMsg, Decoder, Encoder, HostMsg, PAD_TAXELS, PADS};
 
 fn dial_library() -> &'static Library {
@@ -149,6 +151,42 @@ pub fn tactile(input: &[u8]) {
     stream.extend_from_slice(enc.encode(&scan).expect("encode"));
     let got = tactile_stream::<BoardMsg>(&stream, cuts);
     assert_eq!(got.last(), Some(&scan));
+}
+
+/// The TUIO decoder (`supervisor::teleop::tuio`) on an arbitrary datagram,
+/// twice, then a good frame: no panic; live cursors on the surface with
+/// finite numbers, within the limits; a finite attitude; the good frame that
+/// follows garbage is applied.
+pub fn tuio(data: &[u8]) {
+    let mut dec = TuioDecoder::new();
+    let mut frames = Vec::new();
+    dec.feed(data, 1, &mut frames);
+    dec.feed(data, 2, &mut frames);
+    assert!(dec.cursors().count() <= MAX_SOURCES * MAX_CURSORS_PER_SOURCE);
+    for c in dec.cursors() {
+        assert!(
+            (0.0..=1.0).contains(&c.x) && (0.0..=1.0).contains(&c.y),
+            "{c:?}"
+        );
+        assert!(
+            c.vx.is_finite() && c.vy.is_finite() && c.accel.is_finite(),
+            "{c:?}"
+        );
+    }
+    if let Some(a) = dec.attitude() {
+        assert!(a.g.iter().all(|v| v.is_finite()), "{a:?}");
+    }
+    let before = dec.frames_applied();
+    let good = cursor_bundle(Some("fuzz-check@0"), &[7], &[SetArgs::at(7, 0.5, 0.5)], -1);
+    dec.feed(&good, 3, &mut frames);
+    if dec.frames_applied() == before {
+        assert!(
+            dec.counters().too_many_sources > 0,
+            "a good frame after garbage was dropped"
+        );
+    } else {
+        assert!(dec.cursors().any(|c| c.key.session == 7 && c.x == 0.5));
+    }
 }
 
 /// The manifest parser and checker: never panics; an error names the file

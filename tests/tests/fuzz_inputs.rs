@@ -72,3 +72,4 @@ target!(
     checks::cannelloni_tcp,
     1024
 );
+target!(tuio_decoder, "tuio_decoder", checks::tuio, 1024);
