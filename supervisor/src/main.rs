@@ -80,7 +80,8 @@ enum Command {
     Run(supervisor::dial::cli::RunArgs),
     /// Measure the latency of every path of the running set: table, plots, JSON.
     Latency(supervisor::latency::LatencyArgs),
-    /// Teleoperation from a TUIO touch surface: record or replay a touch trace.
+    /// Teleoperation from a TUIO touch surface: drive the hand and arm live
+    /// (the mapper), or record / replay a touch trace.
     Teleop(supervisor::teleop::cli::TeleopArgs),
 }
 
@@ -116,7 +117,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             up::up(&loaded, plan).map(|()| ExitCode::SUCCESS)
         }
         Command::Check(args) => supervisor::dial::cli::check(&args),
-        Command::Teleop(args) => supervisor::teleop::cli::run(&args).map(|()| ExitCode::SUCCESS),
+        Command::Teleop(args) => {
+            let prefix = prefix(&cli.prefix, None);
+            supervisor::teleop::cli::run(&args, &prefix).map(|()| ExitCode::SUCCESS)
+        }
         tool => {
             let prefix = prefix(&cli.prefix, None);
             let ok = |r: anyhow::Result<()>| r.map(|()| ExitCode::SUCCESS);

@@ -10,7 +10,7 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 
 use super::config::DEFAULT_TUIO;
 use super::listener::TuioListener;
@@ -33,6 +33,13 @@ pub struct TeleopArgs {
     /// With --record: stop after this many datagrams.
     #[arg(long, requires = "record")]
     pub count: Option<u64>,
+    /// Manifest whose `[teleop]` table sets the mapper's numbers (default:
+    /// the built-in defaults).
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["record", "replay"])]
+    pub config: Option<PathBuf>,
+    /// Print one JSON line per mapper cycle on stdout instead of the status line.
+    #[arg(long, conflicts_with_all = ["record", "replay"])]
+    pub json: bool,
 }
 
 impl TeleopArgs {
@@ -41,17 +48,28 @@ impl TeleopArgs {
     }
 }
 
-/// Runs `dexctl teleop` with `--record` or `--replay`.
-pub fn run(args: &TeleopArgs) -> anyhow::Result<()> {
+/// Runs `dexctl teleop`: the mapper on the set of `prefix`, or with
+/// `--record` / `--replay` a touch trace.
+pub fn run(args: &TeleopArgs, prefix: &str) -> anyhow::Result<()> {
     if let Some(path) = &args.record {
         return record_cmd(args.addr(), path, args.count);
     }
     if let Some(path) = &args.replay {
         return replay_cmd(args.addr(), path);
     }
-    bail!(
-        "the teleoperation mapper is not part of this build yet: use --record FILE or --replay FILE"
-    )
+    let cfg = match &args.config {
+        Some(path) => crate::launch::manifest::load(path)?
+            .manifest
+            .teleop
+            .unwrap_or_default(),
+        None => super::config::TeleopConfig::default(),
+    };
+    let output = if args.json {
+        super::run::Output::Json
+    } else {
+        super::run::Output::Status
+    };
+    super::run::run(prefix, cfg, args.tuio, output)
 }
 
 fn record_cmd(addr: SocketAddr, path: &Path, count: Option<u64>) -> anyhow::Result<()> {

@@ -22,6 +22,12 @@
 //!    (`hand/command` stream, `arm/command` stream start/increment/stop)
 //!    and reads back what they reached.
 //!
+//! 8. [`mapper`] — one cycle: targets → holds (e-stop, clutch, stale
+//!    input) → one whole-body IK step seeded with the arm's measured joints
+//!    → the step taken only if the IK moved and nothing collides; every hold
+//!    says why; [`run`] — `dexctl teleop`, the loop that feeds it from the
+//!    listener and streams its answer through [`drive`].
+//!
 //! A mapper cycle is: `listener.recv_until(next_tick)` → `decoder.feed` →
 //! for each frame `registration.apply` → `mapping.step` (also on a tick with
 //! no frame, for scrolling, tilt and holding).
@@ -31,8 +37,10 @@ pub mod cli;
 pub mod config;
 pub mod drive;
 pub mod listener;
+pub mod mapper;
 pub mod mapping;
 pub mod registration;
+pub mod run;
 pub mod tilt;
 pub mod trace;
 pub mod tuio;
