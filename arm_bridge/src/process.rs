@@ -385,7 +385,11 @@ impl Bridge {
         self.state.alter_mode = 0;
         self.state.moving = 0;
         let Some(v) = self.client.as_mut() else {
-            self.finish(id, ArmOutcome::Failed, "serial link down: no stream to stop");
+            self.finish(
+                id,
+                ArmOutcome::Failed,
+                "serial link down: no stream to stop",
+            );
             return;
         };
         if let Err(e) = session.leave(v, Duration::from_millis(500)) {
@@ -1311,7 +1315,9 @@ mod tests {
         assert!(increment_turn_rad(&i, std::f64::consts::PI) < 1e-9);
         assert_eq!(check_turn(&i, std::f64::consts::PI), Ok(()));
         // The same at A = 90°: a real 14° turn, refused.
-        assert!((increment_turn_rad(&i, std::f64::consts::FRAC_PI_2) - 2f64.sqrt() * d).abs() < 1e-12);
+        assert!(
+            (increment_turn_rad(&i, std::f64::consts::FRAC_PI_2) - 2f64.sqrt() * d).abs() < 1e-12
+        );
         let e = check_turn(&i, std::f64::consts::FRAC_PI_2).unwrap_err();
         assert!(e.contains("14.14°"), "{e}");
         assert_eq!(check_turn(&[0.0, 0.0, 0.0, 0.0, 0.03, 0.0], 1.0), Ok(()));

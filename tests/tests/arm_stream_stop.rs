@@ -71,7 +71,11 @@ fn stream_stop_ends_the_path_mode_while_increments_keep_coming() {
     big.increment = [0.0, 0.0, -0.02, 0.0, 0.0, 0.0];
     let s = c.request(big, Duration::from_secs(2));
     assert_eq!(outcome(&s), ArmOutcome::Failed);
-    assert!(s.message.as_str().contains("at most 10.0 mm"), "{}", s.message);
+    assert!(
+        s.message.as_str().contains("at most 10.0 mm"),
+        "{}",
+        s.message
+    );
 
     let stop = Arc::new(AtomicBool::new(false));
     let stream = streamer(&prefix, &stop);
@@ -88,12 +92,10 @@ fn stream_stop_ends_the_path_mode_while_increments_keep_coming() {
         })
         .unwrap_or_else(|| panic!("arm/state does not follow: {:?}", c.last));
     let q_emu = emu.q();
-    for j in 0..6 {
+    for (j, (published, arm)) in s.joint_rad.iter().zip(q_emu).enumerate() {
         assert!(
-            (s.joint_rad[j] - q_emu[j]).abs() < 0.02,
-            "joint {j}: arm/state {} vs the arm {}",
-            s.joint_rad[j],
-            q_emu[j]
+            (published - arm).abs() < 0.02,
+            "joint {j}: arm/state {published} vs the arm {arm}"
         );
     }
 
@@ -101,7 +103,13 @@ fn stream_stop_ends_the_path_mode_while_increments_keep_coming() {
     let stop_id = c.send(command(ArmCommandKind::StreamStop, ""));
     let s = c
         .wait_outcome(stop_id, Duration::from_secs(2))
-        .unwrap_or_else(|| panic!("no outcome of stream_stop: {:?}\n{}", c.last, bridge.stderr()));
+        .unwrap_or_else(|| {
+            panic!(
+                "no outcome of stream_stop: {:?}\n{}",
+                c.last,
+                bridge.stderr()
+            )
+        });
     assert_eq!(outcome(&s), ArmOutcome::Done, "{}", s.message);
     assert!(s.message.as_str().contains("stopped"), "{}", s.message);
     assert!(
@@ -116,7 +124,10 @@ fn stream_stop_ends_the_path_mode_while_increments_keep_coming() {
         "the arm moved after stream_stop"
     );
     // The monitor is back: requests queued behind a stream run after it.
-    let s = c.request(command(ArmCommandKind::Monitor, "WHERE"), Duration::from_secs(5));
+    let s = c.request(
+        command(ArmCommandKind::Monitor, "WHERE"),
+        Duration::from_secs(5),
+    );
     assert_eq!(outcome(&s), ArmOutcome::Done, "{}", s.message);
     stop.store(true, Ordering::Relaxed);
     stream.join().unwrap();

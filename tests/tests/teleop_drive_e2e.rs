@@ -62,7 +62,10 @@ fn streamed_targets_move_the_hand_and_the_arm_and_a_hold_or_the_estop_stops_them
             worst_lag = worst_lag.max(behind);
         }
     }
-    assert!(worst_lag < 0.15, "the finger lagged the path by {worst_lag} rad");
+    assert!(
+        worst_lag < 0.15,
+        "the finger lagged the path by {worst_lag} rad"
+    );
     let end = target_at(1.0);
     let reached = dex_tests::wait_until(Duration::from_secs(2), || {
         d.hand(end, FingerMask::one(1)).unwrap();
@@ -71,10 +74,17 @@ fn streamed_targets_move_the_hand_and_the_arm_and_a_hold_or_the_estop_stops_them
         (1..3).all(|j| (q[1][j] - end[1][j]).abs() < 0.03)
     });
     let q = fingers_of(&d.actual().q);
-    assert!(reached, "the finger did not reach {:?}: at {:?}", end[1], q[1]);
+    assert!(
+        reached,
+        "the finger did not reach {:?}: at {:?}",
+        end[1], q[1]
+    );
     // The thumb was not driven: it stayed.
     for j in 0..4 {
-        assert!((q[0][j] - start[0][j]).abs() < 0.03, "thumb joint {j} moved");
+        assert!(
+            (q[0][j] - start[0][j]).abs() < 0.03,
+            "thumb joint {j} moved"
+        );
     }
 
     // --- The arm: a target 2 cm away in x and y.
@@ -102,7 +112,11 @@ fn streamed_targets_move_the_hand_and_the_arm_and_a_hold_or_the_estop_stops_them
         std::thread::sleep(PERIOD);
         off(&mut d) < 0.001
     });
-    assert!(reached, "the arm is {} mm from the target", off(&mut d) * 1000.0);
+    assert!(
+        reached,
+        "the arm is {} mm from the target",
+        off(&mut d) * 1000.0
+    );
 
     // --- Hold: the hand holds, the arm stream ends, nothing moves.
     let h = d.hold();

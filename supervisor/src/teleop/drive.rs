@@ -187,11 +187,19 @@ fn oat_near(r: &UnitQuaternion<f64>, near: [f64; 3]) -> [f64; 3] {
     [nearest_angle(o, near[0]), a, nearest_angle(t, near[2])]
 }
 
+/// Largest change of one of O, A, T the drive sends in a cycle, rad (the
+/// correction packet carries ±32.7°; arm_bridge refuses more than 30°).
+const MAX_ANGLE_STEP_RAD: f64 = 25.0 * std::f64::consts::PI / 180.0;
+
 /// The increment (x, y, z m; O, A, T rad) for the next path cycle that
 /// moves the arm from `actual` toward `target`: `cfg.arm_gain` of the way,
-/// the translation at most `cfg.arm_max_step_m` long, the turn at most
-/// `cfg.arm_max_turn_rad` (and every angle within the correction packet's
-/// range), straight in position and along the shortest rotation.
+/// the translation at most `cfg.arm_max_step_m` long; in orientation a
+/// straight step in O, A, T (as the controller integrates them) toward the
+/// target's triple nearest the actual one, shortened until the tool turns
+/// at most `cfg.arm_max_turn_rad` (as arm_bridge measures it) and every
+/// angle fits the correction packet. Near A = 180° (the tool pointing
+/// down) O and T swing together for a small turn: that is cheap in turn
+/// and taken quickly.
 pub fn arm_increment(actual: &ArmPose, target: &ArmPose, cfg: &DriveConfig) -> [f64; 6] {
     let gain = cfg.arm_gain.clamp(0.0, 1.0);
     let dp = Vector3::from(target.pos_m) - Vector3::from(actual.pos_m);
@@ -199,37 +207,28 @@ pub fn arm_increment(actual: &ArmPose, target: &ArmPose, cfg: &DriveConfig) -> [
     if step.norm() > cfg.arm_max_step_m {
         step *= cfg.arm_max_step_m / step.norm();
     }
-    // The rotation still to go, in the base frame, as a scaled axis.
-    let ra = actual.rotation();
-    let err = (target.rotation() * ra.inverse()).scaled_axis();
-    let mut turn = err * gain;
-    if turn.norm() > cfg.arm_max_turn_rad {
-        turn *= cfg.arm_max_turn_rad / turn.norm();
+    let n = oat_near(&target.rotation(), actual.oat_rad);
+    let mut inc = [
+        step.x,
+        step.y,
+        step.z,
+        (n[0] - actual.oat_rad[0]) * gain,
+        (n[1] - actual.oat_rad[1]) * gain,
+        (n[2] - actual.oat_rad[2]) * gain,
+    ];
+    let biggest = inc[3..].iter().fold(0.0f64, |m, d| m.max(d.abs()));
+    let turn = arm_bridge::process::increment_turn_rad(&inc, actual.oat_rad[1]);
+    let mut scale = 1.0f64;
+    if biggest > MAX_ANGLE_STEP_RAD {
+        scale = scale.min(MAX_ANGLE_STEP_RAD / biggest);
     }
-    // Near A = 180° a small turn can change O and T a lot (together):
-    // shorten it until each angle fits the packet, with margin, and the
-    // turn as the bridge measures it (to first order) is within bounds.
-    let max_angle = 25f64.to_radians();
-    for _ in 0..12 {
-        let next = UnitQuaternion::from_scaled_axis(turn) * ra;
-        let n = oat_near(&next, actual.oat_rad);
-        let inc = [
-            step.x,
-            step.y,
-            step.z,
-            n[0] - actual.oat_rad[0],
-            n[1] - actual.oat_rad[1],
-            n[2] - actual.oat_rad[2],
-        ];
-        let fits = inc[3..].iter().all(|d| d.abs() <= max_angle)
-            && arm_bridge::process::increment_turn_rad(&inc, actual.oat_rad[1])
-                <= cfg.arm_max_turn_rad * 1.5;
-        if fits {
-            return inc;
-        }
-        turn *= 0.5;
+    if turn > cfg.arm_max_turn_rad {
+        scale = scale.min(cfg.arm_max_turn_rad / turn);
     }
-    [step.x, step.y, step.z, 0.0, 0.0, 0.0]
+    for d in &mut inc[3..] {
+        *d *= scale;
+    }
+    inc
 }
 
 /// The devices of a running set as the teleoperation mapper drives them.
@@ -367,7 +366,10 @@ impl Drive {
         if active.is_empty() {
             return Ok(None);
         }
-        if !active.iter().all(|f| q_fingers[f].iter().all(|v| v.is_finite())) {
+        if !active
+            .iter()
+            .all(|f| q_fingers[f].iter().all(|v| v.is_finite()))
+        {
             return Err(DriveError::NotFinite {
                 what: "finger joint",
                 values: active.iter().flat_map(|f| q_fingers[f]).collect(),

@@ -84,7 +84,10 @@ fn run(start: &ArmPose, target: &ArmPose, lag: usize, cycles: usize) -> ArmPose 
         );
         m.apply(&inc);
         let (d, _) = distance(&m.now(), target);
-        assert!(d <= d0 + 1e-4, "cycle {n}: {d} m from the target, started {d0}");
+        assert!(
+            d <= d0 + 1e-4,
+            "cycle {n}: {d} m from the target, started {d0}"
+        );
     }
     m.now()
 }
@@ -130,7 +133,11 @@ fn with_the_tool_pointing_down_a_small_tilt_needs_no_large_turn() {
     for (tilt_o, tilt) in [(1.2, 3f64.to_radians()), (-2.5, 0.5f64.to_radians())] {
         let target = ArmPose {
             pos_m: [0.5, 0.11, 0.4],
-            oat_rad: [tilt_o, std::f64::consts::PI - tilt, -0.3 + tilt_o - 0.4 + 0.1],
+            oat_rad: [
+                tilt_o,
+                std::f64::consts::PI - tilt,
+                -0.3 + tilt_o - 0.4 + 0.1,
+            ],
         };
         let end = run(&start, &target, 1, 200);
         let (d, turn) = distance(&end, &target);
@@ -147,13 +154,22 @@ fn equivalent_oat_triples_are_the_same_rotation_and_the_nearest_is_chosen() {
     // A as reported, in [0, π]; O and T within half a turn of `near`.
     assert!((0.0..=std::f64::consts::PI).contains(&v[1]), "{v:?}");
     for i in [0, 2] {
-        assert!((v[i] - near[i]).abs() <= std::f64::consts::PI + 1e-9, "{v:?}");
+        assert!(
+            (v[i] - near[i]).abs() <= std::f64::consts::PI + 1e-9,
+            "{v:?}"
+        );
     }
     // Singular: pointing down, O − T defined; the change is split.
     let down = puma560::oat_to_rotation([0.5, std::f64::consts::PI, 0.1]);
     let v = oat_near(&down, [0.2, std::f64::consts::PI, 0.0]);
-    assert!((puma560::oat_to_rotation(v).angle_to(&down)) < 1e-9, "{v:?}");
-    assert!((v[0] - 0.3).abs() < 1e-9 && (v[2] + 0.1).abs() < 1e-9, "{v:?}");
+    assert!(
+        (puma560::oat_to_rotation(v).angle_to(&down)) < 1e-9,
+        "{v:?}"
+    );
+    assert!(
+        (v[0] - 0.3).abs() < 1e-9 && (v[2] + 0.1).abs() < 1e-9,
+        "{v:?}"
+    );
 }
 
 #[test]
