@@ -111,6 +111,7 @@ pub fn world_state(world: &World, file: &str, step: u64) -> WorldState {
             _pad: [0; 2],
             unscrewed_deg: o.unscrewed_deg,
             max_tilt_deg: o.max_tilt_deg,
+            size_m: o.size_m,
         };
     }
     WorldState {

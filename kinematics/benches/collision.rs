@@ -1,5 +1,5 @@
 //! Timing of the mapper's collision check on the shipped 22-joint model
-//! with a table and four objects: the free case (every pair tested, nothing
+//! with a table, four objects and a box near the palm: the free case (every pair tested, nothing
 //! found: the common step) and a colliding one (stops at the first pair).
 //! Run: `cargo bench -p kinematics --bench collision`.
 
@@ -42,7 +42,7 @@ fn benches(c: &mut Criterion) {
             },
         ],
     };
-    let scene = match Scene::from_desc(&desc) {
+    let mut scene = match Scene::from_desc(&desc) {
         Ok(s) => s,
         Err(e) => panic!("{e}"),
     };
@@ -50,20 +50,23 @@ fn benches(c: &mut Criterion) {
         Ok(c) => c,
         Err(e) => panic!("{e}"),
     };
-    // A working pose: arm bent, fingers half closed, clear of everything.
-    let mut q: Vec<f64> = vec![0.0; robot.dof()];
-    q[1] = 0.3;
-    q[2] = -0.6;
-    for f in 0..4 {
-        q[Robot::finger_joint(f, 1)] = 0.4;
-        q[Robot::finger_joint(f, 2)] = 0.3;
-    }
+    // The zero pose (arm up, fingers straight: free), with one more box
+    // 5 mm from the palm's side so the scene check runs a narrow-phase
+    // query, not only bounding boxes.
+    let q: Vec<f64> = vec![0.0; robot.dof()];
+    let palm = *robot.forward(&q).link(robot.palm_link());
+    let centre = palm * nalgebra::Point3::new(0.0, 0.015 + 0.005 + 0.012, 0.075);
+    scene.add_box(
+        "near",
+        nalgebra::Vector3::new(0.012, 0.012, 0.012),
+        nalgebra::Isometry3::from_parts(centre.coords.into(), palm.rotation),
+    );
     assert!(
         checker.check(&robot, &q, &scene).is_none(),
         "bench pose collides"
     );
     c.bench_function(
-        "collision check (22 joints, table + 4 objects, free)",
+        "collision check (22 joints, table + 5 objects, free)",
         |b| b.iter(|| checker.check(&robot, black_box(&q), &scene)),
     );
     let mut curled = vec![0.0; robot.dof()];

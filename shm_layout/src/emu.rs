@@ -38,8 +38,11 @@ pub struct ObjectState {
     pub unscrewed_deg: f64,
     /// Largest tilt from upright seen during the run, degrees.
     pub max_tilt_deg: f64,
+    /// Extent along its own x, y, z, m (a round object: diameter,
+    /// diameter, height): with the pose, what a collision check needs.
+    pub size_m: [f64; 3],
 }
-const _: () = assert!(core::mem::size_of::<ObjectState>() == 32 + 16 + 48 + 8 + 16);
+const _: () = assert!(core::mem::size_of::<ObjectState>() == 32 + 16 + 48 + 8 + 16 + 24);
 
 /// `emu/world`: the world as hw_emu last stepped it.
 #[repr(C)]
@@ -69,7 +72,7 @@ pub struct WorldState {
     pub joint_rad: [f64; ROBOT_JOINTS],
 }
 const _: () =
-    assert!(core::mem::size_of::<WorldState>() == 32 + 64 + MAX_OBJECTS * 120 + ROBOT_JOINTS * 8);
+    assert!(core::mem::size_of::<WorldState>() == 32 + 64 + MAX_OBJECTS * 144 + ROBOT_JOINTS * 8);
 
 /// Joints of the whole robot in [`WorldState::joint_rad`]: the arm's, then the hand's.
 pub const ROBOT_JOINTS: usize = crate::ARM_JOINTS + crate::FINGERS * crate::JOINTS_PER_FINGER;

@@ -84,6 +84,23 @@ impl ObjectKind {
         }
     }
 
+    /// Extent along the object's x, y, z (m): a round object's diameter
+    /// twice, then its height.
+    pub fn extent(&self) -> [f64; 3] {
+        match *self {
+            ObjectKind::Block { size } => [size.x, size.y, size.z],
+            ObjectKind::Cylinder { radius, height }
+            | ObjectKind::Pitcher { radius, height }
+            | ObjectKind::Bulb { radius, height, .. } => [2.0 * radius, 2.0 * radius, height],
+            ObjectKind::Lid {
+                radius,
+                thickness,
+                knob_height,
+                ..
+            } => [2.0 * radius, 2.0 * radius, thickness + knob_height],
+        }
+    }
+
     /// The kind's name as written in world files.
     pub fn name(&self) -> &'static str {
         match self {

@@ -18,6 +18,9 @@ pub struct ObjectOutcome {
     pub name: String,
     /// Kind (`block`, `cylinder`, `pitcher`, `lid`, `bulb`).
     pub kind: String,
+    /// Extent along its own x, y, z (m; round objects: diameter, diameter,
+    /// height).
+    pub size_m: [f64; 3],
     /// Position of the bottom-face centre (m, base frame).
     pub position_m: [f64; 3],
     /// Roll, pitch, yaw (degrees; rotation Rz(yaw) Ry(pitch) Rx(roll)).
@@ -162,6 +165,7 @@ impl World {
                 ObjectOutcome {
                     name: o.name.clone(),
                     kind: o.kind.name().to_string(),
+                    size_m: o.kind.extent(),
                     position_m: [t.x, t.y, t.z],
                     rpy_deg: rpy_deg(&o.pose),
                     held_by: (0..4).filter(|f| o.held_by() & (1 << f) != 0).collect(),

@@ -87,6 +87,7 @@ fn the_outcome_serializes_every_field_and_reads_as_a_table() {
         "collisions",
         "with",
         "max_depth_mm",
+        "size_m",
     ] {
         assert!(text.contains(key), "{key} missing in\n{text}");
     }
