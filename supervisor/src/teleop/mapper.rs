@@ -215,7 +215,9 @@ impl Mapper {
         if targets.clutch_open {
             return held(Hold::Clutch);
         }
-        let quiet = self.last_frame_ns.map_or(u64::MAX, |t| now_ns.saturating_sub(t));
+        let quiet = self
+            .last_frame_ns
+            .map_or(u64::MAX, |t| now_ns.saturating_sub(t));
         if quiet > self.stale_ns {
             return held(Hold::StaleInput(quiet.min(10_000_000_000) as f64 * 1e-9));
         }
@@ -284,5 +286,84 @@ impl Mapper {
     /// configuration (base_link, m).
     pub fn contact_point(&self, f: usize) -> Point3<f64> {
         self.ik.contact_point(&self.q, f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::teleop::builder::{SetArgs, cursor_bundle};
+
+    /// The arm over the table, fingers a little flexed.
+    fn start(robot: &Robot) -> Vec<f64> {
+        let mut q = vec![0.2; robot.dof()];
+        q[..ARM_DOF].copy_from_slice(&[0.2, 0.3, -2.9, 0.0, -0.3, 0.0]);
+        q
+    }
+
+    fn mapper() -> Mapper {
+        let robot = Robot::from_urdf_file(&Robot::default_model_path()).expect("model");
+        let q = start(&robot);
+        let cfg = TeleopConfig::default();
+        let mut scene = Scene::new();
+        scene.add_table(0.1, [0.5, 0.0], [2.0, 2.0]);
+        Mapper::new(robot, &cfg, &q, 0.1, scene).expect("mapper")
+    }
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn without_touches_or_with_the_estop_the_robot_holds_and_says_why() {
+        let mut m = mapper();
+        let q0 = m.q().to_vec();
+        let c = m.cycle(10 * MS, None, false);
+        assert_eq!(c.hold, Some(Hold::Clutch));
+        m.feed(
+            &cursor_bundle(None, &[1], &[SetArgs::at(1, 0.5, 0.5)], 1),
+            15 * MS,
+        );
+        let c = m.cycle(20 * MS, None, true);
+        assert_eq!(c.hold, Some(Hold::EStop));
+        assert_eq!(m.q(), &q0[..], "nothing moved");
+        assert_eq!(Hold::EStop.why(), "e-stop latched");
+    }
+
+    #[test]
+    fn a_touch_pulls_the_thumb_to_its_target_and_stopped_input_holds() {
+        let mut m = mapper();
+        let thumb0 = m.contact_point(0);
+        let mut first = None;
+        let mut last = None;
+        for k in 1..=60u64 {
+            let t = k * 10 * MS;
+            let n = m.feed(
+                &cursor_bundle(None, &[1], &[SetArgs::at(1, 0.6, 0.5)], k as i32),
+                t,
+            );
+            assert_eq!(n, 1, "one frame per bundle");
+            let c = m.cycle(t + MS, None, false);
+            if let Some(r) = c.report.as_ref().and_then(|r| r.residual_m[0]) {
+                first.get_or_insert(r);
+                last = Some(r);
+            }
+            assert!(c.hold.is_none() || k == 1, "cycle {k}: {:?}", c.hold);
+        }
+        let (Some(r0), Some(r1)) = (first, last) else {
+            panic!("the thumb never had a residual");
+        };
+        assert!(r1 < 0.5 * r0, "thumb residual {r0} -> {r1} m");
+        assert!(
+            (m.contact_point(0) - thumb0).norm() > 0.005,
+            "the thumb moved"
+        );
+        // No frame for 0.1 s: hold, and nothing moves.
+        let q = m.q().to_vec();
+        let c = m.cycle(600 * MS + 105 * MS, None, false);
+        assert!(
+            matches!(c.hold, Some(Hold::StaleInput(s)) if s > 0.1),
+            "{:?}",
+            c.hold
+        );
+        assert_eq!(m.q(), &q[..]);
     }
 }

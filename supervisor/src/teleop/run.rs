@@ -25,6 +25,9 @@ use super::drive::{Drive, DriveConfig, WholeBodyQ};
 use super::listener::TuioListener;
 use super::mapper::{Cycle, Mapper};
 
+/// An `arm/state` older than this is not taken as where the arm is.
+const ARM_FRESH: Duration = Duration::from_millis(100);
+
 /// How the loop reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Output {
@@ -67,7 +70,8 @@ pub fn run(
     }
     cfg.validate()?;
     let stop = dex_runtime::process::install_termination_handler();
-    let robot = Robot::from_urdf_file(&Robot::default_model_path()).context("load the robot model")?;
+    let robot =
+        Robot::from_urdf_file(&Robot::default_model_path()).context("load the robot model")?;
     let mut drive = Drive::open(prefix, DriveConfig::default())?;
     let actual = drive.actual();
     if actual.q.iter().any(|x| !x.is_finite()) {
@@ -76,7 +80,9 @@ pub fn run(
     let (table_z, scene) = match table_from_world(prefix) {
         Some(t) => t,
         None => {
-            eprintln!("dexctl teleop: no emu/world on this set: the table is taken at z = 0 and only link–link collisions are checked");
+            eprintln!(
+                "dexctl teleop: no emu/world on this set: the table is taken at z = 0 and only link–link collisions are checked"
+            );
             (0.0, Scene::new())
         }
     };
@@ -114,8 +120,11 @@ pub fn run(
         }
         let estop = drive.poll();
         let actual = drive.actual();
-        let arm = (actual.arm_age.is_some_and(|a| a < Duration::from_millis(100))
-            && actual.arm_streaming)
+        // Where the arm is (streaming or not yet): the IK starts each step
+        // from it, so the fingers make up for an arm that lags.
+        let arm = actual
+            .arm_age
+            .is_some_and(|a| a < ARM_FRESH)
             .then(|| core::array::from_fn::<f64, ARM_DOF, _>(|i| actual.q[i]));
         let cycle = mapper.cycle(monotonic_ns(), arm, estop);
         cycles += 1;
@@ -167,10 +176,8 @@ pub fn run(
 /// The status line.
 fn status(c: &Cycle) -> String {
     let mut s = String::new();
-    let names = ["T", "I", "M", "R"];
-    for f in 0..FINGERS {
-        let down = c.targets.active[f].is_some();
-        s.push_str(if down { names[f] } else { "." });
+    for (name, target) in ["T", "I", "M", "R"].iter().zip(&c.targets.active) {
+        s.push_str(if target.is_some() { name } else { "." });
     }
     s.push_str(&format!(
         " region ({:+.3}, {:+.3}) z {:.3} m",
