@@ -7,7 +7,7 @@
 
 use nalgebra::{Isometry3, Matrix3x4, Point3, Vector3};
 
-use crate::FINGER_DOF;
+use crate::JOINTS_PER_FINGER;
 use crate::error::ModelError;
 use crate::model::{ActuatedJoint, LinkNode, Motion, Robot};
 
@@ -61,7 +61,9 @@ impl FingerChain {
         }
         steps.reverse();
         found.reverse();
-        let expected: Vec<usize> = (0..FINGER_DOF).map(|j| Robot::finger_joint(f, j)).collect();
+        let expected: Vec<usize> = (0..JOINTS_PER_FINGER)
+            .map(|j| Robot::finger_joint(f, j))
+            .collect();
         if !reached_palm || found != expected {
             return Err(ModelError::FingerChain {
                 finger: f,
@@ -78,7 +80,7 @@ impl FingerChain {
 
     /// Pose of the chain's end frame in the palm frame.
     #[inline]
-    pub(crate) fn pose(&self, q: &[f64; FINGER_DOF]) -> Isometry3<f64> {
+    pub(crate) fn pose(&self, q: &[f64; JOINTS_PER_FINGER]) -> Isometry3<f64> {
         let mut t = Isometry3::identity();
         for (origin, motion) in &self.steps {
             t *= origin;
@@ -91,10 +93,13 @@ impl FingerChain {
 
     /// End-frame origin in the palm frame and its 3×4 position Jacobian.
     #[inline]
-    pub(crate) fn position_jacobian(&self, q: &[f64; FINGER_DOF]) -> (Point3<f64>, Matrix3x4<f64>) {
+    pub(crate) fn position_jacobian(
+        &self,
+        q: &[f64; JOINTS_PER_FINGER],
+    ) -> (Point3<f64>, Matrix3x4<f64>) {
         let mut t = Isometry3::identity();
         // (axis, point on axis or None for prismatic) per finger joint, palm frame.
-        let mut axes = [(Vector3::zeros(), None::<Vector3<f64>>); FINGER_DOF];
+        let mut axes = [(Vector3::zeros(), None::<Vector3<f64>>); JOINTS_PER_FINGER];
         for (origin, motion) in &self.steps {
             t *= origin;
             match *motion {
@@ -128,7 +133,7 @@ impl Robot {
     ///
     /// # Panics
     /// If `f >= 4`.
-    pub fn fingertip_in_palm(&self, f: usize, finger_q: &[f64; FINGER_DOF]) -> Point3<f64> {
+    pub fn fingertip_in_palm(&self, f: usize, finger_q: &[f64; JOINTS_PER_FINGER]) -> Point3<f64> {
         Point3::from(self.tip_chains[f].pose(finger_q).translation.vector)
     }
 
@@ -136,7 +141,11 @@ impl Robot {
     ///
     /// # Panics
     /// If `f >= 4`.
-    pub fn tip_pose_in_palm(&self, f: usize, finger_q: &[f64; FINGER_DOF]) -> Isometry3<f64> {
+    pub fn tip_pose_in_palm(
+        &self,
+        f: usize,
+        finger_q: &[f64; JOINTS_PER_FINGER],
+    ) -> Isometry3<f64> {
         self.tip_chains[f].pose(finger_q)
     }
 
@@ -145,7 +154,11 @@ impl Robot {
     ///
     /// # Panics
     /// If `f >= 4`.
-    pub fn pad_pose_in_palm(&self, f: usize, finger_q: &[f64; FINGER_DOF]) -> Isometry3<f64> {
+    pub fn pad_pose_in_palm(
+        &self,
+        f: usize,
+        finger_q: &[f64; JOINTS_PER_FINGER],
+    ) -> Isometry3<f64> {
         self.pad_chains[f].pose(finger_q)
     }
 
@@ -157,7 +170,7 @@ impl Robot {
     pub fn fingertip_jacobian_in_palm(
         &self,
         f: usize,
-        finger_q: &[f64; FINGER_DOF],
+        finger_q: &[f64; JOINTS_PER_FINGER],
     ) -> Matrix3x4<f64> {
         self.tip_chains[f].position_jacobian(finger_q).1
     }
@@ -169,7 +182,7 @@ impl Robot {
     pub fn fingertip_and_jacobian_in_palm(
         &self,
         f: usize,
-        finger_q: &[f64; FINGER_DOF],
+        finger_q: &[f64; JOINTS_PER_FINGER],
     ) -> (Point3<f64>, Matrix3x4<f64>) {
         self.tip_chains[f].position_jacobian(finger_q)
     }

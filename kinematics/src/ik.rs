@@ -13,7 +13,7 @@ use nalgebra::{Matrix3, Point3, Vector3, Vector4};
 
 use crate::error::IkError;
 use crate::model::{JointLimit, Robot};
-use crate::{FINGER_DOF, FINGERS};
+use crate::{FINGERS, JOINTS_PER_FINGER};
 
 /// Tuning of [`Robot::fingertip_ik_with`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,8 +79,8 @@ impl Robot {
         &self,
         f: usize,
         target_in_palm: &Point3<f64>,
-        seed: &[f64; FINGER_DOF],
-    ) -> Result<[f64; FINGER_DOF], IkError> {
+        seed: &[f64; JOINTS_PER_FINGER],
+    ) -> Result<[f64; JOINTS_PER_FINGER], IkError> {
         self.fingertip_ik_with(f, target_in_palm, seed, &IkOptions::default())
     }
 
@@ -89,16 +89,16 @@ impl Robot {
         &self,
         f: usize,
         target_in_palm: &Point3<f64>,
-        seed: &[f64; FINGER_DOF],
+        seed: &[f64; JOINTS_PER_FINGER],
         options: &IkOptions,
-    ) -> Result<[f64; FINGER_DOF], IkError> {
+    ) -> Result<[f64; JOINTS_PER_FINGER], IkError> {
         if f >= FINGERS {
             return Err(IkError::NoSuchFinger { finger: f });
         }
         if !target_in_palm.coords.iter().all(|v| v.is_finite()) {
             return Err(IkError::NonFiniteTarget { finger: f });
         }
-        let limits: [JointLimit; FINGER_DOF] =
+        let limits: [JointLimit; JOINTS_PER_FINGER] =
             std::array::from_fn(|j| self.limits(Robot::finger_joint(f, j)));
         let mut best = (f64::INFINITY, *seed);
         let fallbacks = if options.fallback_seeds {
@@ -136,10 +136,10 @@ impl Robot {
         &self,
         f: usize,
         target: &Point3<f64>,
-        seed: &[f64; FINGER_DOF],
-        limits: &[JointLimit; FINGER_DOF],
+        seed: &[f64; JOINTS_PER_FINGER],
+        limits: &[JointLimit; JOINTS_PER_FINGER],
         options: &IkOptions,
-    ) -> ([f64; FINGER_DOF], f64) {
+    ) -> ([f64; JOINTS_PER_FINGER], f64) {
         let mut q = *seed;
         self.clamp_finger(f, &mut q);
         let (p, mut jac) = self.fingertip_and_jacobian_in_palm(f, &q);
@@ -151,8 +151,8 @@ impl Robot {
                 break;
             }
             let dq = limited_dls_step(&jac, &e, lambda, &q, limits, options.max_step_rad);
-            let mut q_new = [0.0; FINGER_DOF];
-            for j in 0..FINGER_DOF {
+            let mut q_new = [0.0; JOINTS_PER_FINGER];
+            for j in 0..JOINTS_PER_FINGER {
                 q_new[j] = limits[j].clamp(q[j] + dq[j]);
             }
             let (p_new, jac_new) = self.fingertip_and_jacobian_in_palm(f, &q_new);
@@ -179,14 +179,14 @@ fn limited_dls_step(
     jac: &nalgebra::Matrix3x4<f64>,
     e: &Vector3<f64>,
     lambda: f64,
-    q: &[f64; FINGER_DOF],
-    limits: &[JointLimit; FINGER_DOF],
+    q: &[f64; JOINTS_PER_FINGER],
+    limits: &[JointLimit; JOINTS_PER_FINGER],
     max_step: f64,
 ) -> Vector4<f64> {
     const AT_BOUND: f64 = 1e-9;
-    let mut free = [true; FINGER_DOF];
+    let mut free = [true; JOINTS_PER_FINGER];
     let mut dq = Vector4::zeros();
-    for _ in 0..=FINGER_DOF {
+    for _ in 0..=JOINTS_PER_FINGER {
         let mut jf = *jac;
         for (j, is_free) in free.iter().enumerate() {
             if !is_free {
@@ -199,7 +199,7 @@ fn limited_dls_step(
         };
         dq = jf.transpose() * chol.solve(e);
         let mut changed = false;
-        for j in 0..FINGER_DOF {
+        for j in 0..JOINTS_PER_FINGER {
             let l = &limits[j];
             let pushes_out = (q[j] <= l.lower + AT_BOUND && dq[j] < 0.0)
                 || (q[j] >= l.upper - AT_BOUND && dq[j] > 0.0);

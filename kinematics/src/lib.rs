@@ -68,11 +68,10 @@ pub use whole_body::{
     HoldReason, Limiter, StepReport, WholeBodyError, WholeBodyIk, WholeBodyOptions,
 };
 
-/// Number of arm joints (`puma_j1`..`puma_j6`), the first entries of `q`.
-pub const ARM_DOF: usize = 6;
-/// Number of fingers (0 thumb, 1 index, 2 middle, 3 ring).
-pub const FINGERS: usize = 4;
-/// Joints per finger (0 abduction, 1 MCP, 2 PIP, 3 DIP).
-pub const FINGER_DOF: usize = 4;
+/// The hand's numbers, from their one home in `shm_layout`: arm joints
+/// (`puma_j1`..`puma_j6`, the first entries of `q`), fingers (0 thumb,
+/// 1 index, 2 middle, 3 ring) and joints per finger (0 abduction, 1 MCP,
+/// 2 PIP, 3 DIP). The model's naming convention requires exactly these.
+pub use shm_layout::{ARM_JOINTS, FINGERS, JOINTS_PER_FINGER};
 /// Actuated joints the naming convention requires: arm + all fingers (22).
-pub const CONVENTIONAL_DOF: usize = ARM_DOF + FINGERS * FINGER_DOF;
+pub const CONVENTIONAL_DOF: usize = ARM_JOINTS + FINGERS * JOINTS_PER_FINGER;

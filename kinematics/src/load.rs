@@ -13,7 +13,7 @@ use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use crate::error::ModelError;
 use crate::hand::FingerChain;
 use crate::model::{ActuatedJoint, JointKind, JointLimit, LinkNode, Motion, Robot};
-use crate::{ARM_DOF, CONVENTIONAL_DOF, FINGER_DOF, FINGERS};
+use crate::{ARM_JOINTS, CONVENTIONAL_DOF, FINGERS, JOINTS_PER_FINGER};
 
 /// The URDF `<origin>` as a rigid transform (rpy = fixed-axis roll, pitch,
 /// yaw: R = Rz(yaw) Ry(pitch) Rx(roll)).
@@ -28,11 +28,11 @@ pub(crate) fn pose_to_isometry(pose: &urdf_rs::Pose) -> Isometry3<f64> {
 
 /// The name of the conventional joint at `q` index `idx` (< 22).
 fn conventional_joint_name(idx: usize) -> String {
-    if idx < ARM_DOF {
+    if idx < ARM_JOINTS {
         format!("puma_j{}", idx + 1)
     } else {
-        let k = idx - ARM_DOF;
-        format!("f{}_j{}", k / FINGER_DOF, k % FINGER_DOF)
+        let k = idx - ARM_JOINTS;
+        format!("f{}_j{}", k / JOINTS_PER_FINGER, k % JOINTS_PER_FINGER)
     }
 }
 

@@ -10,7 +10,7 @@ use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use crate::error::ModelError;
 use crate::hand::FingerChain;
 use crate::shape::LinkShape;
-use crate::{ARM_DOF, FINGER_DOF, FINGERS};
+use crate::{ARM_JOINTS, FINGERS, JOINTS_PER_FINGER};
 
 /// Position, velocity and effort limits of one actuated joint.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -158,7 +158,7 @@ impl Robot {
     /// # Panics
     /// If `i >= 6`.
     pub const fn arm_joint(i: usize) -> usize {
-        assert!(i < ARM_DOF, "arm joints are 0..6");
+        assert!(i < ARM_JOINTS, "arm joints are 0..6");
         i
     }
 
@@ -169,17 +169,17 @@ impl Robot {
     /// If `f >= 4` or `j >= 4`.
     pub const fn finger_joint(f: usize, j: usize) -> usize {
         assert!(
-            f < FINGERS && j < FINGER_DOF,
+            f < FINGERS && j < JOINTS_PER_FINGER,
             "fingers are 0..4, finger joints 0..4"
         );
-        ARM_DOF + FINGER_DOF * f + j
+        ARM_JOINTS + JOINTS_PER_FINGER * f + j
     }
 
     /// The four joint values of finger `f`, copied out of a full `q`.
     ///
     /// # Panics
     /// If `f >= 4` or `q` is shorter than the conventional 22 joints.
-    pub fn finger_q(q: &[f64], f: usize) -> [f64; FINGER_DOF] {
+    pub fn finger_q(q: &[f64], f: usize) -> [f64; JOINTS_PER_FINGER] {
         let s = Robot::finger_joint(f, 0);
         [q[s], q[s + 1], q[s + 2], q[s + 3]]
     }
@@ -241,7 +241,7 @@ impl Robot {
     ///
     /// # Panics
     /// If `f >= 4`.
-    pub fn clamp_finger(&self, f: usize, finger_q: &mut [f64; FINGER_DOF]) {
+    pub fn clamp_finger(&self, f: usize, finger_q: &mut [f64; JOINTS_PER_FINGER]) {
         for (j, x) in finger_q.iter_mut().enumerate() {
             *x = self.joints[Robot::finger_joint(f, j)].limit.clamp(*x);
         }

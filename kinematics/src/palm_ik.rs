@@ -8,7 +8,7 @@ use nalgebra::{Isometry3, Matrix6, Point3, Vector6};
 
 use crate::error::PalmIkError;
 use crate::model::Robot;
-use crate::{ARM_DOF, CONVENTIONAL_DOF};
+use crate::{ARM_JOINTS, CONVENTIONAL_DOF};
 
 /// Iterations before giving up.
 const MAX_ITERATIONS: usize = 200;
@@ -25,7 +25,7 @@ impl Robot {
         &self,
         target: &Isometry3<f64>,
         seed: &[f64],
-    ) -> Result<[f64; ARM_DOF], PalmIkError> {
+    ) -> Result<[f64; ARM_JOINTS], PalmIkError> {
         if seed.len() != self.dof() || self.dof() < CONVENTIONAL_DOF {
             return Err(PalmIkError::BadSeed {
                 got: seed.len(),
@@ -48,7 +48,7 @@ impl Robot {
                 return Ok(core::array::from_fn(|i| q[i]));
             }
             self.jacobian_into(&frames, &point, &mut jac);
-            let ja: Matrix6<f64> = jac.fixed_view::<6, ARM_DOF>(0, 0).into_owned();
+            let ja: Matrix6<f64> = jac.fixed_view::<6, ARM_JOINTS>(0, 0).into_owned();
             let a = ja * ja.transpose() + Matrix6::identity() * DAMPING_SQ;
             let Some(x) = a.lu().solve(&error) else {
                 return Err(PalmIkError::Singular);

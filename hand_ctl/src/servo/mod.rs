@@ -48,11 +48,6 @@ use crate::protocol::{NodeMode, fault_bit};
 pub(crate) use primitives::Primitive;
 pub use primitives::{GRASP_STALL_S, GRASP_TIME_LIMIT_S, Limits};
 
-// The model's hand is the hand of the shared-memory layout (kinematics is
-// a pure math crate and does not depend on shm_layout; this holds them together).
-const _: () =
-    assert!(kinematics::FINGERS == FINGERS && kinematics::FINGER_DOF == JOINTS_PER_FINGER);
-
 /// Fault bits a finger is held for (over-force, joint limit, over-temperature).
 pub const HOLD_BITS: u8 =
     fault_bit::OVER_FORCE | fault_bit::JOINT_LIMIT | fault_bit::OVER_TEMPERATURE;

@@ -97,7 +97,7 @@ pub use options::{HoldReason, Limiter, StepReport, WholeBodyError, WholeBodyOpti
 
 use crate::fk::Frames;
 use crate::model::Robot;
-use crate::{FINGER_DOF, FINGERS};
+use crate::{FINGERS, JOINTS_PER_FINGER};
 
 /// Rows of the stacked task (3 per finger).
 const ROWS: usize = 3 * FINGERS;
@@ -210,7 +210,7 @@ impl WholeBodyIk {
     /// non-finite angle is refused and the old pose kept.
     pub fn set_rest_pose(
         &mut self,
-        rest: [[f64; FINGER_DOF]; FINGERS],
+        rest: [[f64; JOINTS_PER_FINGER]; FINGERS],
     ) -> Result<(), WholeBodyError> {
         if !rest.iter().flatten().all(|x| x.is_finite()) {
             return Err(WholeBodyError::BadOption {

@@ -5,7 +5,7 @@
 
 use std::fmt;
 
-use crate::{FINGER_DOF, FINGERS};
+use crate::{FINGERS, JOINTS_PER_FINGER};
 
 /// Tuning of [`WholeBodyIk`](super::WholeBodyIk). Every field has a default
 /// (see [`Default`]); rates are per second and are turned into a fraction per
@@ -49,7 +49,7 @@ pub struct WholeBodyOptions {
     pub rest_rate: f64,
     /// Joint angles (rad) inactive fingers move toward, per finger `[f][j]`
     /// (e.g. a pose of `models/poses.toml`). Default all 0 (straight).
-    pub rest_pose: [[f64; FINGER_DOF]; FINGERS],
+    pub rest_pose: [[f64; JOINTS_PER_FINGER]; FINGERS],
     /// Below this total residual (m) a step may leave the residual anywhere
     /// below it, so the nullspace goals keep moving once the fingertips are
     /// on target; above it a step never increases the residual. Default
@@ -76,7 +76,7 @@ impl Default for WholeBodyOptions {
             fallback_velocity: 1.0,
             palm_roll_rate: 2.0,
             rest_rate: 2.0,
-            rest_pose: [[0.0; FINGER_DOF]; FINGERS],
+            rest_pose: [[0.0; JOINTS_PER_FINGER]; FINGERS],
             residual_tolerance_m: 1e-4,
             max_backtracks: 8,
         }

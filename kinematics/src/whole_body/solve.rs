@@ -9,7 +9,7 @@ use super::{
     AT_BOUND, FINGERS, Limiter, NULLSPACE_EPS, PALM_POINT, ROLL_DAMPING, TaskMat, TaskVec,
     WholeBodyIk,
 };
-use crate::FINGER_DOF;
+use crate::JOINTS_PER_FINGER;
 use crate::model::Robot;
 
 impl WholeBodyIk {
@@ -145,7 +145,7 @@ impl WholeBodyIk {
         }
         let rest_k = (self.options.rest_rate * dt_s).min(1.0);
         for f in (0..FINGERS).filter(|&f| !active[f]) {
-            for jj in 0..FINGER_DOF {
+            for jj in 0..JOINTS_PER_FINGER {
                 let j = Robot::finger_joint(f, jj);
                 let target = self.options.rest_pose[f][jj].clamp(self.lo[j], self.hi[j]);
                 self.y_goal[j] += rest_k * (target - self.q0[j]) * self.lever[j];

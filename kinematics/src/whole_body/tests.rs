@@ -21,7 +21,7 @@ fn solver(options: WholeBodyOptions) -> WholeBodyIk {
 }
 
 /// The arm at the emulator's READY pose, every finger bent the same way.
-fn start_q(finger: [f64; FINGER_DOF]) -> Vec<f64> {
+fn start_q(finger: [f64; JOINTS_PER_FINGER]) -> Vec<f64> {
     let arm = [0.0f64, 49.2, -203.7, 0.0, -25.5, 0.0].map(f64::to_radians);
     let mut q = arm.to_vec();
     for _ in 0..FINGERS {
@@ -30,7 +30,7 @@ fn start_q(finger: [f64; FINGER_DOF]) -> Vec<f64> {
     q
 }
 
-const BENT: [f64; FINGER_DOF] = [0.0, 0.6, 0.5, 0.3];
+const BENT: [f64; JOINTS_PER_FINGER] = [0.0, 0.6, 0.5, 0.3];
 const DT: f64 = 0.01;
 
 fn targets_of(
@@ -315,7 +315,10 @@ fn the_palm_rolls_level_while_the_fingertips_stay_on_target() {
 fn inactive_fingers_move_to_the_rest_pose() {
     let rest = [[0.0, 0.3, 0.4, 0.2]; FINGERS];
     let mut ik = solver(WholeBodyOptions::default());
-    assert!(ik.set_rest_pose([[f64::NAN; FINGER_DOF]; FINGERS]).is_err());
+    assert!(
+        ik.set_rest_pose([[f64::NAN; JOINTS_PER_FINGER]; FINGERS])
+            .is_err()
+    );
     assert_eq!(ik.set_rest_pose(rest), Ok(()));
     let mut q = start_q([0.1, 1.0, 1.0, 0.8]);
     let t = targets_of(&ik, &q, [false, true, false, false]);
@@ -324,7 +327,7 @@ fn inactive_fingers_move_to_the_rest_pose() {
     }
     for f in [0, 2, 3] {
         let fq = Robot::finger_q(&q, f);
-        for j in 0..FINGER_DOF {
+        for j in 0..JOINTS_PER_FINGER {
             assert!(
                 (fq[j] - rest[f][j]).abs() < 1e-3,
                 "finger {f} joint {j}: {fq:?}"

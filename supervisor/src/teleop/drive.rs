@@ -33,7 +33,7 @@ use dex_runtime::ipc::{Ipc, IpcService};
 use dex_runtime::process::EStopWatch;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use kinematics::{ARM_DOF, CONVENTIONAL_DOF, FINGER_DOF};
+use kinematics::{ARM_JOINTS, CONVENTIONAL_DOF, JOINTS_PER_FINGER};
 use nalgebra::{UnitQuaternion, Vector3};
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState};
 use shm_layout::hand::{FingerJoints, HandCommand, HandCommandKind, HandState};
@@ -148,7 +148,7 @@ pub struct ArmPose {
 
 impl ArmPose {
     /// The flange pose of arm joints `q` (rad).
-    pub fn of_joints(q: &[f64; ARM_DOF]) -> Self {
+    pub fn of_joints(q: &[f64; ARM_JOINTS]) -> Self {
         let p = puma560::forward(q);
         let t = p.translation.vector;
         Self {
@@ -415,7 +415,7 @@ impl Drive {
     /// Sends the next path cycle's increment toward arm joints
     /// `q_arm_target` (rad) from the pose `arm/state` reports; returns it
     /// (x, y, z m; O, A, T rad). Needs a fresh `arm/state` in the path mode.
-    pub fn arm(&mut self, q_arm_target: [f64; ARM_DOF]) -> Result<[f64; 6], DriveError> {
+    pub fn arm(&mut self, q_arm_target: [f64; ARM_JOINTS]) -> Result<[f64; 6], DriveError> {
         if !q_arm_target.iter().all(|v| v.is_finite()) {
             return Err(DriveError::NotFinite {
                 what: "arm joint",
@@ -489,12 +489,12 @@ impl Drive {
         let estop = self.poll();
         let mut q = [f64::NAN; CONVENTIONAL_DOF];
         if let Some(a) = &self.arm {
-            q[..ARM_DOF].copy_from_slice(&a.joint_rad);
+            q[..ARM_JOINTS].copy_from_slice(&a.joint_rad);
         }
         if let Some(h) = &self.hand {
             for f in 0..FINGERS {
-                let at = ARM_DOF + f * FINGER_DOF;
-                q[at..at + FINGER_DOF].copy_from_slice(&h.joint_rad[f]);
+                let at = ARM_JOINTS + f * JOINTS_PER_FINGER;
+                q[at..at + JOINTS_PER_FINGER].copy_from_slice(&h.joint_rad[f]);
             }
         }
         Actual {
@@ -529,7 +529,7 @@ pub fn stream_command(q_fingers: FingerJoints, active: FingerMask) -> HandComman
 
 /// The finger joints of a whole-body `q`, `[finger][joint]`.
 pub fn fingers_of(q: &WholeBodyQ) -> FingerJoints {
-    std::array::from_fn(|f| std::array::from_fn(|j| q[ARM_DOF + f * FINGER_DOF + j]))
+    std::array::from_fn(|f| std::array::from_fn(|j| q[ARM_JOINTS + f * JOINTS_PER_FINGER + j]))
 }
 
 #[cfg(test)]

@@ -20,7 +20,7 @@
 
 use kinematics::collision::{CheckerOptions, CollisionChecker, Scene};
 use kinematics::whole_body::{HoldReason, StepReport, WholeBodyIk, WholeBodyOptions};
-use kinematics::{ARM_DOF, FINGERS, Robot};
+use kinematics::{ARM_JOINTS, FINGERS, Robot};
 use nalgebra::Point3;
 
 use super::config::TeleopConfig;
@@ -190,7 +190,12 @@ impl Mapper {
 
     /// One mapper cycle at `now_ns`. `actual_arm` is the arm's measured
     /// joints when fresh; `estop` the latch.
-    pub fn cycle(&mut self, now_ns: u64, actual_arm: Option<[f64; ARM_DOF]>, estop: bool) -> Cycle {
+    pub fn cycle(
+        &mut self,
+        now_ns: u64,
+        actual_arm: Option<[f64; ARM_JOINTS]>,
+        estop: bool,
+    ) -> Cycle {
         let dt = self
             .last_cycle_ns
             .map_or(0.0, |t| now_ns.saturating_sub(t) as f64 * 1e-9)
@@ -232,7 +237,7 @@ impl Mapper {
         }
         self.trial.copy_from_slice(&self.q);
         if let Some(arm) = actual_arm.filter(|a| a.iter().all(|x| x.is_finite())) {
-            self.trial[..ARM_DOF].copy_from_slice(&arm);
+            self.trial[..ARM_JOINTS].copy_from_slice(&arm);
         }
         let goals: [Option<Point3<f64>>; FINGERS] =
             core::array::from_fn(|f| targets.active[f].map(|p| Point3::new(p[0], p[1], p[2])));
@@ -297,7 +302,7 @@ mod tests {
     /// The arm over the table, fingers a little flexed.
     fn start(robot: &Robot) -> Vec<f64> {
         let mut q = vec![0.2; robot.dof()];
-        q[..ARM_DOF].copy_from_slice(&[0.2, 0.3, -2.9, 0.0, -0.3, 0.0]);
+        q[..ARM_JOINTS].copy_from_slice(&[0.2, 0.3, -2.9, 0.0, -0.3, 0.0]);
         q
     }
 

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use dex_runtime::ipc::Ipc;
-use kinematics::{ARM_DOF, CONVENTIONAL_DOF, FINGERS, Robot, Scene};
+use kinematics::{ARM_JOINTS, CONVENTIONAL_DOF, FINGERS, Robot, Scene};
 use shm_layout::emu::WorldState;
 use shm_layout::{monotonic_ns, services};
 
@@ -125,7 +125,7 @@ pub fn run(
         let arm = actual
             .arm_age
             .is_some_and(|a| a < ARM_FRESH)
-            .then(|| core::array::from_fn::<f64, ARM_DOF, _>(|i| actual.q[i]));
+            .then(|| core::array::from_fn::<f64, ARM_JOINTS, _>(|i| actual.q[i]));
         let cycle = mapper.cycle(monotonic_ns(), arm, estop);
         cycles += 1;
         if cycle.moved {
