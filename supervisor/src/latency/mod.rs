@@ -5,7 +5,7 @@
 //! ([`probes`], `emu/probe` of hw_emu); start the platform's wake-up
 //! measurement ([`platform`]) for the whole run; measure each chosen path
 //! in turn — [`shm`], the hand's ([`hand`]: `command-can`, `stream-can`, `sync-state`,
-//! `tactile-halt`), `touch-can` (not available until teleoperation exists),
+//! `tactile-halt`), `touch-can` (not measured yet: the tool does not drive `dexctl teleop`),
 //! the arm's ([`arm`]: `arm-command`, `arm-rt`) — each probe tagged so its
 //! sample is matched exactly and an unmatched probe is counted as lost;
 //! then print the table ([`report`]), write plots ([`plot`]) and JSON, and
@@ -50,7 +50,7 @@ pub enum PathName {
     SyncState,
     /// First tactile scan in contact → the frame stopping the guarded finger.
     TactileHalt,
-    /// TUIO bundle → POSITION_CMD (teleoperation; not available yet).
+    /// TUIO bundle → POSITION_CMD through `dexctl teleop` (not measured yet).
     TouchCan,
     /// `arm/command` → first byte on the serial line, and motion start.
     ArmCommand,
@@ -263,7 +263,7 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
             }
             PathName::TouchCan => unavailable.push(Unavailable {
                 path: p.name(),
-                why: "no teleoperation front end in this build (TUIO input is not implemented yet)"
+                why: "not measured yet: dexctl latency does not drive the teleoperation mapper (dexctl teleop); stream-can measures its hand stream"
                     .into(),
             }),
             PathName::ArmCommand => {
@@ -445,7 +445,7 @@ fn goals(run: &Run, scan_period_ms: Option<f64>) -> Vec<Goal> {
         goals.push(Goal {
             goal: "touch-can p99 ≤ 5 ms".into(),
             met: None,
-            detail: "teleoperation does not exist yet".into(),
+            detail: "not measured yet (see stream-can for the mapper's hand stream)".into(),
         });
     }
     goals
