@@ -59,8 +59,12 @@ struct Transports {
     rate: String,
 }
 
+/// The process name of the teleoperation mapper in the set (its heartbeat's).
+pub const TELEOP: &str = "teleop";
+
 /// Builds the plan of `loaded` for system `prefix`: each enabled process in
-/// start order (hw_emu, tactile_ctl, hand_ctl, arm_bridge).
+/// start order (hw_emu, tactile_ctl, hand_ctl, arm_bridge, and the
+/// teleoperation mapper when the manifest has a `[teleop]` table).
 pub fn plan(loaded: &Loaded, prefix: &str) -> anyhow::Result<Plan> {
     let m = &loaded.manifest;
     let bins = bin_dir();
@@ -77,7 +81,7 @@ pub fn plan(loaded: &Loaded, prefix: &str) -> anyhow::Result<Plan> {
         hand_spec(loaded, &t)?,
         arm_spec(loaded, &t),
     ];
-    let procs = specs
+    let mut procs: Vec<ProcSpec> = specs
         .into_iter()
         .flatten()
         .map(|(name, args)| ProcSpec {
@@ -86,6 +90,17 @@ pub fn plan(loaded: &Loaded, prefix: &str) -> anyhow::Result<Plan> {
             args,
         })
         .collect();
+    // The teleoperation mapper, last (it needs the hand's and the arm's
+    // states): `dexctl teleop` on this manifest's `[teleop]`.
+    if m.teleop.is_some() {
+        let manifest = std::path::absolute(&loaded.file)
+            .with_context(|| format!("[teleop]: find the manifest {}", loaded.file))?;
+        procs.push(ProcSpec {
+            name: TELEOP,
+            program: bins.join("dexctl"),
+            args: vec!["teleop".into(), "--config".into(), s(&manifest)],
+        });
+    }
     Ok(Plan {
         prefix: prefix.to_string(),
         procs,

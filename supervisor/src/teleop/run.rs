@@ -16,8 +16,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use dex_runtime::ipc::Ipc;
+use dex_runtime::runner::RunContext;
 use kinematics::{ARM_JOINTS, CONVENTIONAL_DOF, FINGERS, Robot, Scene};
 use shm_layout::emu::WorldState;
+use shm_layout::health::ProcessState;
 use shm_layout::{monotonic_ns, services};
 
 use super::config::TeleopConfig;
@@ -96,6 +98,12 @@ pub fn run(
         listener.local_addr()?,
         cfg.rate_hz
     );
+    // Its own heartbeat, as every process of the set has (`dexctl up`
+    // watches it under the name `teleop`; run by hand it shows in
+    // `dexctl status` too).
+    let ipc = Ipc::open(crate::launch::plan::TELEOP, prefix)?;
+    let mut cx = RunContext::new(&ipc, crate::launch::plan::TELEOP, false)?;
+    cx.report(ProcessState::Healthy, "");
     let period = Duration::from_secs_f64(1.0 / f64::from(cfg.rate_hz));
     let mut next_tick = Instant::now() + period;
     let mut holding = true;
@@ -144,6 +152,13 @@ pub fn run(
             drive.hold();
             holding = true;
         }
+        let faults = drive.publish_failures() + mapper.decoder().counters().dropped();
+        cx.figures(cycles, faults);
+        match &cycle.hold {
+            Some(h) => cx.report(ProcessState::Healthy, &format!("holding: {}", h.why())),
+            None => cx.report(ProcessState::Healthy, ""),
+        }
+        cx.beat();
         match output {
             Output::Json => println!("{}", json(&mapper, &cycle, cycles, device_error.as_deref())),
             Output::Status if last_status.elapsed() > Duration::from_millis(200) => {
