@@ -283,6 +283,25 @@ impl Drop for EmulatedSet {
     }
 }
 
+/// Whether `python3` can import `modules` (e.g. `"can, can_cannelloni"`):
+/// `Err` says why not, with the `pip install` line in `install`.
+pub fn python_modules(modules: &str, install: &str) -> Result<(), String> {
+    let out = std::process::Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .map_err(|e| format!("python3 cannot be run: {e}"))?;
+    if out.status.success() {
+        return Ok(());
+    }
+    Err(format!(
+        "{install} is not installed (pip install {install}): {}",
+        String::from_utf8_lossy(&out.stderr)
+            .lines()
+            .last()
+            .unwrap_or("")
+    ))
+}
+
 /// A test that cannot run on this machine for `why` (a package or device
 /// it needs is missing). Where that thing is provided — `CI` or
 /// `require_var` is set (to anything but `0`), as `.ci/run` does — this is a

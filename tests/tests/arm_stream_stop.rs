@@ -36,15 +36,14 @@ fn z(emu: &Emu) -> f64 {
 
 #[test]
 fn stream_stop_ends_the_path_mode_while_increments_keep_coming() {
+    let mut setup = Setup::start("armstreamstop", |_| vec![]);
     let Setup {
         prefix,
-        dir: _dir,
-        link: _,
-        mut emu,
+        emu,
         bridge,
-        client: mut c,
-        guard: _guard,
-    } = Setup::start("armstreamstop", |_| vec![]);
+        client: c,
+        ..
+    } = &mut setup;
     let start = c.request(
         command(ArmCommandKind::StreamStart, ""),
         Duration::from_secs(10),
@@ -78,11 +77,11 @@ fn stream_stop_ends_the_path_mode_while_increments_keep_coming() {
     );
 
     let stop = Arc::new(AtomicBool::new(false));
-    let stream = streamer(&prefix, &stop);
-    let z0 = z(&emu);
+    let stream = streamer(prefix, &stop);
+    let z0 = z(emu);
     let q0 = c.poll().unwrap().joint_rad;
     assert!(
-        wait_until(Duration::from_secs(5), || z0 - z(&emu) > 0.005),
+        wait_until(Duration::from_secs(5), || z0 - z(emu) > 0.005),
         "the arm does not follow the stream"
     );
     // arm/state shows it: the wrist went down, the joints moved with it.
@@ -118,9 +117,9 @@ fn stream_stop_ends_the_path_mode_while_increments_keep_coming() {
         "arm/state still shows the path mode: {:?}",
         c.last
     );
-    let mut watch = MotionWatch::new(&emu);
+    let mut watch = MotionWatch::new(emu);
     assert!(
-        !watch.moved_within(&emu, Duration::from_millis(400)),
+        !watch.moved_within(emu, Duration::from_millis(400)),
         "the arm moved after stream_stop"
     );
     // The monitor is back: requests queued behind a stream run after it.
@@ -136,25 +135,24 @@ fn stream_stop_ends_the_path_mode_while_increments_keep_coming() {
 
 #[test]
 fn the_estop_ends_a_stream_and_refuses_a_new_one() {
+    let mut setup = Setup::start("armstreamestop", |_| vec![]);
     let Setup {
         prefix,
-        dir: _dir,
-        link: _,
-        mut emu,
+        emu,
         bridge,
-        client: mut c,
-        guard: _guard,
-    } = Setup::start("armstreamestop", |_| vec![]);
+        client: c,
+        ..
+    } = &mut setup;
     let start = c.request(
         command(ArmCommandKind::StreamStart, ""),
         Duration::from_secs(10),
     );
     assert_eq!(outcome(&start), ArmOutcome::Done, "{}", start.message);
     let stop = Arc::new(AtomicBool::new(false));
-    let stream = streamer(&prefix, &stop);
-    let z0 = z(&emu);
+    let stream = streamer(prefix, &stop);
+    let z0 = z(emu);
     assert!(
-        wait_until(Duration::from_secs(5), || z0 - z(&emu) > 0.003),
+        wait_until(Duration::from_secs(5), || z0 - z(emu) > 0.003),
         "the arm does not follow the stream"
     );
     let mut keep = Vec::new();
@@ -166,9 +164,9 @@ fn the_estop_ends_a_stream_and_refuses_a_new_one() {
         c.last,
         bridge.stderr()
     );
-    let mut watch = MotionWatch::new(&emu);
+    let mut watch = MotionWatch::new(emu);
     assert!(
-        !watch.moved_within(&emu, Duration::from_millis(400)),
+        !watch.moved_within(emu, Duration::from_millis(400)),
         "the arm moved with the e-stop latched"
     );
     let s = c.request(

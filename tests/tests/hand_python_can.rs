@@ -38,27 +38,9 @@ print(f"syncs={syncs} cmds={cmds}", flush=True)
 bus.shutdown()
 "#;
 
-fn python_can_available() -> Result<(), String> {
-    let out = Command::new("python3")
-        .args(["-c", "import can, can_cannelloni"])
-        .output()
-        .map_err(|e| format!("python3 cannot be run: {e}"))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "python-can with the can-cannelloni backend is not installed (pip install can-cannelloni): {}",
-            String::from_utf8_lossy(&out.stderr)
-                .lines()
-                .last()
-                .unwrap_or("")
-        ))
-    }
-}
-
 #[test]
 fn python_can_cannelloni_client_acts_as_the_finger_nodes_on_hand_ctls_tcp_server() {
-    if let Err(why) = python_can_available() {
+    if let Err(why) = dex_tests::python_modules("can, can_cannelloni", "can-cannelloni") {
         dex_tests::skip_unless_required("DEX_REQUIRE_PYTHON_CAN", &why);
         return;
     }

@@ -42,27 +42,9 @@ client.send(frame([6], [(6, 0.1, 0.1, 0.0, 0.0, 0.0)], 1))  # late: must be drop
 client.send_message("/dexctl/accel", [0.0, -0.5, -0.866])
 "#;
 
-fn python_osc_available() -> Result<(), String> {
-    let out = Command::new("python3")
-        .args(["-c", "import pythonosc"])
-        .output()
-        .map_err(|e| format!("python3 cannot be run: {e}"))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "python-osc is not installed (pip install python-osc): {}",
-            String::from_utf8_lossy(&out.stderr)
-                .lines()
-                .last()
-                .unwrap_or("")
-        ))
-    }
-}
-
 #[test]
 fn python_osc_tuio_bundles_decode_into_the_cursors_sent() {
-    if let Err(why) = python_osc_available() {
+    if let Err(why) = dex_tests::python_modules("pythonosc", "python-osc") {
         dex_tests::skip_unless_required("DEX_REQUIRE_PYTHON_OSC", &why);
         return;
     }
