@@ -164,25 +164,10 @@ impl DeviceBackend {
             dropped_publishes: 0,
             last_drop: None,
         };
-        let t0 = Instant::now();
-        while b.hand.is_none() || b.arm.is_none() {
+        crate::launch::wait_for_devices(prefix, OPEN_TIMEOUT, || {
             b.drain();
-            if t0.elapsed() > OPEN_TIMEOUT {
-                let missing: Vec<&str> = [
-                    b.hand.is_none().then_some("hand_ctl (no hand/state)"),
-                    b.arm.is_none().then_some("arm_bridge (no arm/state)"),
-                ]
-                .into_iter()
-                .flatten()
-                .collect();
-                anyhow::bail!(
-                    "{} not running on prefix {prefix:?} (waited {:.1} s); start the set with `dexctl up`",
-                    missing.join(" and "),
-                    OPEN_TIMEOUT.as_secs_f64()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
+            (b.hand.is_some(), b.arm.is_some())
+        })?;
         // The set as it stands: every live process's heartbeat, for up to
         // SET_WAIT (a publisher hands a new subscriber its samples at its
         // next beat, 10 Hz). A dead one's last samples are older than

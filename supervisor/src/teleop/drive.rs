@@ -26,7 +26,7 @@
 //! (read from `system/estop` as every process does); [`Drive::hold`] stops
 //! both streams, and every request that could not be published is counted.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use arm_bridge::puma560;
 use dex_runtime::ipc::{Ipc, IpcService};
@@ -283,25 +283,10 @@ impl Drive {
             publish_failures: 0,
             refused_estop: 0,
         };
-        let t0 = Instant::now();
-        while d.hand.is_none() || d.arm.is_none() {
+        crate::launch::wait_for_devices(prefix, OPEN_TIMEOUT, || {
             d.poll();
-            if t0.elapsed() > OPEN_TIMEOUT {
-                let missing: Vec<&str> = [
-                    d.hand.is_none().then_some("hand_ctl (no hand/state)"),
-                    d.arm.is_none().then_some("arm_bridge (no arm/state)"),
-                ]
-                .into_iter()
-                .flatten()
-                .collect();
-                anyhow::bail!(
-                    "{} not running on prefix {prefix:?} (waited {:.1} s); start the set with `dexctl up`",
-                    missing.join(" and "),
-                    OPEN_TIMEOUT.as_secs_f64()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
+            (d.hand.is_some(), d.arm.is_some())
+        })?;
         Ok(d)
     }
 
