@@ -272,6 +272,11 @@ impl Mapper {
         }
     }
 
+    /// The scene the steps are checked against, to update as objects move.
+    pub fn scene_mut(&mut self) -> &mut Scene {
+        &mut self.scene
+    }
+
     /// The commanded configuration (the IK's last accepted answer).
     pub fn q(&self) -> &[f64] {
         &self.q

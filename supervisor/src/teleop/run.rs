@@ -18,7 +18,7 @@ use anyhow::Context;
 use dex_runtime::ipc::Ipc;
 use dex_runtime::runner::RunContext;
 use kinematics::{ARM_JOINTS, CONVENTIONAL_DOF, FINGERS, Robot, Scene};
-use shm_layout::emu::WorldState;
+use shm_layout::emu::{ObjectState, WorldState};
 use shm_layout::health::ProcessState;
 use shm_layout::{monotonic_ns, services};
 
@@ -39,20 +39,59 @@ pub enum Output {
     Json,
 }
 
-/// The table the scene holds when the set publishes no world (real
-/// hardware without a manifest scene): none — only the links are checked
-/// against each other, and the status says so.
-fn table_from_world(prefix: &str) -> Option<(f64, Scene)> {
-    let ipc = Ipc::open("dexctl_teleop_world", prefix).ok()?;
+/// The emulated table: a slab under the whole reach.
+const TABLE_CENTRE: [f64; 2] = [0.5, 0.0];
+const TABLE_SIZE: [f64; 2] = [2.0, 2.0];
+
+/// Fills `scene` from an `emu/world` sample: the table, and every object
+/// no finger holds (a held object moves with the fingers that hold it; it
+/// would read as a collision with them), as a box or an upright cylinder of
+/// its size at its pose.
+fn scene_from_world(w: &WorldState, scene: &mut Scene) {
+    let n = (w.n_objects as usize).min(w.objects.len());
+    fill_scene(w.table_top_m, &w.objects[..n], scene);
+}
+
+/// [`scene_from_world`] on the table height and the objects.
+fn fill_scene(table_top_m: f64, objects: &[ObjectState], scene: &mut Scene) {
+    scene.clear();
+    scene.add_table(table_top_m, TABLE_CENTRE, TABLE_SIZE);
+    for o in objects.iter().filter(|o| o.held_by == 0) {
+        let [sx, sy, sz] = o.size_m;
+        if !(sx > 0.0 && sy > 0.0 && sz > 0.0) {
+            continue;
+        }
+        let [r, p, y] = o.rpy_deg.map(f64::to_radians);
+        let rot = nalgebra::UnitQuaternion::from_euler_angles(r, p, y);
+        let base =
+            nalgebra::Isometry3::from_parts(nalgebra::Vector3::from(o.position_m).into(), rot);
+        // The pose is the bottom face's centre; the solids are centred.
+        let centre = base * nalgebra::Translation3::new(0.0, 0.0, 0.5 * sz);
+        match o.kind.as_str() {
+            "cylinder" | "bulb" => scene.add_cylinder(o.name.as_str(), 0.5 * sx, 0.5 * sz, centre),
+            _ => scene.add_box(
+                o.name.as_str(),
+                nalgebra::Vector3::new(0.5 * sx, 0.5 * sy, 0.5 * sz),
+                centre,
+            ),
+        }
+    }
+}
+
+/// The world of the set, when it publishes one (the emulators): its
+/// subscriber and the first sample (within 0.5 s).
+fn world_of(
+    ipc: &Ipc,
+) -> Option<(
+    iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::IpcService, WorldState, ()>,
+    WorldState,
+)> {
     let sub = ipc.subscriber::<WorldState>(&services::EMU_WORLD).ok()?;
     let until = Instant::now() + Duration::from_millis(500);
     while Instant::now() < until {
         if let Ok(Some(w)) = sub.receive() {
-            let z = w.table_top_m;
-            let mut scene = Scene::new();
-            // The emulated table: a slab under the whole reach.
-            scene.add_table(z, [0.5, 0.0], [2.0, 2.0]);
-            return Some((z, scene));
+            let w = *w;
+            return Some((sub, w));
         }
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -79,15 +118,22 @@ pub fn run(
     if actual.q.iter().any(|x| !x.is_finite()) {
         anyhow::bail!("the set reports no joints yet (hand/state and arm/state are needed)");
     }
-    let (table_z, scene) = match table_from_world(prefix) {
-        Some(t) => t,
+    let ipc = Ipc::open(crate::launch::plan::TELEOP, prefix)?;
+    let world = world_of(&ipc);
+    let mut scene = Scene::new();
+    let table_z = match &world {
+        Some((_, w)) => {
+            scene_from_world(w, &mut scene);
+            w.table_top_m
+        }
         None => {
             eprintln!(
                 "dexctl teleop: no emu/world on this set: the table is taken at z = 0 and only link–link collisions are checked"
             );
-            (0.0, Scene::new())
+            0.0
         }
     };
+    let world = world.map(|(sub, _)| sub);
     let mut start = vec![0.0; robot.dof()];
     start[..CONVENTIONAL_DOF].copy_from_slice(&actual.q);
     let mut mapper = Mapper::new(robot, &cfg, &start, table_z, scene)?;
@@ -101,7 +147,6 @@ pub fn run(
     // Its own heartbeat, as every process of the set has (`dexctl up`
     // watches it under the name `teleop`; run by hand it shows in
     // `dexctl status` too).
-    let ipc = Ipc::open(crate::launch::plan::TELEOP, prefix)?;
     let mut cx = RunContext::new(&ipc, crate::launch::plan::TELEOP, false)?;
     cx.report(ProcessState::Healthy, "");
     let period = Duration::from_secs_f64(1.0 / f64::from(cfg.rate_hz));
@@ -125,6 +170,15 @@ pub fn run(
             }
         } else if !due {
             continue;
+        }
+        if let Some(sub) = &world {
+            let mut newest = None;
+            while let Ok(Some(w)) = sub.receive() {
+                newest = Some(*w);
+            }
+            if let Some(w) = newest {
+                scene_from_world(&w, mapper.scene_mut());
+            }
         }
         let estop = drive.poll();
         let actual = drive.actual();
@@ -244,4 +298,62 @@ fn json(m: &Mapper, c: &Cycle, n: u64, device_error: Option<&str>) -> serde_json
         "device_error": device_error,
         "q": m.q(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shm_layout::FixedText;
+
+    fn object(name: &str, kind: &str, at: [f64; 3], size: [f64; 3], held_by: u8) -> ObjectState {
+        ObjectState {
+            name: FixedText::new(name),
+            kind: FixedText::new(kind),
+            position_m: at,
+            size_m: size,
+            held_by,
+            ..ObjectState::default()
+        }
+    }
+
+    #[test]
+    fn the_scene_holds_the_table_and_the_unheld_objects_where_they_stand() {
+        let objects = [
+            object("block", "block", [0.5, 0.1, 0.1], [0.04, 0.04, 0.04], 0),
+            object(
+                "cup",
+                "cylinder",
+                [0.5, -0.1, 0.1],
+                [0.036, 0.036, 0.1],
+                0b11,
+            ),
+            object("ghost", "block", [0.0, 0.0, 0.1], [0.0, 0.0, 0.0], 0),
+        ];
+        let mut scene = Scene::new();
+        fill_scene(0.1, &objects, &mut scene);
+        assert_eq!(
+            scene.len(),
+            2,
+            "the table and the block; the held cup and the sizeless ghost left out"
+        );
+        assert_eq!(scene.name(1), "block");
+        // The hand pointing down over the block, low enough that the middle
+        // phalanges (which may not touch the scene) stand in it.
+        let robot = Robot::from_urdf_file(&Robot::default_model_path()).expect("model");
+        let mut checker =
+            kinematics::CollisionChecker::new(&robot, &Default::default()).expect("checker");
+        let mut seed = vec![0.0; robot.dof()];
+        seed[..ARM_JOINTS].copy_from_slice(&[0.2, 0.3, -2.9, 0.0, -0.3, 0.0]);
+        let down = nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Vector3::x_axis(),
+            core::f64::consts::PI,
+        );
+        let palm_at =
+            nalgebra::Isometry3::from_parts(nalgebra::Vector3::new(0.5, 0.1, 0.30).into(), down);
+        let arm = robot.palm_ik(&palm_at, &seed).expect("reachable");
+        seed[..ARM_JOINTS].copy_from_slice(&arm);
+        let hit = checker.check(&robot, &seed, &scene).expect("a collision");
+        let what = hit.describe(&robot, &scene);
+        assert!(what.contains("block"), "{what}");
+    }
 }
