@@ -25,12 +25,7 @@ fn a_bridge_that_stops_answering_makes_the_controller_stop_and_time_out() {
         client: c,
         ..
     } = &mut setup;
-    let start = c.request(
-        command(ArmCommandKind::StreamStart, ""),
-        Duration::from_secs(10),
-    );
-    assert_eq!(outcome(&start), ArmOutcome::Done, "{}", start.message);
-    assert_eq!(start.alter_mode, 1);
+    let start = c.start_stream();
 
     // Stream 0.2 mm down per cycle from another thread.
     let stop = Arc::new(AtomicBool::new(false));

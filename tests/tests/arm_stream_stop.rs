@@ -44,12 +44,7 @@ fn stream_stop_ends_the_path_mode_while_increments_keep_coming() {
         client: c,
         ..
     } = &mut setup;
-    let start = c.request(
-        command(ArmCommandKind::StreamStart, ""),
-        Duration::from_secs(10),
-    );
-    assert_eq!(outcome(&start), ArmOutcome::Done, "{}", start.message);
-    assert_eq!(start.alter_mode, 1);
+    let start = c.start_stream();
 
     let again = c.request(
         command(ArmCommandKind::StreamStart, ""),

@@ -215,6 +215,17 @@ impl Client {
         }
     }
 
+    /// Enters the real-time path mode (`stream_start`), asserting it did.
+    pub fn start_stream(&mut self) -> ArmState {
+        let start = self.request(
+            command(ArmCommandKind::StreamStart, ""),
+            Duration::from_secs(10),
+        );
+        assert_eq!(outcome(&start), ArmOutcome::Done, "{}", start.message);
+        assert_eq!(start.alter_mode, 1);
+        start
+    }
+
     /// Sends a request and waits for its end (see [`Client::wait_outcome`]).
     pub fn request(&mut self, c: ArmCommand, timeout: Duration) -> ArmState {
         let id = self.send(c);
