@@ -181,9 +181,11 @@ fn task_c(s: &Surface) -> TraceBuilder {
 
 /// Pick and place with tilt for height: thumb and index pinch the block
 /// (its 20 mm side along x, the pinch across its 30 mm along y), the
-/// device's tilt raises it to the height ceiling of the [teleop] table,
-/// both fingers carry it 0.2 m along +y over the step, a shorter tilt
-/// lowers it to 5 mm above the step's top, and the fingers open.
+/// middle and ring fingers down too and moving with the index (so the
+/// index never closes on its neighbour); the device's tilt raises the
+/// block to the height ceiling of the [teleop] table, the hand carries it
+/// 0.2 m along +y over the step, a shorter tilt lowers it to 5 mm above
+/// the step's top, and thumb and index open.
 fn pick_place_tilt(s: &Surface) -> TraceBuilder {
     // The block at (0.50, -0.10), 30 mm along y. The thumb's contact point
     // is on its outer face (18 mm beyond its pad), the index's on its pad;
@@ -196,34 +198,41 @@ fn pick_place_tilt(s: &Surface) -> TraceBuilder {
     let thumb_path = Path2::from(0.2, START_TIPS[0])
         .hold(0.4)
         .to(2.5, thumb_x, thumb(0.003))
-        .hold(5.5)
-        .to(6.5, thumb_x, thumb(-0.002))
-        .hold(9.0)
-        .by(13.0, 0.0, carry)
-        .hold(15.0)
-        .by(15.5, 0.0, -0.006)
-        .hold(17.5);
-    let index_path = Path2::from(0.25, START_TIPS[1])
-        .hold(0.4)
-        .to(2.5, index_x, index(0.003))
-        .hold(5.5)
-        .to(6.5, index_x, index(-0.002))
-        .hold(9.0)
-        .by(13.0, 0.0, carry)
-        .hold(15.0)
-        .by(15.5, 0.0, 0.006)
-        .hold(17.5);
+        .hold(7.5)
+        .to(8.5, thumb_x, thumb(-0.002))
+        .hold(13.5)
+        .by(21.5, 0.0, carry)
+        .hold(25.5)
+        .by(26.0, 0.0, -0.006)
+        .hold(29.0);
+    // The index's way; the middle and ring follow it at their start offsets.
+    let index_way = |f: usize| {
+        let d = [
+            START_TIPS[f][0] - START_TIPS[1][0],
+            START_TIPS[f][1] - START_TIPS[1][1],
+        ];
+        Path2::from(0.2 + PLACE_GAP_S * f as f64, START_TIPS[f])
+            .hold(0.4)
+            .to(2.5, index_x + d[0], index(0.003) + d[1])
+            .hold(7.5)
+            .to(8.5, index_x + d[0], index(-0.002) + d[1])
+            .hold(13.5)
+            .by(21.5, 0.0, carry)
+            .hold(25.5)
+            .by(26.0, 0.0, 0.006)
+            .hold(29.0)
+    };
     build(
-        &[thumb_path, index_path],
+        &[thumb_path, index_way(1), index_way(2), index_way(3)],
         &[
             // Down to the floor (contact points 25 mm above the table).
-            (2.5, 5.0, -30.0),
+            (2.5, 7.0, -30.0),
             // Up to the ceiling (115 mm): the block's bottom 90 mm up.
-            (7.0, 9.0, 30.0),
-            // Down 35 mm at 0.05 m/s: the bottom 5 mm above the step.
-            (13.5, 14.2, -30.0),
+            (9.0, 13.5, 30.0),
+            // Down 35 mm at 0.025 m/s: the bottom 5 mm above the step.
+            (23.0, 24.4, -30.0),
             // Up again, away from the block.
-            (16.0, 17.0, 30.0),
+            (27.0, 28.5, 30.0),
         ],
         s,
     )

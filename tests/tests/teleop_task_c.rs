@@ -16,6 +16,11 @@ fn pushing_the_first_block_along_the_row_makes_the_three_blocks_touch() {
         "models/traces/task_c.trace",
         "models/traces/task_c.toml",
     );
+    assert_eq!(
+        run.scrolled(),
+        0,
+        "the region scrolled: the trace is off its script"
+    );
     let why = format!(
         "blocks: {}; mapper cycles: {}",
         run.positions(),

@@ -73,6 +73,15 @@ impl TaskRun {
             .join("; ")
     }
 
+    /// Cycles in which the control region scrolled (the task scripts keep
+    /// every finger off the surface's margins, so none should).
+    pub fn scrolled(&self) -> usize {
+        self.cycles
+            .iter()
+            .filter(|l| !l["scrolling"].is_null())
+            .count()
+    }
+
     /// How many cycles held for each reason (and moved), for messages.
     pub fn holds(&self) -> String {
         let mut holds = std::collections::BTreeMap::<String, usize>::new();
