@@ -11,8 +11,10 @@
 //! force needed is [`RELEASE_FRACTION`] of the grasp force, so a grip right
 //! at the threshold does not flicker between held and let go from one step
 //! to the next. At the grasp the
-//! object's pose in the palm frame is captured, and it then rides on the palm
-//! (see the motion rules in `motion.rs`).
+//! object's pose in the grip frame ([`World::grip_pose`]: the palm's
+//! orientation at the centre of the holding fingers' pads) is captured, and
+//! it then rides on that frame (see the motion rules in `motion.rs`); when
+//! the holding fingers change, it is captured again in the new one.
 
 use super::World;
 use super::contact::{Body, Contact};
@@ -59,16 +61,19 @@ pub fn grasping_fingers<'a>(
 impl World {
     /// Starts and ends grasps from the contacts of this step.
     pub(super) fn update_grasps(&mut self) {
-        let palm = self.palm_pose();
         for i in 0..self.objects.len() {
             let on_i = self.contacts.iter().filter(|c| c.body == Body::Object(i));
             let held = matches!(self.objects[i].motion, Motion::Held(_));
             let fraction = if held { RELEASE_FRACTION } else { 1.0 };
             let fingers = grasping_fingers(on_i, fraction * self.params.grasp_force);
+            let grip = self.grip_pose(fingers);
             let obj = &mut self.objects[i];
             match (obj.motion, fingers) {
                 (Motion::Held(_), 0) => self.release(i),
                 (Motion::Held(mut hold), f) => {
+                    if hold.fingers != f {
+                        hold.relative = grip.inverse() * obj.pose;
+                    }
                     hold.fingers = f;
                     obj.motion = Motion::Held(hold);
                 }
@@ -77,7 +82,7 @@ impl World {
                     obj.velocity = Vector3::zeros();
                     obj.motion = Motion::Held(Hold {
                         fingers: f,
-                        relative: palm.inverse() * obj.pose,
+                        relative: grip.inverse() * obj.pose,
                         reaction: Vector3::zeros(),
                         thread_torque_nm: 0.0,
                     });

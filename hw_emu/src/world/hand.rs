@@ -1,8 +1,9 @@
 //! What the world needs to know about the arm and hand: link poses from the
 //! 22 joint angles, a Jacobian for turning contact forces into joint
 //! torques, the collision solids of the finger links (and of the palm and
-//! arm links, which push and collide but load no finger), the palm link that
-//! held objects ride on, and where the four tactile pads sit.
+//! arm links, which push and collide but load no finger), the palm link
+//! (whose orientation held objects take), and where the four tactile pads
+//! sit (held objects ride at the holding fingers' pads).
 //!
 //! The world never walks a kinematic tree itself; it asks a [`Kinematics`]
 //! backend (the project's URDF robot model, or the small [`rig`] used by the
@@ -112,7 +113,8 @@ pub struct PadMount {
 pub struct HandModel {
     /// Forward kinematics.
     pub kinematics: Box<dyn Kinematics>,
-    /// The link held objects are attached to (the palm).
+    /// The palm link (held objects take its orientation, see
+    /// [`super::World::grip_pose`]).
     pub palm_link: usize,
     /// Collision solids of the finger links.
     pub links: Vec<HandLink>,

@@ -14,7 +14,8 @@
 //! while, and the PUMA and tactile emulators set the arm and read the pads
 //! at their own wall-clock pace. One step:
 //! 1. forward kinematics of the new joint angles;
-//! 2. objects move: held ones with the palm (a bulb only turns in its socket
+//! 2. objects move: held ones with the grip, the palm's orientation at the
+//!    holding fingers' pads ([`World::grip_pose`]; a bulb only turns in its socket
 //!    until it is free; nothing held is pushed into the table), released
 //!    ones fall and land, objects on the table (in worlds that give them a
 //!    table friction) are pushed by the finger, palm and arm links, slid by
@@ -305,9 +306,39 @@ impl World {
         self.poses.get(link)
     }
 
-    /// Pose of the palm (held objects ride on it) at the last step.
+    /// Pose of the palm at the last step.
     pub fn palm_pose(&self) -> Isometry3<f64> {
         self.poses[self.hand.palm_link]
+    }
+
+    /// The frame an object held by `fingers` (bit f = finger f) rides on:
+    /// the palm's orientation at the centre of those fingers' pads (the
+    /// palm itself when `fingers` names none). While the fingers keep still
+    /// in the palm it moves rigidly with the palm; when the fingers move in
+    /// the palm as they hold (a whole-body IK sharing a motion between arm
+    /// and fingers), the object goes with the fingertips that hold it.
+    pub fn grip_pose(&self, fingers: u8) -> Isometry3<f64> {
+        self.grip_of(&self.poses, fingers).0
+    }
+
+    /// [`World::grip_pose`] for link poses `poses`, and the grip's span: the
+    /// pads' mean distance from their centre (m).
+    fn grip_of(&self, poses: &[Isometry3<f64>], fingers: u8) -> (Isometry3<f64>, f64) {
+        let palm = poses[self.hand.palm_link];
+        let mut pads = [Vector3::zeros(); FINGERS];
+        let mut n = 0;
+        for (f, pad) in self.hand.pads.iter().enumerate() {
+            if fingers & (1 << f) != 0 {
+                pads[n] = (poses[pad.link] * pad.origin).translation.vector;
+                n += 1;
+            }
+        }
+        if n == 0 {
+            return (palm, 0.0);
+        }
+        let centre = pads[..n].iter().sum::<Vector3<f64>>() / n as f64;
+        let span = pads[..n].iter().map(|p| (p - centre).norm()).sum::<f64>() / n as f64;
+        (Isometry3::from_parts(centre.into(), palm.rotation), span)
     }
 
     /// Pose of a collider's solid's body frame.

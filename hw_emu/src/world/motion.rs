@@ -1,4 +1,5 @@
-//! How objects move in a step: held objects ride on the palm (a bulb in its
+//! How objects move in a step: held objects ride on the grip (the palm's
+//! orientation at the holding fingers' pads, [`World::grip_pose`]; a bulb in its
 //! socket only turns, and only counter-clockwise turning unscrews it), held
 //! objects are never pushed into what is below them (the support pushes
 //! back on the fingers, and the grip slips when that push exceeds friction),
@@ -26,6 +27,10 @@ pub const SLIDE_OFF_DEG: f64 = 45.0;
 /// small bulb in its socket takes.
 pub const THREAD_TORQUE_NM: f64 = 0.04;
 
+/// A grip whose span (the pads' mean distance from their centre) shrinks
+/// by more than this in a step is closing (m).
+pub const CLOSING_M: f64 = 1e-5;
+
 /// Wraps an angle to (−π, π].
 fn wrap_pi(a: f64) -> f64 {
     let w = (a + PI).rem_euclid(2.0 * PI) - PI;
@@ -35,10 +40,9 @@ fn wrap_pi(a: f64) -> f64 {
 impl World {
     /// Moves every object for one step of `dt` seconds.
     pub(super) fn move_objects(&mut self, dt: f64) {
-        let palm = self.palm_pose();
         for i in 0..self.objects.len() {
-            if let Motion::Held(hold) = self.objects[i].motion {
-                let candidate = palm * hold.relative;
+            if let Motion::Held(_) = self.objects[i].motion {
+                let candidate = self.held_candidate(i);
                 if self.objects[i].in_socket() {
                     self.turn_in_socket(i, &candidate);
                 } else {
@@ -59,10 +63,35 @@ impl World {
         }
     }
 
+    /// Where held object `i` goes this step: with its grip frame
+    /// ([`World::grip_pose`]), except while the holding fingers close on it
+    /// (their pads draw together by more than [`CLOSING_M`] in the step):
+    /// closing fingers squeeze an object rather than carry it, so it keeps
+    /// its place in the palm, and its place in the grip is taken again.
+    fn held_candidate(&mut self, i: usize) -> Isometry3<f64> {
+        let Motion::Held(mut hold) = self.objects[i].motion else {
+            return self.objects[i].pose;
+        };
+        let (grip, span) = self.grip_of(&self.poses, hold.fingers);
+        let (_, span_before) = self.grip_of(&self.prev_poses, hold.fingers);
+        if span >= span_before - CLOSING_M {
+            return grip * hold.relative;
+        }
+        let palm = self.poses[self.hand.palm_link];
+        let palm_before = self.prev_poses[self.hand.palm_link];
+        let candidate = palm * palm_before.inverse() * self.objects[i].pose;
+        hold.relative = grip.inverse() * candidate;
+        self.objects[i].motion = Motion::Held(hold);
+        candidate
+    }
+
     /// A held bulb whose thread still holds: it turns about the socket axis
     /// as far as the hand twisted it this step, and nothing else.
     fn turn_in_socket(&mut self, i: usize, candidate: &Isometry3<f64>) {
-        let palm = self.palm_pose();
+        let Motion::Held(held) = self.objects[i].motion else {
+            return;
+        };
+        let grip = self.grip_pose(held.fingers);
         let obj = &mut self.objects[i];
         let (Some(socket), Motion::Held(mut hold)) = (obj.socket.as_mut(), obj.motion) else {
             return;
@@ -85,7 +114,7 @@ impl World {
         }
         // The grip follows the bulb: what the hand did besides twisting
         // slips, so the next step measures only the next twist.
-        hold.relative = palm.inverse() * obj.pose;
+        hold.relative = grip.inverse() * obj.pose;
         obj.motion = Motion::Held(hold);
     }
 
@@ -165,7 +194,10 @@ impl World {
             .sum();
         let k = self.params.stiffness;
         let max_push = self.params.friction * grip / k;
-        let palm = self.palm_pose();
+        let Motion::Held(held) = self.objects[i].motion else {
+            return;
+        };
+        let frame = self.grip_pose(held.fingers);
         let obj = &mut self.objects[i];
         let Motion::Held(mut hold) = obj.motion else {
             return;
@@ -179,7 +211,7 @@ impl World {
             // The grip slips by the excess: the next candidate pose is that
             // much further from the support.
             let slip = Translation3::from(dir * (depth - max_push));
-            hold.relative = palm.inverse() * slip * palm * hold.relative;
+            hold.relative = frame.inverse() * slip * frame * hold.relative;
         }
         obj.motion = Motion::Held(hold);
     }
