@@ -56,23 +56,24 @@ fn sliding_thumb_and_index_move_the_emulated_hand_and_stopped_input_holds_after_
     }));
     let before = before.expect("hand/state");
 
-    // Thumb down first, then the index, where the hand's own thumb and
-    // index tips map (the default region: 0.3 m across, 0.2 m up, surface
-    // up = base +x, right = base −y, centred on the fingertips); then both
-    // slide right by a tenth of the surface (3 cm) over a second, and stay.
+    // Thumb down first, then the index (each target starts where its
+    // fingertip stands, wherever the touch is); then both slide up the
+    // surface by 0.15 of its height (3 cm on the default 0.2 m region, from
+    // the thumb toward the fingers, so they move side by side) over a
+    // second, and stay.
     let trace = TraceBuilder::new("test@127.0.0.1")
         .stroke(
             Stroke::new(1)
-                .at(0.0, 0.61, 0.55)
+                .at(0.0, 0.61, 0.70)
                 .hold_until(0.4)
-                .at(1.4, 0.71, 0.55)
+                .at(1.4, 0.61, 0.55)
                 .hold_until(2.0),
         )
         .stroke(
             Stroke::new(2)
-                .at(0.1, 0.46, 0.61)
+                .at(0.1, 0.46, 0.46)
                 .hold_until(0.4)
-                .at(1.4, 0.56, 0.61)
+                .at(1.4, 0.46, 0.31)
                 .hold_until(2.0),
         )
         .build();
@@ -133,16 +134,31 @@ fn sliding_thumb_and_index_move_the_emulated_hand_and_stopped_input_holds_after_
     let (a, b) = (tip(first), tip(last));
     let travel = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
     assert!(travel > 0.01, "the index tip moved {travel} m");
-    // The targets start 5 cm below the fingertips (the default region's
-    // height is clamped to 0.25 m above the table), so the arm descends
-    // while the fingers slide: the index residual shrinks.
+    // Placing the fingers does not move the hand: the index's first target
+    // is where its fingertip stood (`first_touch = "fingertip"`, the
+    // default), and at the end the tip is nearer its target than the whole
+    // slide (the arm may still lag on a loaded machine; the fingers make up
+    // what they can).
+    let target =
+        |l: &serde_json::Value| [0, 1, 2].map(|k| l["targets"][1][k].as_f64().unwrap_or(f64::NAN));
+    let placed = lines
+        .iter()
+        .find(|l| l["targets"][1].is_array())
+        .expect("a cycle with the index down");
+    let (t0, p0) = (target(placed), tip(placed));
+    let jump = (0..3).map(|k| (t0[k] - p0[k]).powi(2)).sum::<f64>().sqrt();
+    assert!(
+        jump < 0.002,
+        "the index target jumped {jump} m: {t0:?} vs tip {p0:?}"
+    );
     let residual = |l: &serde_json::Value| l["residual_m"][1].as_f64();
-    let first_res = moved.iter().find_map(|l| residual(l).filter(|r| *r > 0.0));
-    let last_res = moved.iter().rev().find_map(|l| residual(l));
-    let (Some(r0), Some(r1)) = (first_res, last_res) else {
+    let Some(r1) = moved.iter().rev().find_map(|l| residual(l)) else {
         panic!("no index residuals: {moved:?}");
     };
-    assert!(r1 < 0.6 * r0, "index residual {r0} m -> {r1} m");
+    assert!(
+        r1 < 0.03,
+        "index residual {r1} m at the end of a 0.03 m slide"
+    );
     // The emulated hand followed: the index joints changed.
     let change: f64 = (0..4).map(|j| (after[j] - before[j]).abs()).sum();
     assert!(

@@ -282,6 +282,29 @@ impl WholeBodyIk {
         targets: &[Option<Point3<f64>>; FINGERS],
         dt_s: f64,
     ) -> Result<StepReport, WholeBodyError> {
+        self.step_with(q, targets, dt_s, true)
+    }
+
+    /// [`Self::step`] without the nullspace goals (palm roll, inactive
+    /// fingers toward the rest pose): only the fingertip tasks move `q`.
+    /// For a caller that must find another step when the full one is
+    /// refused (the mapper, when the full step would collide).
+    pub fn step_without_nullspace(
+        &mut self,
+        q: &mut [f64],
+        targets: &[Option<Point3<f64>>; FINGERS],
+        dt_s: f64,
+    ) -> Result<StepReport, WholeBodyError> {
+        self.step_with(q, targets, dt_s, false)
+    }
+
+    fn step_with(
+        &mut self,
+        q: &mut [f64],
+        targets: &[Option<Point3<f64>>; FINGERS],
+        dt_s: f64,
+        nullspace: bool,
+    ) -> Result<StepReport, WholeBodyError> {
         self.check_request(q, targets, dt_s)?;
         self.robot.clamp(q);
         self.q0.copy_from_slice(q);
@@ -296,7 +319,11 @@ impl WholeBodyIk {
             .clamp(0.0, 1.0);
         let lambda = o.damping_m + (o.max_damping_m - o.damping_m) * ramp;
         let e = self.task_error(targets);
-        self.nullspace_goals(&active, dt_s);
+        if nullspace {
+            self.nullspace_goals(&active, dt_s);
+        } else {
+            self.y_goal.fill(0.0);
+        }
         self.solve_with_limits(&active, &e, lambda);
 
         // Uniform scale: limit margins and speeds, then the singularity.

@@ -342,6 +342,38 @@ fn inactive_fingers_move_to_the_rest_pose() {
 }
 
 #[test]
+fn without_the_nullspace_goals_only_the_tasks_move_the_joints() {
+    let mut ik = solver(WholeBodyOptions::default());
+    ik.set_rest_pose([[0.0, 0.3, 0.4, 0.2]; FINGERS])
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut q = start_q([0.1, 1.0, 1.0, 0.8]);
+    let q0 = q.clone();
+    // The index 1 cm down; the others idle, far from the rest pose.
+    let mut t = targets_of(&ik, &q, [false, true, false, false]);
+    t[1] = t[1].map(|p| p - Vector3::new(0.0, 0.0, 0.01));
+    for _ in 0..50 {
+        let r = ik
+            .step_without_nullspace(&mut q, &t, DT)
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert!(r.hold.is_none(), "{r:?}");
+    }
+    assert!(
+        (ik.contact_point(&q, 1) - t[1].unwrap_or_else(Point3::origin)).norm() < 1e-3,
+        "the task is still served"
+    );
+    for f in [0, 2, 3] {
+        assert_eq!(
+            Robot::finger_q(&q, f),
+            Robot::finger_q(&q0, f),
+            "finger {f}"
+        );
+    }
+    // With them, the idle fingers head for the rest pose.
+    step(&mut ik, &mut q, &t);
+    assert_ne!(Robot::finger_q(&q, 0), Robot::finger_q(&q0, 0));
+}
+
+#[test]
 fn refused_requests_say_what_is_wrong_and_change_nothing() {
     let mut ik = solver(WholeBodyOptions::default());
     let mut q = start_q(BENT);

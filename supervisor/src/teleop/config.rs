@@ -14,10 +14,12 @@
 //! | `reacquire_radius` | 0.15 | ... within this distance, normalized surface units |
 //! | `region_size_m` | [0.30, 0.20] | workspace rectangle the surface covers at scale 1 |
 //! | `scale` | 1.0 | multiplies `region_size_m` |
-//! | `region_origin_m` | hand's start pose | region centre, base_link x, y |
-//! | `yaw_deg` | 0 | surface orientation about base z (0: top of the surface → +x) |
-//! | `height_m` | start pose height | initial height above the table |
-//! | `height_min_m`, `height_max_m` | 0.0, 0.25 | height range above the table |
+//! | `region_origin_m` | the fingertips' centre at the start | region centre, base_link x, y |
+//! | `yaw_deg` | from the start pose | surface orientation about base z (0: top of the surface → +x, right → −y); by default the top points from the thumb's fingertip toward the other three's centre, so a thumb-bottom / fingers-top placement lands as the hand's fingers stand |
+//! | `height_m` | the fingertips' mean height at the start | initial height above the table |
+//! | `height_min_m` | 0.0 | lowest height above the table (the table surface) |
+//! | `height_max_m` | 0.25, or the start height if higher | highest height above the table |
+//! | `first_touch` | `"fingertip"` | where a finger's first touch puts its target: `"fingertip"` anchors it where that fingertip stands (placing fingers never moves the hand), `"absolute"` maps the touch's surface position into the region |
 //! | `margin` | 0.05 | edge band for scrolling, normalized |
 //! | `scroll_dwell_s` | 0.5 | lingering time before scrolling |
 //! | `scroll_speed_m_s` | 0.05 | scrolling speed |
@@ -30,13 +32,58 @@ use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use serde::{Deserialize, Deserializer, de::Error as _};
 
 use super::mapping::{MappingParams, Placement};
-use super::registration::RegistrationParams;
+use super::registration::{FINGER_COUNT, RegistrationParams};
 use super::tilt::TiltParams;
 
 /// The default TUIO address (the TUIO standard port, loopback).
 pub const DEFAULT_TUIO_ADDR: &str = "127.0.0.1:3333";
 /// [`DEFAULT_TUIO_ADDR`] as an address.
 pub const DEFAULT_TUIO: SocketAddr = SocketAddr::new(IpAddr::V4(Ipv4Addr::LOCALHOST), 3333);
+
+/// The default highest region height above the table (m), unless the
+/// start pose is higher.
+pub const DEFAULT_HEIGHT_MAX_M: f64 = 0.25;
+
+/// Where a finger's first touch of a session puts its target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FirstTouch {
+    /// Where that finger's fingertip stands at the start: nothing jumps.
+    #[default]
+    Fingertip,
+    /// The touch's surface position mapped into the region.
+    Absolute,
+}
+
+/// The hand at the mapper's start, what the defaults are taken from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StartPose {
+    /// Every finger's contact point (thumb, index, middle, ring), base_link m.
+    pub tips_m: [[f64; 3]; FINGER_COUNT],
+    /// The table surface, base_link z, m.
+    pub table_z_m: f64,
+}
+
+impl StartPose {
+    /// The fingertips' centre.
+    pub fn centre(&self) -> [f64; 3] {
+        let n = FINGER_COUNT as f64;
+        core::array::from_fn(|k| self.tips_m.iter().map(|t| t[k]).sum::<f64>() / n)
+    }
+
+    /// The surface yaw (rad) that puts the surface's top along the thumb →
+    /// fingers direction on the table plane (0 if the tips stand one above
+    /// the other).
+    pub fn natural_yaw_rad(&self) -> f64 {
+        let [t, rest @ ..] = self.tips_m;
+        let n = rest.len() as f64;
+        let up = [0, 1].map(|k| rest.iter().map(|p| p[k]).sum::<f64>() / n - t[k]);
+        if up[0].hypot(up[1]) < 1e-6 {
+            return 0.0;
+        }
+        up[1].atan2(up[0])
+    }
+}
 
 /// The `[teleop]` table.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -58,14 +105,17 @@ pub struct TeleopConfig {
     pub scale: f64,
     #[serde(deserialize_with = "opt_xy")]
     pub region_origin_m: Option<[f64; 2]>,
-    #[serde(deserialize_with = "yaw")]
-    pub yaw_deg: f64,
+    /// `None`: from the start pose ([`TeleopConfig::mapping_for`]).
+    #[serde(deserialize_with = "opt_yaw")]
+    pub yaw_deg: Option<f64>,
     #[serde(deserialize_with = "opt_height")]
     pub height_m: Option<f64>,
     #[serde(deserialize_with = "height")]
     pub height_min_m: f64,
-    #[serde(deserialize_with = "height")]
-    pub height_max_m: f64,
+    /// `None`: [`DEFAULT_HEIGHT_MAX_M`] or the start height if higher.
+    #[serde(deserialize_with = "opt_height")]
+    pub height_max_m: Option<f64>,
+    pub first_touch: FirstTouch,
     #[serde(deserialize_with = "margin")]
     pub margin: f64,
     #[serde(deserialize_with = "nonneg_s")]
@@ -95,10 +145,11 @@ impl Default for TeleopConfig {
             region_size_m: m.region_size_m,
             scale: m.scale,
             region_origin_m: None,
-            yaw_deg: 0.0,
+            yaw_deg: None,
             height_m: None,
             height_min_m: m.height_min_m,
-            height_max_m: m.height_max_m,
+            height_max_m: None,
+            first_touch: FirstTouch::Fingertip,
             margin: 0.05,
             scroll_dwell_s: m.scroll_dwell_s,
             scroll_speed_m_s: m.scroll_speed_m_s,
@@ -130,16 +181,16 @@ impl TeleopConfig {
 
     /// Checks what one key alone cannot (each key's range is checked as it is read).
     pub fn validate(&self) -> Result<(), ConfigError> {
-        if self.height_max_m <= self.height_min_m {
-            return Err(ConfigError {
+        match self.height_max_m {
+            Some(max) if max <= self.height_min_m => Err(ConfigError {
                 key: "height_max_m",
                 message: format!(
-                    "expected more than height_min_m ({} m), found {} m",
-                    self.height_min_m, self.height_max_m
+                    "expected more than height_min_m ({} m), found {max} m",
+                    self.height_min_m
                 ),
-            });
+            }),
+            _ => Ok(()),
         }
-        Ok(())
     }
 
     /// The registration rules' numbers.
@@ -150,12 +201,15 @@ impl TeleopConfig {
         }
     }
 
-    /// The mapping's numbers.
+    /// The mapping's numbers as configured; what the configuration leaves
+    /// to the start pose (yaw, highest height) at its defaults for no pose
+    /// (yaw 0, [`DEFAULT_HEIGHT_MAX_M`]). The mapper uses
+    /// [`Self::mapping_for`].
     pub fn mapping(&self) -> MappingParams {
         MappingParams {
             region_size_m: self.region_size_m,
             scale: self.scale,
-            yaw_rad: self.yaw_deg.to_radians(),
+            yaw_rad: self.yaw_deg.unwrap_or(0.0).to_radians(),
             margin: self.margin as f32,
             scroll_dwell_s: self.scroll_dwell_s,
             scroll_speed_m_s: self.scroll_speed_m_s,
@@ -165,20 +219,37 @@ impl TeleopConfig {
                 speed_m_s: self.tilt_speed_m_s,
             },
             height_min_m: self.height_min_m,
-            height_max_m: self.height_max_m,
+            height_max_m: self
+                .height_max_m
+                .unwrap_or(DEFAULT_HEIGHT_MAX_M.max(self.height_min_m)),
             stale_s: self.stale_s,
         }
     }
 
-    /// The region's start: centred on `start_m` (the hand's start pose,
-    /// base_link) unless `region_origin_m` is set, at `height_m` above the
-    /// table at `table_z_m` or else at the start pose's height.
-    pub fn placement(&self, start_m: [f64; 3], table_z_m: f64) -> Placement {
-        Placement {
-            origin_xy_m: self.region_origin_m.unwrap_or([start_m[0], start_m[1]]),
-            table_z_m,
-            height_m: self.height_m.unwrap_or(start_m[2] - table_z_m),
+    /// The mapping's numbers and the region's start for a hand starting at
+    /// `start`, what a key leaves unset taken from it: the region centred
+    /// on the fingertips (`region_origin_m`) at their mean height
+    /// (`height_m`), the surface's top along the thumb → fingers direction
+    /// (`yaw_deg`), the highest height at least the start height
+    /// (`height_max_m`), and with `first_touch = "fingertip"` every
+    /// finger's first target where its fingertip stands.
+    pub fn mapping_for(&self, start: &StartPose) -> (MappingParams, Placement) {
+        let mut params = self.mapping();
+        let centre = start.centre();
+        let start_height = centre[2] - start.table_z_m;
+        if self.yaw_deg.is_none() {
+            params.yaw_rad = start.natural_yaw_rad();
         }
+        if self.height_max_m.is_none() {
+            params.height_max_m = params.height_max_m.max(start_height);
+        }
+        let placement = Placement {
+            origin_xy_m: self.region_origin_m.unwrap_or([centre[0], centre[1]]),
+            table_z_m: start.table_z_m,
+            height_m: self.height_m.unwrap_or(start_height),
+            start_targets: (self.first_touch == FirstTouch::Fingertip).then_some(start.tips_m),
+        };
+        (params, placement)
     }
 }
 
@@ -245,6 +316,10 @@ fn opt_height<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> 
     height(d).map(Some)
 }
 
+fn opt_yaw<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+    yaw(d).map(Some)
+}
+
 fn size_pair<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
     let v = <[f64; 2]>::deserialize(d)?;
     if !v.iter().all(|s| s.is_finite() && *s > 0.0 && *s <= 5.0) {
@@ -294,17 +369,57 @@ mod tests {
         assert_eq!(cfg.tuio.port(), 4444);
         assert_eq!(cfg.rate_hz, 200);
         assert_eq!(cfg.region_size_m, [0.4, 0.3]);
-        let p = cfg.placement([0.0, 0.0, 0.5], 0.2);
+        let (_, p) = cfg.mapping_for(&start([[0.0, 0.0, 0.5]; 4], 0.2));
         assert_eq!(p.origin_xy_m, [0.5, -0.1]);
         assert_eq!(p.height_m, 0.1);
     }
 
+    fn start(tips_m: [[f64; 3]; 4], table_z_m: f64) -> StartPose {
+        StartPose { tips_m, table_z_m }
+    }
+
+    /// Thumb at −y, the fingers in a row along +x at y = 0, 0.35 m up.
+    fn natural() -> StartPose {
+        let z = 0.55;
+        start(
+            [
+                [0.6, -0.05, z],
+                [0.62, 0.0, z],
+                [0.6, 0.0, z],
+                [0.58, 0.0, z],
+            ],
+            0.2,
+        )
+    }
+
     #[test]
-    fn the_default_placement_is_centred_on_the_start_pose() {
-        let p = TeleopConfig::default().placement([0.6, 0.1, 0.35], 0.2);
-        assert_eq!(p.origin_xy_m, [0.6, 0.1]);
-        assert!((p.height_m - 0.15).abs() < 1e-12);
+    fn the_default_placement_is_centred_on_the_fingertips_at_their_height() {
+        let s = natural();
+        let (params, p) = TeleopConfig::default().mapping_for(&s);
+        assert!((p.origin_xy_m[0] - 0.6).abs() < 1e-12, "{p:?}");
+        assert!((p.origin_xy_m[1] + 0.0125).abs() < 1e-12, "{p:?}");
+        assert!((p.height_m - 0.35).abs() < 1e-12);
         assert_eq!(p.table_z_m, 0.2);
+        // Above the 0.25 m default maximum: the range grows to take it.
+        assert!((params.height_max_m - 0.35).abs() < 1e-12);
+        assert_eq!(p.start_targets, Some(s.tips_m));
+        // The surface's top along thumb → fingers (+y here).
+        assert!((params.yaw_rad - core::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn configured_keys_win_over_the_start_pose() {
+        let cfg = TeleopConfig::from_toml(
+            "yaw_deg = 0\nheight_max_m = 0.2\nheight_m = 0.1\nfirst_touch = \"absolute\"\n",
+        )
+        .unwrap();
+        let (params, p) = cfg.mapping_for(&natural());
+        assert_eq!(params.yaw_rad, 0.0);
+        assert_eq!(params.height_max_m, 0.2);
+        assert_eq!(p.height_m, 0.1);
+        assert_eq!(p.start_targets, None);
+        let e = TeleopConfig::from_toml("first_touch = \"nearest\"").unwrap_err();
+        assert!(e.contains("fingertip") && e.contains("absolute"), "{e}");
     }
 
     #[test]

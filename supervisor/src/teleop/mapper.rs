@@ -16,17 +16,46 @@
 //!    no descent) and the new configuration collides with nothing
 //!    (link–link, link–scene; fingertips may touch the scene).
 //!
+//! **Getting past a collision.** The same step from the same configuration
+//! toward the same targets collides again, so a plain collision hold would
+//! last until the operator moved (with an arm that lags, the fingers' share
+//! of the motion grows and, say, index and middle distal links meet and
+//! stay met). When the full step would collide, two others are tried from
+//! the same start, each taken only if it collides with nothing either:
+//! the same targets without the nullspace goals (their motion is what
+//! brought links together as often as the tasks), then the step with the
+//! fingers whose links are in the collision let go of their targets (they
+//! drift toward the rest pose in the nullspace, away from each other, while
+//! the other fingers and the arm go on). A cycle that took one of them says
+//! so ([`Cycle::eased`]); when neither is collision-free the robot holds
+//! with the colliding pair named. A step that would collide is never taken.
+//!
 //! Every hold says why ([`Hold::why`]), for `dexctl teleop`'s status line.
 
-use kinematics::collision::{CheckerOptions, CollisionChecker, Scene};
+use kinematics::collision::{CheckerOptions, Collision, CollisionChecker, Obstacle, Scene};
 use kinematics::whole_body::{HoldReason, StepReport, WholeBodyIk, WholeBodyOptions};
 use kinematics::{ARM_JOINTS, FINGERS, Robot};
 use nalgebra::Point3;
 
-use super::config::TeleopConfig;
+use super::config::{StartPose, TeleopConfig};
 use super::mapping::{Targets, TouchMapping};
-use super::registration::{RegEvent, Registration};
+use super::registration::{Finger, RegEvent, Registration};
 use super::tuio::{Frame, TuioDecoder};
+
+/// The finger each link of `robot` belongs to: the links from each
+/// fingertip up to (not including) the palm.
+fn finger_of_links(robot: &Robot) -> Vec<Option<usize>> {
+    let mut out = vec![None; robot.link_count()];
+    let palm = robot.palm_link();
+    for (f, slot) in (0..FINGERS).map(|f| (f, robot.tip_link(f))) {
+        let mut link = Some(slot);
+        while let Some(l) = link.filter(|&l| l != palm) {
+            out[l] = Some(f);
+            link = robot.parent_link(l);
+        }
+    }
+    out
+}
 
 /// Why a cycle did not move the robot.
 #[derive(Debug, Clone, PartialEq)]
@@ -67,6 +96,9 @@ pub struct Cycle {
     pub hold: Option<Hold>,
     /// Whether the commanded configuration changed.
     pub moved: bool,
+    /// When the full step would have collided and a lesser one was taken:
+    /// the pair and what was given up (see the module docs).
+    pub eased: Option<String>,
 }
 
 /// Why the mapper could not be built.
@@ -101,6 +133,11 @@ pub struct Mapper {
     events: Vec<RegEvent>,
     q: Vec<f64>,
     trial: Vec<f64>,
+    /// The configuration each step starts from (the commanded fingers, the
+    /// measured arm), kept for the lesser steps after a collision.
+    step_start: Vec<f64>,
+    /// The finger each link belongs to (links of the palm and arm: none).
+    link_finger: Vec<Option<usize>>,
     last_frame_ns: Option<u64>,
     last_cycle_ns: Option<u64>,
     stale_ns: u64,
@@ -147,16 +184,20 @@ impl Mapper {
                 ..CheckerOptions::default()
             },
         )?;
-        let start = (0..FINGERS)
-            .map(|f| ik.contact_point(&q, f).coords)
-            .sum::<nalgebra::Vector3<f64>>()
-            / FINGERS as f64;
-        let mapping = TouchMapping::new(
-            cfg.mapping(),
-            cfg.placement([start.x, start.y, start.z], table_z_m),
-        );
+        let start = StartPose {
+            tips_m: core::array::from_fn(|f| {
+                let p = ik.contact_point(&q, f);
+                [p.x, p.y, p.z]
+            }),
+            table_z_m,
+        };
+        let (params, placement) = cfg.mapping_for(&start);
+        let mapping = TouchMapping::new(params, placement);
+        let link_finger = finger_of_links(&robot);
         Ok(Self {
             trial: q.clone(),
+            step_start: q.clone(),
+            link_finger,
             q,
             robot,
             ik,
@@ -213,6 +254,7 @@ impl Mapper {
             report: None,
             hold: Some(hold),
             moved: false,
+            eased: None,
         };
         if estop {
             return held(Hold::EStop);
@@ -233,12 +275,14 @@ impl Mapper {
                 report: None,
                 hold: None,
                 moved: false,
+                eased: None,
             };
         }
-        self.trial.copy_from_slice(&self.q);
+        self.step_start.copy_from_slice(&self.q);
         if let Some(arm) = actual_arm.filter(|a| a.iter().all(|x| x.is_finite())) {
-            self.trial[..ARM_JOINTS].copy_from_slice(&arm);
+            self.step_start[..ARM_JOINTS].copy_from_slice(&arm);
         }
+        self.trial.copy_from_slice(&self.step_start);
         let goals: [Option<Point3<f64>>; FINGERS] =
             core::array::from_fn(|f| targets.active[f].map(|p| Point3::new(p[0], p[1], p[2])));
         let report = match self.ik.step(&mut self.trial, &goals, dt) {
@@ -253,15 +297,28 @@ impl Mapper {
                 report: Some(report),
                 hold: Some(Hold::Ik(r)),
                 moved: false,
+                eased: None,
             };
         }
+        let mut report = report;
+        let mut eased = None;
         if let Some(c) = self.checker.check(&self.robot, &self.trial, &self.scene) {
-            return Cycle {
-                targets,
-                report: Some(report),
-                hold: Some(Hold::Collision(c.describe(&self.robot, &self.scene))),
-                moved: false,
-            };
+            let what = c.describe(&self.robot, &self.scene);
+            match self.ease(&goals, dt, &c) {
+                Some((r, how)) => {
+                    report = r;
+                    eased = Some(format!("{what}: {how}"));
+                }
+                None => {
+                    return Cycle {
+                        targets,
+                        report: Some(report),
+                        hold: Some(Hold::Collision(what)),
+                        moved: false,
+                        eased: None,
+                    };
+                }
+            }
         }
         self.q.copy_from_slice(&self.trial);
         Cycle {
@@ -269,7 +326,59 @@ impl Mapper {
             report: Some(report),
             hold: None,
             moved: true,
+            eased,
         }
+    }
+
+    /// The lesser steps after a full step that would collide (`hit`), from
+    /// the same start: without the nullspace goals, then with the colliding
+    /// fingers' targets let go. The first that moves and collides with
+    /// nothing is left in `trial`, with its report and what it gave up.
+    fn ease(
+        &mut self,
+        goals: &[Option<Point3<f64>>; FINGERS],
+        dt: f64,
+        hit: &Collision,
+    ) -> Option<(StepReport, String)> {
+        self.trial.copy_from_slice(&self.step_start);
+        if let Ok(r) = self.ik.step_without_nullspace(&mut self.trial, goals, dt)
+            && self.acceptable(&r)
+        {
+            return Some((r, "stepped without the nullspace goals".into()));
+        }
+        let mut fewer = *goals;
+        let mut names = Vec::new();
+        let other = match hit.with {
+            Obstacle::Link(l) => Some(l),
+            Obstacle::Scene(_) => None,
+        };
+        for link in core::iter::once(hit.link).chain(other) {
+            if let Some(f) = self.link_finger.get(link).copied().flatten()
+                && fewer[f].take().is_some()
+            {
+                names.push(Finger::ALL[f].name());
+            }
+        }
+        if names.is_empty() {
+            return None;
+        }
+        self.trial.copy_from_slice(&self.step_start);
+        let r = self.ik.step(&mut self.trial, &fewer, dt).ok()?;
+        self.acceptable(&r).then(|| {
+            let whose = names.join(" and ");
+            (r, format!("{whose} let go of the target"))
+        })
+    }
+
+    /// Whether the step just left in `trial` moved without holding and
+    /// collides with nothing.
+    fn acceptable(&mut self, r: &StepReport) -> bool {
+        r.hold.is_none()
+            && r.max_joint_step > 0.0
+            && self
+                .checker
+                .check(&self.robot, &self.trial, &self.scene)
+                .is_none()
     }
 
     /// The scene the steps are checked against, to update as objects move.
@@ -300,80 +409,5 @@ impl Mapper {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::teleop::builder::{SetArgs, cursor_bundle};
-
-    /// The arm over the table, fingers a little flexed.
-    fn start(robot: &Robot) -> Vec<f64> {
-        let mut q = vec![0.2; robot.dof()];
-        q[..ARM_JOINTS].copy_from_slice(&[0.2, 0.3, -2.9, 0.0, -0.3, 0.0]);
-        q
-    }
-
-    fn mapper() -> Mapper {
-        let robot = Robot::from_urdf_file(&Robot::default_model_path()).expect("model");
-        let q = start(&robot);
-        let cfg = TeleopConfig::default();
-        let mut scene = Scene::new();
-        scene.add_table(0.1, [0.5, 0.0], [2.0, 2.0]);
-        Mapper::new(robot, &cfg, &q, 0.1, scene).expect("mapper")
-    }
-
-    const MS: u64 = 1_000_000;
-
-    #[test]
-    fn without_touches_or_with_the_estop_the_robot_holds_and_says_why() {
-        let mut m = mapper();
-        let q0 = m.q().to_vec();
-        let c = m.cycle(10 * MS, None, false);
-        assert_eq!(c.hold, Some(Hold::Clutch));
-        m.feed(
-            &cursor_bundle(None, &[1], &[SetArgs::at(1, 0.5, 0.5)], 1),
-            15 * MS,
-        );
-        let c = m.cycle(20 * MS, None, true);
-        assert_eq!(c.hold, Some(Hold::EStop));
-        assert_eq!(m.q(), &q0[..], "nothing moved");
-        assert_eq!(Hold::EStop.why(), "e-stop latched");
-    }
-
-    #[test]
-    fn a_touch_pulls_the_thumb_to_its_target_and_stopped_input_holds() {
-        let mut m = mapper();
-        let thumb0 = m.contact_point(0);
-        let mut first = None;
-        let mut last = None;
-        for k in 1..=60u64 {
-            let t = k * 10 * MS;
-            let n = m.feed(
-                &cursor_bundle(None, &[1], &[SetArgs::at(1, 0.6, 0.5)], k as i32),
-                t,
-            );
-            assert_eq!(n, 1, "one frame per bundle");
-            let c = m.cycle(t + MS, None, false);
-            if let Some(r) = c.report.as_ref().and_then(|r| r.residual_m[0]) {
-                first.get_or_insert(r);
-                last = Some(r);
-            }
-            assert!(c.hold.is_none() || k == 1, "cycle {k}: {:?}", c.hold);
-        }
-        let (Some(r0), Some(r1)) = (first, last) else {
-            panic!("the thumb never had a residual");
-        };
-        assert!(r1 < 0.5 * r0, "thumb residual {r0} -> {r1} m");
-        assert!(
-            (m.contact_point(0) - thumb0).norm() > 0.005,
-            "the thumb moved"
-        );
-        // No frame for 0.1 s: hold, and nothing moves.
-        let q = m.q().to_vec();
-        let c = m.cycle(600 * MS + 105 * MS, None, false);
-        assert!(
-            matches!(c.hold, Some(Hold::StaleInput(s)) if s > 0.1),
-            "{:?}",
-            c.hold
-        );
-        assert_eq!(m.q(), &q[..]);
-    }
-}
+#[path = "mapper_tests.rs"]
+mod tests;

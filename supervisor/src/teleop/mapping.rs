@@ -1,21 +1,26 @@
-//! Touch positions → fingertip targets: metres in `base_link`, z = height,
-//! in a control region on the workspace plane.
+//! Touch positions → fingertip targets: metres in `base_link`, z = the
+//! region's height (plus the finger's anchoring offset), in a control region
+//! on the workspace plane.
 //!
 //! **The region.** The whole surface maps onto a rectangle of
 //! `region_size_m` × `scale` centred on `origin` (default: the hand's start
 //! pose) at height `z` (a plane parallel to the table). At `yaw_deg = 0` the
 //! surface's top points along base +x (away from the arm's base) and its
 //! right along base −y, as for an operator standing behind the robot;
-//! `yaw_deg` turns the surface about z.
+//! `yaw_rad` turns the surface about z (the mapper takes it from the start
+//! pose by default, [`super::config::TeleopConfig::mapping_for`]: the
+//! surface's top along the hand's thumb → fingers direction).
 //!
-//! **Clutch-aware anchoring.** Each finger has a 2-D offset added to its
-//! mapped position. When a finger goes down and it has a held target (its
-//! target when it last lifted, or when the clutch opened), the offset is set
-//! so that its target starts exactly there: re-anchoring after the clutch
-//! (or after a re-identified lift) never makes a target jump. A finger that
-//! never had a target takes the mean offset of the fingers touching, so it
-//! lands in the same shifted frame. The first touches of a session (no held
-//! targets) map absolutely into the region.
+//! **Clutch-aware anchoring.** Each finger has an offset (x, y and height)
+//! added to its mapped position. When a finger goes down and it has a held
+//! target (its target when it last lifted, or when the clutch opened, or —
+//! with [`Placement::start_targets`], the mapper's default — where its
+//! fingertip stands at the start), the offset is set so that its target
+//! starts exactly there: placing a finger, and re-anchoring after the clutch
+//! (or after a re-identified lift), never makes a target jump. A finger
+//! that never had a target takes the mean offset of the fingers touching,
+//! so it lands in the same shifted frame. Without start targets the first
+//! touches of a session map absolutely into the region.
 //!
 //! **Edge scrolling.** A finger that stays within `margin` (normalized) of
 //! an edge longer than `scroll_dwell_s` moves the region at
@@ -85,6 +90,10 @@ pub struct Placement {
     pub table_z_m: f64,
     /// Initial height above the table, m (clamped to the height range).
     pub height_m: f64,
+    /// Where each finger's target starts (base_link, m): its first touch is
+    /// anchored there instead of mapping absolutely (the fingertips of the
+    /// start pose, so placing fingers never moves the hand).
+    pub start_targets: Option<[[f64; 3]; FINGER_COUNT]>,
 }
 
 /// One cycle's output.
@@ -116,7 +125,7 @@ pub struct TouchMapping {
     origin: [f64; 2],
     table_z: f64,
     height: f64,
-    offsets: [[f64; 2]; FINGER_COUNT],
+    offsets: [[f64; 3]; FINGER_COUNT],
     anchored: [bool; FINGER_COUNT],
     last_target: [Option<[f64; 3]>; FINGER_COUNT],
     held: [Option<[f64; 3]>; FINGER_COUNT],
@@ -133,10 +142,12 @@ impl TouchMapping {
             origin: placement.origin_xy_m,
             table_z: placement.table_z_m,
             height: 0.0,
-            offsets: [[0.0; 2]; FINGER_COUNT],
+            offsets: [[0.0; 3]; FINGER_COUNT],
             anchored: [false; FINGER_COUNT],
             last_target: [None; FINGER_COUNT],
-            held: [None; FINGER_COUNT],
+            held: placement
+                .start_targets
+                .map_or([None; FINGER_COUNT], |t| t.map(Some)),
             margin_since: [None; FINGER_COUNT],
             tilt: TiltFilter::default(),
             last_step_ns: None,
@@ -213,7 +224,7 @@ impl TouchMapping {
             let target = [
                 xy[0] + self.offsets[i][0],
                 xy[1] + self.offsets[i][1],
-                self.height,
+                self.clamp_height(self.height + self.offsets[i][2]),
             ];
             active[i] = Some(target);
             self.last_target[i] = Some(target);
@@ -238,23 +249,23 @@ impl TouchMapping {
         self.offsets[i] = match self.held[i].take() {
             Some(h) => {
                 let xy = self.map(t);
-                [h[0] - xy[0], h[1] - xy[1]]
+                [h[0] - xy[0], h[1] - xy[1], h[2] - self.height]
             }
             None => {
-                let others: Vec<[f64; 2]> = reg
+                let others: Vec<[f64; 3]> = reg
                     .touching()
                     .map(|o| o.finger.index())
                     .filter(|&j| j != i && self.anchored[j])
                     .map(|j| self.offsets[j])
                     .collect();
                 if others.is_empty() {
-                    [0.0; 2]
+                    [0.0; 3]
                 } else {
                     let n = others.len() as f64;
                     let sum = others
                         .iter()
-                        .fold([0.0, 0.0], |a, o| [a[0] + o[0], a[1] + o[1]]);
-                    [sum[0] / n, sum[1] / n]
+                        .fold([0.0; 3], |a, o| [a[0] + o[0], a[1] + o[1], a[2] + o[2]]);
+                    sum.map(|v| v / n)
                 }
             }
         };

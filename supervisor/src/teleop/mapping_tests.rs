@@ -15,11 +15,18 @@ struct Rig {
 
 impl Rig {
     fn new(params: MappingParams) -> Self {
-        let placement = Placement {
-            origin_xy_m: [0.5, 0.0],
-            table_z_m: TABLE,
-            height_m: 0.1,
-        };
+        Self::placed(
+            params,
+            Placement {
+                origin_xy_m: [0.5, 0.0],
+                table_z_m: TABLE,
+                height_m: 0.1,
+                start_targets: None,
+            },
+        )
+    }
+
+    fn placed(params: MappingParams, placement: Placement) -> Self {
         Self {
             pad: Pad::new(),
             map: TouchMapping::new(params, placement),
@@ -63,6 +70,53 @@ fn the_first_touches_map_absolutely_into_the_region() {
     let index = t.active[1].unwrap();
     assert!(close(index, [0.6, -0.15, 0.2]), "{index:?}");
     assert!(!t.clutch_open);
+}
+
+#[test]
+fn with_start_targets_placing_fingers_anywhere_starts_them_at_the_fingertips() {
+    let tips = [
+        [0.50, -0.03, 0.21],
+        [0.53, 0.0, 0.20],
+        [0.50, 0.0, 0.20],
+        [0.47, 0.0, 0.20],
+    ];
+    let mut r = Rig::placed(
+        MappingParams::default(),
+        Placement {
+            origin_xy_m: [0.5, 0.0],
+            table_z_m: TABLE,
+            height_m: 0.1,
+            start_targets: Some(tips),
+        },
+    );
+    // Thumb first, then the others, nowhere near where the tips map.
+    let t = r.touch(0, &[(1, 0.9, 0.9)]);
+    assert!(close(thumb(&t), tips[0]), "{t:?}");
+    let t = r.touch(
+        10,
+        &[(1, 0.9, 0.9), (2, 0.1, 0.1), (3, 0.2, 0.1), (4, 0.3, 0.1)],
+    );
+    for (f, tip) in tips.iter().enumerate() {
+        assert!(close(t.active[f].unwrap(), *tip), "finger {f}: {t:?}");
+    }
+    // Then motion is relative: the thumb 0.1 of the width right → 0.03 m to −y.
+    let t = r.touch(
+        20,
+        &[(1, 1.0, 0.9), (2, 0.1, 0.1), (3, 0.2, 0.1), (4, 0.3, 0.1)],
+    );
+    assert!(close(thumb(&t), [0.5, -0.06, 0.21]), "{t:?}");
+    // Tilt moves every finger's height by the same amount, from its own.
+    let mut last = t;
+    for k in 0..50 {
+        r.tilt(30 + 10 * k, 40.0);
+        last = r.touch(
+            30 + 10 * k,
+            &[(1, 1.0, 0.9), (2, 0.1, 0.1), (3, 0.2, 0.1), (4, 0.3, 0.1)],
+        );
+    }
+    let rise = last.active[1].unwrap()[2] - 0.20;
+    assert!(rise > 0.005, "rose {rise} m");
+    assert!((last.active[0].unwrap()[2] - 0.21 - rise).abs() < 1e-9);
 }
 
 #[test]
@@ -252,6 +306,7 @@ fn the_initial_height_is_clamped_to_the_range() {
         origin_xy_m: [0.0, 0.0],
         table_z_m: 0.0,
         height_m: 3.0,
+        start_targets: None,
     };
     let mut m = TouchMapping::new(MappingParams::default(), placement);
     let reg = Registration::new(Default::default());

@@ -4,7 +4,9 @@
 //! holding), and streams every accepted step through the [`Drive`]: the
 //! fingers as a `hand/command` stream, the arm as path-mode increments.
 //! A hold stops both streams once (the hand holds, the arm leaves the path
-//! mode); motion resumes with a new arm stream.
+//! mode); motion resumes with a new arm stream. A collision hold is the
+//! exception: the arm goes on to the last accepted configuration (a whole
+//! configuration checked collision-free), so the next step starts from it.
 //!
 //! Output: a compact status line on stderr every 0.2 s (fingers down,
 //! region, residuals, condition number, the hold and why), or with
@@ -25,10 +27,14 @@ use shm_layout::{monotonic_ns, services};
 use super::config::TeleopConfig;
 use super::drive::{Drive, DriveConfig, WholeBodyQ};
 use super::listener::TuioListener;
-use super::mapper::{Cycle, Mapper};
+use super::mapper::{Cycle, Hold, Mapper};
 
 /// An `arm/state` older than this is not taken as where the arm is.
 const ARM_FRESH: Duration = Duration::from_millis(100);
+
+/// A stream start that has not put the arm in the path mode after this
+/// long is sent again.
+const ARM_RESTART: Duration = Duration::from_millis(500);
 
 /// How the loop reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -155,6 +161,7 @@ pub fn run(
     let mut last_status = Instant::now();
     let mut cycles: u64 = 0;
     let mut device_error: Option<String> = None;
+    let mut arm_started: Option<Instant> = None;
     while !stop.load(Ordering::Relaxed) {
         let due = match listener.recv_until(next_tick)? {
             Some(d) => {
@@ -193,8 +200,14 @@ pub fn run(
         if cycle.moved {
             let q: WholeBodyQ = core::array::from_fn(|i| mapper.q()[i]);
             let mut sent = drive.hand_from(&q).map(|_| ());
-            if sent.is_ok() && !drive.arm_streaming() && holding {
+            // (Re)start the arm's stream after a hold, and again when a
+            // start did not take (the bridge was busy or refused it): the
+            // fingers alone would otherwise make up for an arm that never
+            // moves.
+            let start_due = holding || arm_started.is_none_or(|t| t.elapsed() > ARM_RESTART);
+            if sent.is_ok() && !drive.arm_streaming() && start_due {
                 sent = drive.arm_start().map(|_| ());
+                arm_started = Some(Instant::now());
             }
             if sent.is_ok() && drive.arm_streaming() {
                 sent = drive.arm(core::array::from_fn(|i| q[i])).map(|_| ());
@@ -202,6 +215,16 @@ pub fn run(
             // Failures are counted by the drive; the newest is shown.
             device_error = sent.err().map(|e| e.to_string());
             holding = false;
+        } else if matches!(cycle.hold, Some(Hold::Collision(_))) && drive.arm_streaming() {
+            // The arm goes on to the last accepted configuration (checked
+            // collision-free as a whole), so the next step starts from a
+            // configuration that was checked rather than from a lagging arm
+            // beside fingers that were placed for where it was going.
+            let q: WholeBodyQ = core::array::from_fn(|i| mapper.q()[i]);
+            device_error = drive
+                .arm(core::array::from_fn(|i| q[i]))
+                .err()
+                .map(|e| e.to_string());
         } else if cycle.hold.is_some() && !holding {
             drive.hold();
             holding = true;
@@ -268,6 +291,9 @@ fn status(c: &Cycle) -> String {
     if c.targets.scrolling.is_some() {
         s.push_str(" | scrolling");
     }
+    if let Some(e) = &c.eased {
+        s.push_str(&format!(" | eased: collision {e}"));
+    }
     if let Some(h) = &c.hold {
         s.push_str(&format!(" | HOLD: {}", h.why()));
     }
@@ -295,6 +321,7 @@ fn json(m: &Mapper, c: &Cycle, n: u64, device_error: Option<&str>) -> serde_json
         "manipulability": c.report.as_ref().map(|r| r.manipulability),
         "moved": c.moved,
         "hold": c.hold.as_ref().map(|h| h.why()),
+        "eased": c.eased,
         "device_error": device_error,
         "q": m.q(),
     })
