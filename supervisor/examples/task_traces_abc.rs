@@ -57,8 +57,8 @@ impl Surface {
             .region_origin_m
             .with_context(|| format!("{name}: the [teleop] table must set region_origin_m"))?;
         anyhow::ensure!(
-            cfg.yaw_deg == 0.0,
-            "{name}: the scripts assume yaw_deg = 0, found {}",
+            cfg.yaw_deg == Some(0.0),
+            "{name}: the scripts assume yaw_deg = 0, found {:?}",
             cfg.yaw_deg
         );
         Ok(Self {
