@@ -1,7 +1,7 @@
 //! `dexctl latency --quick` on the emulated set (`dexctl up`): every
 //! available path produces samples, matched on the bus by hw_emu's
-//! `emu/probe`; touch-can says it is not available without failing; the
-//! JSON holds every histogram in a form that deserializes, the plots are
+//! `emu/probe` (touch-can through a `dexctl teleop` mapper the tool
+//! starts, with the mapper's period error beside it); the JSON holds every histogram in a form that deserializes, the plots are
 //! written, and an earlier run serves as a baseline. Without a set the
 //! tool fails, saying why.
 
@@ -9,7 +9,7 @@ use dex_tests::{EmulatedSet, PrefixGuard, run, unique_prefix};
 use serde_json::Value;
 
 /// The figures every run on the emulated set must have samples of.
-const FIGURES: [&str; 11] = [
+const FIGURES: [&str; 14] = [
     "shm",
     "shm-raw",
     "command-can",
@@ -20,6 +20,9 @@ const FIGURES: [&str; 11] = [
     "arm-rt",
     "arm-rt-jitter",
     "tactile-halt",
+    "touch-can",
+    "mapper-period",
+    "mapper-period-touch",
     "wake-up",
 ];
 
@@ -43,8 +46,8 @@ fn latency_quick_measures_every_path_of_the_emulated_set() {
     );
     assert!(st.success(), "dexctl latency --quick failed:\n{out}\n{err}");
     assert!(
-        out.contains("touch-can") && out.contains("not available"),
-        "touch-can must say it is not available:\n{out}"
+        out.contains("touch-can: drove a dexctl teleop mapper this tool started"),
+        "touch-can must say which mapper it drove:\n{out}"
     );
     let doc: Value = serde_json::from_str(&std::fs::read_to_string(&json).expect("json written"))
         .expect("valid JSON");
@@ -68,12 +71,6 @@ fn latency_quick_measures_every_path_of_the_emulated_set() {
             assert!(p.exists(), "no plot {}", p.display());
         }
     }
-    assert!(
-        doc["unavailable"]
-            .as_array()
-            .is_some_and(|u| u.iter().any(|u| u["path"] == "touch-can")),
-        "touch-can is not listed as unavailable"
-    );
 
     // The run serves as the baseline of the next.
     let (st, out, err) = run(

@@ -3,7 +3,9 @@
 //! both 3 cm; the mapper's IK moves the commanded fingertips after their
 //! targets, and the emulated hand's measured joints (`hand/state`) follow.
 //! When the input stops with the fingers still down, the mapper holds for
-//! stale input within 0.1 s of the last frame. Judged by the set's states
+//! stale input within 0.1 s of the last frame (plus its next cycle), moves
+//! nothing after that, and the hand holds: its commanded joints stay where
+//! they were. Judged by the set's states
 //! and the mapper's own per-cycle JSON.
 
 use std::time::Duration;
@@ -15,14 +17,20 @@ use shm_layout::{monotonic_ns, services};
 use supervisor::teleop::builder::{Stroke, TraceBuilder};
 use supervisor::teleop::trace::replay;
 
+fn newest(
+    sub: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::IpcService, HandState, ()>,
+) -> Option<HandState> {
+    let mut last = None;
+    while let Ok(Some(s)) = sub.receive() {
+        last = Some(*s);
+    }
+    last
+}
+
 fn index_joints(
     sub: &iceoryx2::port::subscriber::Subscriber<dex_runtime::ipc::IpcService, HandState, ()>,
 ) -> Option<[f64; 4]> {
-    let mut last = None;
-    while let Ok(Some(s)) = sub.receive() {
-        last = Some(s.joint_rad[1]);
-    }
-    last
+    newest(sub).map(|s| s.joint_rad[1])
 }
 
 #[test]
@@ -92,6 +100,16 @@ fn sliding_thumb_and_index_move_the_emulated_hand_and_stopped_input_holds_after_
         teleop.stderr()
     );
     let after = index_joints(&hand).expect("hand/state");
+    // The hand holds: what it is commanded to stays put (a hold, or the
+    // stream gone stale, sets the targets once).
+    std::thread::sleep(Duration::from_millis(100));
+    let held = newest(&hand).expect("hand/state").desired_rad;
+    std::thread::sleep(Duration::from_millis(300));
+    let still = newest(&hand).expect("hand/state").desired_rad;
+    assert_eq!(
+        held, still,
+        "the hand's targets moved while the mapper held"
+    );
     teleop.signal(nix::sys::signal::Signal::SIGINT);
     assert!(
         teleop
@@ -168,5 +186,17 @@ fn sliding_thumb_and_index_move_the_emulated_hand_and_stopped_input_holds_after_
     assert!(
         late_ms <= 130.0,
         "held {late_ms:.1} ms after the last frame"
+    );
+    // From then on nothing moved: every later cycle holds.
+    let after_hold: Vec<&serde_json::Value> = lines
+        .iter()
+        .filter(|l| l["t_ns"].as_u64().is_some_and(|t| t >= first_stale))
+        .collect();
+    assert!(after_hold.len() > 10, "too few cycles after the hold");
+    assert!(
+        after_hold
+            .iter()
+            .all(|l| l["moved"] == false && !l["hold"].is_null()),
+        "a cycle moved after the stale-input hold"
     );
 }

@@ -1,7 +1,11 @@
 //! python-osc, an outside OSC implementation, sends TUIO 1.1 bundles (as a
 //! TUIO tracker would: source, alive, set, fseq; one nested in a second
 //! bundle) and a `/dexctl/accel` message over UDP to the teleop listener;
-//! the decoder must see exactly the cursors and attitude sent. Without the
+//! the decoder must see exactly the cursors and attitude sent. And as a
+//! tracker driving the `dexctl teleop` binary on the emulated set: a
+//! stream at 100 Hz that registers thumb and index and slides the index
+//! moves the hand (`hand/state`), and the mapper's JSON shows the two
+//! fingers registered from python-osc's source. Without the
 //! package (`pip install python-osc`) it prints `SKIPPED: …`; where `CI` or
 //! `DEX_REQUIRE_PYTHON_OSC` is set (`.ci/run` sets it) a missing package is
 //! a failure.
@@ -10,8 +14,12 @@ use std::net::SocketAddr;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+mod teleop_support;
+
+use dex_tests::{EmulatedSet, wait_until};
 use supervisor::teleop::listener::TuioListener;
 use supervisor::teleop::tuio::{CursorEvent, TuioDecoder};
+use teleop_support::{HandWatch, Teleop, change, fingers};
 
 const SENDER_PY: &str = r#"
 import sys
@@ -88,4 +96,122 @@ fn python_osc_tuio_bundles_decode_into_the_cursors_sent() {
     );
     assert_eq!(dec.source_name(c.key.source), Some("python-osc@127.0.0.1"));
     assert_eq!(dec.attitude().unwrap().g, [0.0, -0.5, -0.866]);
+}
+
+/// A tracker's stream: thumb (session 5) alone for 5 frames, then with the
+/// index (session 6) still for 40, then the index sliding right by a tenth
+/// of the surface over 100 frames, then both still for 30; one bundle per
+/// 10 ms, fseq from 1, nothing lifted at the end.
+const TRACKER_PY: &str = r#"
+import sys, time
+from pythonosc import udp_client, osc_bundle_builder, osc_message_builder
+
+client = udp_client.SimpleUDPClient("127.0.0.1", int(sys.argv[1]))
+thumb = (float(sys.argv[2]), float(sys.argv[3]))
+index = (float(sys.argv[4]), float(sys.argv[5]))
+
+def msg(addr, *args):
+    m = osc_message_builder.OscMessageBuilder(address=addr)
+    for a in args:
+        m.add_arg(a)
+    return m.build()
+
+def frame(sets, fseq):
+    b = osc_bundle_builder.OscBundleBuilder(osc_bundle_builder.IMMEDIATELY)
+    b.add_content(msg("/tuio/2Dcur", "source", "python-osc@127.0.0.1"))
+    b.add_content(msg("/tuio/2Dcur", "alive", *[s[0] for s in sets]))
+    for s in sets:
+        b.add_content(msg("/tuio/2Dcur", "set", *s))
+    b.add_content(msg("/tuio/2Dcur", "fseq", fseq))
+    return b.build()
+
+start = time.monotonic()
+fseq = 0
+def send(sets):
+    global fseq
+    fseq += 1
+    time.sleep(max(0.0, start + 0.01 * fseq - time.monotonic()))
+    client.send(frame(sets, fseq))
+
+t = (5, thumb[0], thumb[1], 0.0, 0.0, 0.0)
+for _ in range(5):
+    send([t])
+for _ in range(40):
+    send([t, (6, index[0], index[1], 0.0, 0.0, 0.0)])
+for k in range(100):
+    send([t, (6, index[0] + 0.1 * (k + 1) / 100, index[1], 0.1, 0.0, 0.0)])
+for _ in range(30):
+    send([t, (6, index[0] + 0.1, index[1], 0.0, 0.0, 0.0)])
+print(fseq)
+"#;
+
+#[test]
+fn python_osc_as_a_tracker_drives_the_mapper_and_the_emulated_hand() {
+    if let Err(why) = dex_tests::python_modules("pythonosc", "python-osc") {
+        dex_tests::skip_unless_required("DEX_REQUIRE_PYTHON_OSC", &why);
+        return;
+    }
+    let set = EmulatedSet::up("tposc", "models/worlds/default.toml");
+    let dir = tempfile::tempdir().expect("tmp");
+    let teleop = Teleop::start(&set, dir.path());
+    let mut hand = HandWatch::open(&set.prefix);
+    let before = hand.joints(1);
+    // Where the default region maps the hand's own thumb and index tips.
+    let out = Command::new("python3")
+        .args([
+            "-c",
+            TRACKER_PY,
+            &teleop.addr.port().to_string(),
+            "0.61",
+            "0.55",
+            "0.46",
+            "0.61",
+        ])
+        .output()
+        .expect("python3");
+    assert!(
+        out.status.success(),
+        "tracker failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let sent: u64 = String::from_utf8_lossy(&out.stdout)
+        .trim()
+        .parse()
+        .expect("the tracker prints its frame count");
+    assert!(
+        wait_until(Duration::from_secs(5), || teleop
+            .last()
+            .is_some_and(|l| l["tuio"]["frames"].as_u64() == Some(sent))),
+        "the mapper applied {} of {sent} frames",
+        teleop
+            .last()
+            .map_or("no line".into(), |l| l["tuio"].to_string())
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let after = hand.joints(1);
+    let last = teleop.last().expect("a line");
+    let (lines, _) = teleop.stop();
+    assert_eq!(
+        last["tuio"]["dropped"].as_u64(),
+        Some(0),
+        "{}",
+        last["tuio"]
+    );
+    let mut got = fingers(&last);
+    got.sort();
+    let src = "python-osc@127.0.0.1".to_string();
+    assert_eq!(
+        got,
+        vec![
+            ("index".to_string(), src.clone(), 6),
+            ("thumb".to_string(), src, 5)
+        ]
+    );
+    let moved = lines.iter().filter(|l| l["moved"] == true).count();
+    assert!(moved > 50, "{moved} cycles moved of {}", lines.len());
+    let c = change(before, after);
+    assert!(
+        c > 0.02,
+        "index joints moved {c} rad: {before:?} -> {after:?}"
+    );
 }

@@ -98,6 +98,23 @@ impl Arm {
         }
     }
 
+    /// Ends a real-time path stream if `arm/state` shows one (a mapper that
+    /// left it running), so monitor commands are answered again: ABORT,
+    /// which also cancels the requests queued behind the path mode (a
+    /// `stream_stop` that arrived while its start was still entering the
+    /// mode waits there, and so does a later `stream_start`).
+    pub(super) fn leave_path_mode(&mut self) -> anyhow::Result<()> {
+        self.drain(|_| {});
+        if self.last.is_none_or(|s| s.alter_mode != 1) {
+            return Ok(());
+        }
+        let cmd = ArmCommand::new(0, ArmCommandKind::Abort);
+        match self.run(cmd, Duration::from_secs(3), |_| {})?.1 {
+            Ok(()) => Ok(()),
+            Err(e) => bail!("arm: ABORT to leave the real-time path mode: {e}"),
+        }
+    }
+
     /// Sends a raw monitor line and waits for it.
     pub(super) fn monitor(&mut self, line: &str, timeout: Duration) -> anyhow::Result<()> {
         let mut cmd = ArmCommand::new(0, ArmCommandKind::Monitor);

@@ -5,7 +5,7 @@
 //! ([`probes`], `emu/probe` of hw_emu); start the platform's wake-up
 //! measurement ([`platform`]) for the whole run; measure each chosen path
 //! in turn — [`shm`], the hand's ([`hand`]: `command-can`, `stream-can`, `sync-state`,
-//! `tactile-halt`), `touch-can` (not measured yet: the tool does not drive `dexctl teleop`),
+//! `tactile-halt`), [`touch`] (`touch-can`, through a `dexctl teleop` mapper it starts),
 //! the arm's ([`arm`]: `arm-command`, `arm-rt`) — each probe tagged so its
 //! sample is matched exactly and an unmatched probe is counted as lost;
 //! then print the table ([`report`]), write plots ([`plot`]) and JSON, and
@@ -23,6 +23,7 @@ mod plot;
 mod probes;
 mod report;
 mod shm;
+mod touch;
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -35,7 +36,7 @@ use shm_layout::emu::{EmuProbeKind, WorldState};
 use shm_layout::services;
 
 pub use figure::Figure;
-use report::{Goal, Run, Unavailable};
+use report::{Goal, Run};
 
 /// The paths `dexctl latency` measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -50,7 +51,7 @@ pub enum PathName {
     SyncState,
     /// First tactile scan in contact → the frame stopping the guarded finger.
     TactileHalt,
-    /// TUIO bundle → POSITION_CMD through `dexctl teleop` (not measured yet).
+    /// TUIO bundle → POSITION_CMD through a `dexctl teleop` mapper the tool starts.
     TouchCan,
     /// `arm/command` → first byte on the serial line, and motion start.
     ArmCommand,
@@ -90,7 +91,7 @@ impl PathName {
             PathName::CommandCan | PathName::StreamCan => (300, 20),
             PathName::SyncState => (1500, 250),
             PathName::TactileHalt => (6, 1),
-            PathName::TouchCan => (0, 0),
+            PathName::TouchCan => (10_000, 50),
             PathName::ArmCommand => (20, 2),
             PathName::ArmRt => (180, 36),
         };
@@ -104,7 +105,8 @@ pub struct LatencyArgs {
     /// Measure only these paths (repeat the flag; default: every path).
     #[arg(long, value_enum)]
     pub path: Vec<PathName>,
-    /// Probes per path (sync-state: cycles; arm-rt: 28 ms cycles).
+    /// Probes per path (sync-state: cycles; arm-rt: 28 ms cycles; touch-can:
+    /// TUIO events, one per 10 ms).
     #[arg(long)]
     pub count: Option<u64>,
     /// Write per path a percentile curve and a time series (PNG and SVG) here.
@@ -154,12 +156,13 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
                 | PathName::StreamCan
                 | PathName::SyncState
                 | PathName::TactileHalt
+                | PathName::TouchCan
         )
     });
     let needs_arm = paths.iter().any(|p| {
         matches!(
             p,
-            PathName::ArmCommand | PathName::ArmRt | PathName::TactileHalt
+            PathName::ArmCommand | PathName::ArmRt | PathName::TactileHalt | PathName::TouchCan
         )
     });
     let mut hand = if needs_hand || !paths.is_empty() {
@@ -198,7 +201,7 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     let mut figures = Vec::new();
-    let mut unavailable = Vec::new();
+    let mut notes = Vec::new();
     let listen_mark = log.mark();
     let mut scan_period_ms = None;
     for &p in &paths {
@@ -213,6 +216,7 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
                 | PathName::StreamCan
                 | PathName::SyncState
                 | PathName::TactileHalt
+                | PathName::TouchCan
         );
         if bus_paths && !wait_for_bus(&log, listen_mark) {
             bail!(
@@ -261,11 +265,14 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
                 scan_period_ms = period;
                 figures.push(fig);
             }
-            PathName::TouchCan => unavailable.push(Unavailable {
-                path: p.name(),
-                why: "not measured yet: dexctl latency does not drive the teleoperation mapper (dexctl teleop); stream-can measures its hand stream"
-                    .into(),
-            }),
+            PathName::TouchCan => {
+                let h = h.context("hand")?;
+                let a = arm_ports.as_mut().context("arm")?;
+                let (figs, note) = touch::touch_can(prefix, h, a, &log, n, &clock, &tick)
+                    .context("path touch-can")?;
+                figures.extend(figs);
+                notes.push(note);
+            }
             PathName::ArmCommand => {
                 let a = arm_ports.as_mut().context("arm")?;
                 let (x, y) =
@@ -289,7 +296,7 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
     let mut run = Run {
         goals: Vec::new(),
         figures,
-        unavailable,
+        notes,
         platform,
         servo,
         probes_missed: log.missed(),
@@ -441,11 +448,16 @@ fn goals(run: &Run, scan_period_ms: Option<f64>) -> Vec<Goal> {
             detail: format!("p99 {v:.2} ms, limit {limit:.2} ms"),
         });
     }
-    if run.unavailable.iter().any(|u| u.path == "touch-can") {
+    if let Some(f) = fig("touch-can") {
+        let v = f.quantile_us(0.99) / 1e3;
         goals.push(Goal {
             goal: "touch-can p99 ≤ 5 ms".into(),
-            met: None,
-            detail: "not measured yet (see stream-can for the mapper's hand stream)".into(),
+            met: Some(v <= 5.0),
+            detail: format!(
+                "p99 {v:.2} ms over {} events ({} lost)",
+                f.samples(),
+                f.lost
+            ),
         });
     }
     goals

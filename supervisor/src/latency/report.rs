@@ -12,15 +12,6 @@ use serde_json::{Value, json};
 
 use super::figure::{Figure, QUANTILES};
 
-/// A path that was not measured, and why (not an error: e.g. teleoperation absent).
-#[derive(Debug, Clone)]
-pub struct Unavailable {
-    /// The path.
-    pub path: &'static str,
-    /// Why.
-    pub why: String,
-}
-
 /// A goal of the issue, as this run found it.
 #[derive(Debug, Clone)]
 pub struct Goal {
@@ -37,8 +28,8 @@ pub struct Goal {
 pub struct Run {
     /// Figures in path order.
     pub figures: Vec<Figure>,
-    /// Paths not measured.
-    pub unavailable: Vec<Unavailable>,
+    /// What a path says about how it was measured (printed under the table).
+    pub notes: Vec<String>,
     /// The platform's own figure (wake-up), and whether it ran at SCHED_FIFO.
     pub platform: Option<(Figure, bool)>,
     /// The servo's own timing from hand/state.
@@ -85,8 +76,8 @@ pub fn table(run: &Run) -> String {
     for f in &run.figures {
         row(&mut out, f);
     }
-    for u in &run.unavailable {
-        out.push_str(&format!("{:<15} not available: {}\n", u.path, u.why));
+    for n in &run.notes {
+        out.push_str(&format!("  {n}\n"));
     }
     if let Some((f, fifo)) = &run.platform {
         out.push_str("\nthe platform (same run):\n");
@@ -173,7 +164,7 @@ pub fn to_json(run: &Run, prefix: &str) -> anyhow::Result<Value> {
             .map(|d| d.as_secs())
             .unwrap_or(0),
         "figures": figures?,
-        "unavailable": run.unavailable.iter().map(|u| json!({"path": u.path, "why": u.why})).collect::<Vec<_>>(),
+        "notes": run.notes,
         "platform": match &run.platform {
             Some((f, fifo)) => json!({"wake_up": figure_json(f)?, "sched_fifo": fifo}),
             None => Value::Null,
@@ -274,7 +265,7 @@ mod tests {
         }
         Run {
             figures: vec![f],
-            unavailable: vec![],
+            notes: vec![],
             platform: None,
             servo: None,
             probes_missed: 0,

@@ -7,8 +7,11 @@
 //! mode); motion resumes with a new arm stream.
 //!
 //! Output: a compact status line on stderr every 0.2 s (fingers down,
-//! region, residuals, condition number, the hold and why), or with
-//! `--json` one JSON object per cycle on stdout.
+//! region, residuals, condition number, the hold and why, bad input
+//! dropped), or with `--json` one JSON object per cycle on stdout (its
+//! `tuio` member: frames applied, bad input dropped per reason, each
+//! source's current fseq, the cursor each registered finger follows —
+//! what the fault tests and `dexctl latency --path touch-can` read).
 
 use std::net::SocketAddr;
 use std::sync::atomic::Ordering;
@@ -26,6 +29,7 @@ use super::config::TeleopConfig;
 use super::drive::{Drive, DriveConfig, WholeBodyQ};
 use super::listener::TuioListener;
 use super::mapper::{Cycle, Mapper};
+use super::tuio::SourceId;
 
 /// An `arm/state` older than this is not taken as where the arm is.
 const ARM_FRESH: Duration = Duration::from_millis(100);
@@ -156,14 +160,16 @@ pub fn run(
     let mut cycles: u64 = 0;
     let mut device_error: Option<String> = None;
     while !stop.load(Ordering::Relaxed) {
-        let due = match listener.recv_until(next_tick)? {
-            Some(d) => {
-                let now = monotonic_ns();
-                mapper.feed(d.bytes, now) > 0
-            }
+        let received = listener.recv_until(next_tick)?;
+        // When the loop woke (a datagram, or the tick's deadline): the
+        // period error of the tick cycles is measured on it.
+        let woke_ns = monotonic_ns();
+        let due = match received {
+            Some(d) => mapper.feed(d.bytes, woke_ns) > 0,
             None => true,
         };
-        if Instant::now() >= next_tick {
+        let tick = Instant::now() >= next_tick;
+        if tick {
             next_tick += period;
             if next_tick < Instant::now() {
                 next_tick = Instant::now() + period;
@@ -214,10 +220,20 @@ pub fn run(
         }
         cx.beat();
         match output {
-            Output::Json => println!("{}", json(&mapper, &cycle, cycles, device_error.as_deref())),
+            Output::Json => {
+                let woke = Woke { ns: woke_ns, tick };
+                println!(
+                    "{}",
+                    json(&mapper, &cycle, cycles, woke, device_error.as_deref())
+                );
+            }
             Output::Status if last_status.elapsed() > Duration::from_millis(200) => {
                 last_status = Instant::now();
                 let mut line = status(&cycle);
+                let dropped = mapper.decoder().counters().dropped();
+                if dropped > 0 {
+                    line.push_str(&format!(" | {dropped} bad TUIO input dropped"));
+                }
                 if let Some(e) = &device_error {
                     line.push_str(&format!(" | device: {e}"));
                 }
@@ -275,7 +291,20 @@ fn status(c: &Cycle) -> String {
 }
 
 /// One cycle as JSON.
-fn json(m: &Mapper, c: &Cycle, n: u64, device_error: Option<&str>) -> serde_json::Value {
+/// When a cycle's loop iteration woke, and whether the tick was due.
+#[derive(Debug, Clone, Copy)]
+struct Woke {
+    ns: u64,
+    tick: bool,
+}
+
+fn json(
+    m: &Mapper,
+    c: &Cycle,
+    n: u64,
+    woke: Woke,
+    device_error: Option<&str>,
+) -> serde_json::Value {
     let tips: Vec<[f64; 3]> = (0..FINGERS)
         .map(|f| {
             let p = m.contact_point(f);
@@ -285,6 +314,8 @@ fn json(m: &Mapper, c: &Cycle, n: u64, device_error: Option<&str>) -> serde_json
     serde_json::json!({
         "cycle": n,
         "t_ns": monotonic_ns(),
+        "woke_ns": woke.ns,
+        "tick": woke.tick,
         "targets": c.targets.active,
         "tips_m": tips,
         "origin_xy_m": c.targets.origin_xy_m,
@@ -297,6 +328,51 @@ fn json(m: &Mapper, c: &Cycle, n: u64, device_error: Option<&str>) -> serde_json
         "hold": c.hold.as_ref().map(|h| h.why()),
         "device_error": device_error,
         "q": m.q(),
+        "tuio": tuio_json(m),
+    })
+}
+
+/// The decoder's and the registration's view of the input: frames applied,
+/// bad input dropped (per reason), each source with its current fseq, and
+/// which cursor each registered finger follows.
+fn tuio_json(m: &Mapper) -> serde_json::Value {
+    let d = m.decoder();
+    let c = d.counters();
+    let sources: Vec<serde_json::Value> = (0..=u16::MAX)
+        .map(SourceId)
+        .map_while(|id| Some((id, d.source_name(id)?)))
+        .map(|(id, name)| serde_json::json!({"name": name, "fseq": d.current_frame(id)}))
+        .collect();
+    let fingers: Vec<serde_json::Value> = m
+        .registration()
+        .touching()
+        .map(|t| {
+            serde_json::json!({
+                "finger": t.finger.name(),
+                "source": d.source_name(t.key.source),
+                "session": t.key.session,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "frames": d.frames_applied(),
+        "dropped": c.dropped(),
+        "counters": {
+            "not_osc": c.not_osc,
+            "unknown_address": c.unknown_address,
+            "unknown_profile": c.unknown_profile,
+            "unknown_command": c.unknown_command,
+            "bad_arguments": c.bad_arguments,
+            "non_finite": c.non_finite,
+            "out_of_range": c.out_of_range,
+            "clamped": c.clamped,
+            "late_frames": c.late_frames,
+            "too_many_sources": c.too_many_sources,
+            "too_many_cursors": c.too_many_cursors,
+            "too_deep": c.too_deep,
+        },
+        "sources": sources,
+        "fingers": fingers,
     })
 }
 

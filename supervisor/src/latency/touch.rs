@@ -1,0 +1,818 @@
+//! `touch-can`: a TUIO bundle sent over UDP to a `dexctl teleop` mapper
+//! (its send time, monotonic, taken just before `send_to`) → the first
+//! POSITION_CMD on the bus that carries the finger target the mapper made
+//! of it.
+//!
+//! The tool starts its own mapper — this executable as `dexctl teleop
+//! --tuio 127.0.0.1:0 --json` on the set's prefix, so the port is one the
+//! kernel chose and nothing else listens there, with the default numbers
+//! but the control region at the fingertips' height (`height_max_m`
+//! raised), so the targets start where the tips are — after it has put
+//! the fingers straight and noted where the arm is (it brings the arm back
+//! after, so every run starts the same), and reads its per-cycle JSON: each line names the newest fseq applied per TUIO source and the
+//! commanded joints `q`. (A mapper the set runs itself, `[teleop]` in the
+//! manifest, prints no JSON anyone could read, so it is not the one
+//! driven; it idles with its clutch open and sends nothing meanwhile.)
+//!
+//! The probes come from a source of their own, one bundle every 10 ms as
+//! a tracker sends them: the thumb is put down where its tip maps and held
+//! still for a settling while, then each event slides it up the surface by
+//! a small step, back and forth, so every event's touch differs from the
+//! one before. (One finger: with the index down too, the IK's nullspace
+//! motion turns the index into the middle finger within a second or two,
+//! and the mapper then holds on that collision for good.) Each event is tagged by its fseq: the first mapper cycle
+//! whose line shows that fseq applied is the one that made its target (the
+//! thumb's four joints of that line's `q`, streamed to the hand by that
+//! cycle), and the event's latency runs to the first POSITION_CMD for the
+//! thumb on the bus (hw_emu's `emu/probe`) after the send that carries
+//! to the wire's 1e-4 rad that target or one a later cycle made (hand_ctl
+//! takes the newest command each servo cycle, so a tick cycle's target can
+//! supersede the event's own before the servo reads it; every later target
+//! is made with the event applied). Targets that read on the wire as the
+//! one in force before the event are never taken as its.
+//!
+//! Unmatched events are lost, counted by cause: no mapper cycle applied the
+//! frame, the cycle that did held (and said why), or no frame carried its
+//! target within 300 ms. An event whose target is the same on the wire as
+//! the target in force before it (the joints moved less than 1e-4 rad)
+//! cannot be told apart on the bus; it is counted apart and not measured.
+//!
+//! The same run gives the mapper loop's own period error at its 100 Hz
+//! rate, from the lines' wake-up times (`woke_ns`) of consecutive tick
+//! cycles (`tick`): `mapper-period` while it idles before the first touch
+//! (no input, the clutch open), `mapper-period-touch` while the events come.
+
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::io::{BufRead, BufReader};
+use std::net::{SocketAddr, UdpSocket};
+use std::os::unix::process::CommandExt;
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use hand_ctl::protocol::RAD_PER_COUNT;
+use kinematics::{ARM_JOINTS, JOINTS_PER_FINGER};
+use shm_layout::emu::EmuProbeKind;
+use shm_layout::monotonic_ns;
+
+use shm_layout::hand::{HandCommand, HandCommandKind, Outcome};
+
+use super::arm::Arm;
+use super::figure::{Figure, RunClock};
+use super::hand::{BusFrame, Hand, bus_frame};
+use super::probes::ProbeLog;
+use crate::teleop::builder::{SetArgs, cursor_bundle};
+
+/// The TUIO source name of the probes.
+const SOURCE: &str = "dexctl-latency@127.0.0.1";
+/// A tracker's frame period.
+const FRAME_PERIOD: Duration = Duration::from_millis(10);
+/// Frames with the thumb down and still before the first event.
+const SETTLE_FRAMES: i32 = 150;
+/// Session id of the touch.
+const THUMB_SESSION: i32 = 1;
+/// The thumb slides by this per event (0.4 mm up the default region's
+/// 0.2 m) ...
+const STEP: f32 = 0.002;
+/// ... this many events one way, then as many back.
+const SWEEP: u64 = 30;
+/// The finger touched, whose frames are matched: the thumb.
+const THUMB: usize = 0;
+/// How long after its send an event's frame is looked for.
+const MATCH_WINDOW: Duration = Duration::from_millis(300);
+/// How long the mapper may take to listen (it loads the model, waits for
+/// the devices' first states).
+const START_TIMEOUT: Duration = Duration::from_secs(20);
+
+/// What the tool keeps of one mapper cycle's JSON line.
+#[derive(Debug, Clone)]
+struct CycleLine {
+    /// When the loop woke for it (monotonic ns), and whether its tick was due.
+    woke_ns: u64,
+    tick: bool,
+    /// Whether the commanded configuration changed (and was streamed).
+    moved: bool,
+    /// Why it held, if it did.
+    hold: Option<String>,
+    /// The probes' source's current fseq.
+    fseq: Option<i32>,
+    /// The thumb's commanded joints, rad.
+    finger_q: [f64; JOINTS_PER_FINGER],
+}
+
+impl CycleLine {
+    fn parse(line: &str) -> Option<Self> {
+        let v: serde_json::Value = serde_json::from_str(line).ok()?;
+        let fseq = v["tuio"]["sources"]
+            .as_array()?
+            .iter()
+            .find(|s| s["name"] == SOURCE)
+            .and_then(|s| s["fseq"].as_i64())
+            .and_then(|f| i32::try_from(f).ok());
+        let q = v["q"].as_array()?;
+        let at = ARM_JOINTS + THUMB * JOINTS_PER_FINGER;
+        let mut finger_q = [0.0; JOINTS_PER_FINGER];
+        for (j, slot) in finger_q.iter_mut().enumerate() {
+            *slot = q.get(at + j)?.as_f64()?;
+        }
+        Some(Self {
+            woke_ns: v["woke_ns"].as_u64()?,
+            tick: v["tick"].as_bool()?,
+            moved: v["moved"].as_bool()?,
+            hold: v["hold"].as_str().map(str::to_string),
+            fseq,
+            finger_q,
+        })
+    }
+}
+
+/// The mapper this path drives: a `dexctl teleop --json` child.
+struct MapperProc {
+    child: Child,
+    addr: SocketAddr,
+    lines: Arc<Mutex<Vec<CycleLine>>>,
+    /// Its first JSON line, whole.
+    first: Arc<Mutex<Option<serde_json::Value>>>,
+    stderr: Arc<Mutex<VecDeque<String>>>,
+}
+
+/// Lines of the mapper's stderr kept for error messages.
+const STDERR_TAIL: usize = 12;
+
+impl MapperProc {
+    /// Starts the mapper on `prefix` with the `[teleop]` table of manifest
+    /// `config` and waits until it listens and cycles.
+    fn start(prefix: &str, config: &std::path::Path) -> anyhow::Result<Self> {
+        let exe = std::env::current_exe().context("touch-can: find the dexctl executable")?;
+        let mut cmd = Command::new(&exe);
+        cmd.args(["teleop", "--tuio", "127.0.0.1:0", "--json", "--config"])
+            .arg(config)
+            .env(dex_runtime::ipc::PREFIX_ENV, prefix)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        // SAFETY: prctl is async-signal-safe; it only asks the kernel to
+        // end the mapper if this tool dies, so none outlives a killed run.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
+        let mut child = cmd
+            .spawn()
+            .with_context(|| format!("touch-can: start {} teleop", exe.display()))?;
+        let lines = Arc::new(Mutex::new(Vec::with_capacity(1 << 15)));
+        let first = Arc::new(Mutex::new(None));
+        let stderr = Arc::new(Mutex::new(VecDeque::new()));
+        let (addr_tx, addr_rx) = mpsc::channel::<SocketAddr>();
+        if let Some(out) = child.stdout.take() {
+            let (lines, first) = (lines.clone(), first.clone());
+            std::thread::spawn(move || {
+                for line in BufReader::new(out).lines() {
+                    let Ok(line) = line else { break };
+                    if let Ok(mut f) = first.lock()
+                        && f.is_none()
+                    {
+                        *f = serde_json::from_str(&line).ok();
+                    }
+                    if let (Some(c), Ok(mut l)) = (CycleLine::parse(&line), lines.lock()) {
+                        l.push(c);
+                    }
+                }
+            });
+        }
+        if let Some(err) = child.stderr.take() {
+            let tail = stderr.clone();
+            std::thread::spawn(move || {
+                for line in BufReader::new(err).lines() {
+                    let Ok(line) = line else { break };
+                    if let Some(a) = listening_on(&line) {
+                        let _ = addr_tx.send(a);
+                    }
+                    if let Ok(mut t) = tail.lock() {
+                        if t.len() == STDERR_TAIL {
+                            t.pop_front();
+                        }
+                        t.push_back(line);
+                    }
+                }
+            });
+        }
+        let mut m = Self {
+            child,
+            addr: SocketAddr::from(([127, 0, 0, 1], 0)),
+            lines,
+            first,
+            stderr,
+        };
+        let deadline = Instant::now() + START_TIMEOUT;
+        let addr = loop {
+            if let Ok(a) = addr_rx.recv_timeout(Duration::from_millis(50)) {
+                break a;
+            }
+            if let Ok(Some(status)) = m.child.try_wait() {
+                bail!(
+                    "touch-can: dexctl teleop exited ({status}) before it listened:\n{}",
+                    m.stderr_tail()
+                );
+            }
+            if Instant::now() > deadline {
+                bail!(
+                    "touch-can: dexctl teleop did not listen within {} s:\n{}",
+                    START_TIMEOUT.as_secs(),
+                    m.stderr_tail()
+                );
+            }
+        };
+        m.addr = addr;
+        while m.lines().is_empty() {
+            if Instant::now() > deadline {
+                bail!(
+                    "touch-can: dexctl teleop listens on {addr} but runs no cycle:\n{}",
+                    m.stderr_tail()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        Ok(m)
+    }
+
+    fn lines(&self) -> Vec<CycleLine> {
+        self.lines.lock().map(|l| l.clone()).unwrap_or_default()
+    }
+
+    /// The newest fseq of the probes' source any cycle showed.
+    fn newest_fseq(&self) -> Option<i32> {
+        self.lines
+            .lock()
+            .ok()
+            .and_then(|l| l.iter().rev().find_map(|c| c.fseq))
+    }
+
+    /// Where the default control region maps the start configuration's
+    /// thumb tip (normalized surface x right, y down), from the first
+    /// line's `tips_m` and `origin_xy_m`.
+    fn thumb_on_surface(&self) -> anyhow::Result<[f32; 2]> {
+        let first = self.first.lock().ok().and_then(|f| f.clone());
+        let first = first.context("touch-can: the mapper's first line is not JSON")?;
+        let num = |v: &serde_json::Value| {
+            v.as_f64().with_context(|| {
+                format!("touch-can: the mapper's first line lacks a number: {first}")
+            })
+        };
+        let origin = [
+            num(&first["origin_xy_m"][0])?,
+            num(&first["origin_xy_m"][1])?,
+        ];
+        let t = [
+            num(&first["tips_m"][THUMB][0])?,
+            num(&first["tips_m"][THUMB][1])?,
+        ];
+        Ok(surface_of(t, origin))
+    }
+
+    fn stderr_tail(&self) -> String {
+        self.stderr
+            .lock()
+            .map(|t| t.iter().cloned().collect::<Vec<_>>().join("\n"))
+            .unwrap_or_default()
+    }
+
+    fn pid(&self) -> u32 {
+        self.child.id()
+    }
+}
+
+impl Drop for MapperProc {
+    /// SIGTERM (the mapper holds and exits), SIGKILL after 3 s.
+    fn drop(&mut self) {
+        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
+        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+        let deadline = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Where base_link point `xy` (m) lies on the surface (normalized, x right,
+/// y down) in the default control region centred on `origin` (yaw 0: up
+/// is base +x, right is base −y; `teleop::mapping`).
+fn surface_of(xy: [f64; 2], origin: [f64; 2]) -> [f32; 2] {
+    let size = crate::teleop::config::TeleopConfig::default().region_size_m;
+    [
+        (0.5 - (xy[1] - origin[1]) / size[0]) as f32,
+        (0.5 - (xy[0] - origin[0]) / size[1]) as f32,
+    ]
+}
+
+/// The address in the mapper's "dexctl teleop: TUIO on ADDR (…)" line.
+fn listening_on(line: &str) -> Option<SocketAddr> {
+    line.strip_prefix("dexctl teleop: TUIO on ")?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
+/// The thumb's surface position at event `k` from `start`: up the surface
+/// (base +x) and back in a triangle wave of [`SWEEP`] steps each way,
+/// never the same for two consecutive events.
+fn touch_at(start: [f32; 2], k: u64) -> [f32; 2] {
+    let p = (k + 1) % (2 * SWEEP);
+    let steps = if p <= SWEEP { p } else { 2 * SWEEP - p };
+    [start[0], start[1] - STEP * steps as f32]
+}
+
+/// One probe frame: the thumb at `at`.
+fn frame(fseq: i32, at: [f32; 2]) -> Vec<u8> {
+    let thumb = SetArgs::at(THUMB_SESSION, at[0], at[1]);
+    cursor_bundle(Some(SOURCE), &[THUMB_SESSION], &[thumb], fseq)
+}
+
+/// The same target on the wire (every joint the same count).
+fn same_on_wire(a: &[f64; JOINTS_PER_FINGER], b: &[f64; JOINTS_PER_FINGER]) -> bool {
+    a.iter()
+        .zip(b)
+        .all(|(x, y)| (x / RAD_PER_COUNT).round() == (y / RAD_PER_COUNT).round())
+}
+
+/// A frame carries target `q` (to the wire's resolution).
+fn carries(frame: &[f64; JOINTS_PER_FINGER], q: &[f64; JOINTS_PER_FINGER]) -> bool {
+    frame
+        .iter()
+        .zip(q)
+        .all(|(a, b)| (a - b).abs() < 0.6 * RAD_PER_COUNT)
+}
+
+/// What a `touch-can` run found besides the latencies.
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
+pub(super) struct TouchTally {
+    /// Events sent.
+    pub events: u64,
+    /// Lost: no mapper cycle showed the event's frame applied.
+    pub not_applied: u64,
+    /// Lost: the cycle that applied it held (did not move the robot).
+    pub held: u64,
+    /// ... per reason the mapper gave.
+    pub held_why: BTreeMap<String, u64>,
+    /// Lost: no frame carried its target within the window.
+    pub no_frame: u64,
+    /// Not measured: its target was the same on the wire as the one before.
+    pub indistinct: u64,
+}
+
+impl TouchTally {
+    fn lost(&self) -> u64 {
+        self.not_applied + self.held + self.no_frame
+    }
+}
+
+/// Matches events (fseq, send time ns) with the mapper's cycle lines and
+/// the thumb's POSITION_CMDs on the bus ((time ns, targets), time order)
+/// into `fig`. Pure, so it is tested without a set.
+fn match_events(
+    events: &[(i32, u64)],
+    lines: &[CycleLine],
+    thumb_frames: &[(u64, [f64; JOINTS_PER_FINGER])],
+    clock: &RunClock,
+    fig: &mut Figure,
+) -> TouchTally {
+    let mut tally = TouchTally {
+        events: events.len() as u64,
+        ..TouchTally::default()
+    };
+    // The first line showing each fseq, and the target in force before each line.
+    let mut first_line: HashMap<i32, usize> = HashMap::new();
+    let mut before: Vec<Option<[f64; JOINTS_PER_FINGER]>> = Vec::with_capacity(lines.len());
+    let mut in_force = None;
+    for (i, l) in lines.iter().enumerate() {
+        if let Some(f) = l.fseq {
+            first_line.entry(f).or_insert(i);
+        }
+        before.push(in_force);
+        if l.moved {
+            in_force = Some(l.finger_q);
+        }
+    }
+    let window = MATCH_WINDOW.as_nanos() as u64;
+    for &(fseq, sent) in events {
+        let Some(&i) = first_line.get(&fseq) else {
+            tally.not_applied += 1;
+            continue;
+        };
+        let line = &lines[i];
+        if !line.moved {
+            tally.held += 1;
+            let why = line.hold.clone().unwrap_or_else(|| "no step".into());
+            *tally.held_why.entry(why).or_default() += 1;
+            continue;
+        }
+        let old = before[i];
+        if old.is_some_and(|b| same_on_wire(&b, &line.finger_q)) {
+            tally.indistinct += 1;
+            continue;
+        }
+        // The targets made with the event applied: its cycle's and the later
+        // ones' (hand_ctl takes the newest command each servo cycle, so a
+        // later cycle's may be the first to reach the bus), each from when
+        // its cycle woke, leaving out any that reads on the wire as the
+        // target in force before the event.
+        let made: Vec<(u64, [f64; JOINTS_PER_FINGER])> = lines[i..]
+            .iter()
+            .filter(|l| l.moved)
+            .take_while(|l| l.woke_ns <= sent + window)
+            .filter(|l| !old.is_some_and(|b| same_on_wire(&b, &l.finger_q)))
+            .map(|l| (l.woke_ns, l.finger_q))
+            .collect();
+        let from = thumb_frames.partition_point(|(t, _)| *t < sent);
+        let hit = thumb_frames[from..]
+            .iter()
+            .take_while(|(t, _)| *t <= sent + window)
+            .find(|(t, q)| made.iter().any(|(w, m)| w <= t && carries(q, m)));
+        match hit {
+            Some((t, _)) => fig.record(t - sent, clock.at(sent)),
+            None => tally.no_frame += 1,
+        }
+    }
+    fig.lost = tally.lost();
+    tally
+}
+
+/// The mapper loop's period error: |interval between consecutive tick
+/// cycles − `period`| (when the loop woke for each), over the runs of
+/// consecutive lines that `keep` selects.
+fn period_error(
+    fig: &mut Figure,
+    lines: &[CycleLine],
+    keep: impl Fn(&CycleLine) -> bool,
+    period: Duration,
+    clock: &RunClock,
+) {
+    let period_ns = period.as_nanos() as u64;
+    let mut prev: Option<u64> = None;
+    for l in lines {
+        if !keep(l) {
+            prev = None;
+            continue;
+        }
+        if !l.tick {
+            continue;
+        }
+        if let Some(p) = prev {
+            let d = l.woke_ns.saturating_sub(p);
+            fig.record(d.abs_diff(period_ns), clock.at(l.woke_ns));
+        }
+        prev = Some(l.woke_ns);
+    }
+}
+
+/// The mapper's period at its default rate (`teleop.rate_hz` = 100).
+const MAPPER_PERIOD: Duration = Duration::from_millis(10);
+
+/// `touch-can`: `count` events through a mapper this tool starts on the
+/// set of `prefix`, after it idled (no input) for a tenth as many periods
+/// (at least 100). Returns the touch-can figure, the mapper's period error
+/// idle and while the events came, and a line saying what was driven and
+/// how the events ended.
+pub(super) fn touch_can(
+    prefix: &str,
+    hand: &mut Hand,
+    arm: &mut Arm,
+    log: &ProbeLog,
+    count: u64,
+    clock: &RunClock,
+    tick: &dyn Fn(),
+) -> anyhow::Result<([Figure; 3], String)> {
+    // The same start every run: the arm where it is (kept, and brought
+    // back after), the fingers straight.
+    // A mapper that ended with the arm in the real-time path mode (its
+    // last stream not stopped) would leave monitor commands unanswered.
+    arm.leave_path_mode()?;
+    arm.monitor("HERE latency_touch", Duration::from_secs(3))?;
+    straighten(hand)?;
+    let result = drive_mapper(prefix, log, count, clock, tick);
+    let back = arm
+        .leave_path_mode()
+        .and_then(|()| arm.monitor("DO MOVE latency_touch", Duration::from_secs(30)));
+    let out = result?;
+    back.context("touch-can: bring the arm back where it was")?;
+    Ok(out)
+}
+
+/// Every finger to 0 rad (straight) in 0.5 s.
+fn straighten(hand: &mut Hand) -> anyhow::Result<()> {
+    let mut cmd = HandCommand::new(0, HandCommandKind::TrajectoryJoint);
+    cmd.finger_mask = shm_layout::FingerMask::ALL.bits();
+    cmd.duration_s = 0.5;
+    let (_, _, outcome) = hand.run(cmd, Duration::from_secs(4), |_| {})?;
+    match outcome {
+        Some(o) if o == Outcome::Reached.as_u8() => Ok(()),
+        o => bail!(
+            "touch-can: the fingers did not straighten (outcome {})",
+            o.and_then(|o| Outcome::try_from(o).ok())
+                .map_or("none in time", |o| o.name())
+        ),
+    }
+}
+
+/// The events through a mapper started for them, after it idled.
+fn drive_mapper(
+    prefix: &str,
+    log: &ProbeLog,
+    count: u64,
+    clock: &RunClock,
+    tick: &dyn Fn(),
+) -> anyhow::Result<([Figure; 3], String)> {
+    // The mapper's numbers: the defaults, but the control region at the
+    // fingertips' own height (the default keeps it at most 0.25 m above
+    // the table, which would first pull every fingertip down).
+    let config = std::env::temp_dir().join(format!("dexctl-latency-{}.toml", std::process::id()));
+    std::fs::write(&config, "[teleop]\nheight_max_m = 2.0\n")
+        .with_context(|| format!("touch-can: write {}", config.display()))?;
+    let mapper = MapperProc::start(prefix, &config);
+    let _ = std::fs::remove_file(&config);
+    let mapper = mapper?;
+    let start = mapper.thumb_on_surface()?;
+    std::thread::sleep(MAPPER_PERIOD * (count / 10).max(100) as u32);
+    let tx = UdpSocket::bind("127.0.0.1:0").context("touch-can: bind a UDP socket")?;
+    let mark = log.mark();
+    let mut next = Instant::now();
+    let mut fseq = 0i32;
+    let mut send = |at: [f32; 2]| -> anyhow::Result<(i32, u64)> {
+        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+        next += FRAME_PERIOD;
+        fseq += 1;
+        let datagram = frame(fseq, at);
+        let sent = monotonic_ns();
+        tx.send_to(&datagram, mapper.addr)
+            .with_context(|| format!("touch-can: send to the mapper on {}", mapper.addr))?;
+        Ok((fseq, sent))
+    };
+    for _ in 0..SETTLE_FRAMES {
+        send(start)?;
+    }
+    let mut events = Vec::with_capacity(count as usize);
+    for k in 0..count {
+        events.push(send(touch_at(start, k))?);
+        tick();
+    }
+    let last = fseq;
+    // Lift both (the clutch opens, the mapper holds), then let the last
+    // cycles and frames arrive.
+    let lift = cursor_bundle(Some(SOURCE), &[], &[], last + 1);
+    tx.send_to(&lift, mapper.addr)
+        .with_context(|| format!("touch-can: send to the mapper on {}", mapper.addr))?;
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while mapper.newest_fseq().is_none_or(|f| f < last) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(MATCH_WINDOW);
+    let lines = mapper.lines();
+    let mut thumb_frames: Vec<(u64, [f64; JOINTS_PER_FINGER])> = log
+        .kind_since(mark, EmuProbeKind::CanRx)
+        .iter()
+        .filter_map(|p| match bus_frame(p) {
+            BusFrame::Position(g, t) if usize::from(g) == THUMB => Some((p.t_ns, t)),
+            _ => None,
+        })
+        .collect();
+    thumb_frames.sort_by_key(|f| f.0);
+    let mut fig = Figure::new(
+        "touch-can",
+        "TUIO bundle sent to dexctl teleop (UDP) → first POSITION_CMD on the bus carrying the thumb target the mapper made of it",
+    );
+    let t = match_events(&events, &lines, &thumb_frames, clock, &mut fig);
+    let mut idle = Figure::new(
+        "mapper-period",
+        "dexctl teleop loop, no input: |interval between tick cycles − 10 ms|",
+    );
+    period_error(
+        &mut idle,
+        &lines,
+        |l| l.fseq.is_none(),
+        MAPPER_PERIOD,
+        clock,
+    );
+    let (first, last) = (events.first().map_or(0, |e| e.0), last);
+    let mut busy = Figure::new(
+        "mapper-period-touch",
+        "dexctl teleop loop, the thumb down, a bundle every 10 ms: |interval between tick cycles − 10 ms|",
+    );
+    period_error(
+        &mut busy,
+        &lines,
+        |l| l.fseq.is_some_and(|f| f >= first && f <= last),
+        MAPPER_PERIOD,
+        clock,
+    );
+    if lines.is_empty() || (t.events > 0 && t.not_applied == t.events) {
+        bail!(
+            "touch-can: the mapper (pid {}, {}) applied none of the {} events:\n{}",
+            mapper.pid(),
+            mapper.addr,
+            t.events,
+            mapper.stderr_tail()
+        );
+    }
+    let why: Vec<String> = t
+        .held_why
+        .iter()
+        .map(|(w, n)| format!("{n}× {w}"))
+        .collect();
+    let note = format!(
+        "touch-can: drove a dexctl teleop mapper this tool started (pid {}, TUIO on {}, source {SOURCE:?}, a bundle every {} ms); {} events, lost {} (not applied {}, held {}{}, no frame within {} ms {}); {} not distinguishable on the wire from the target before them (not measured)",
+        mapper.pid(),
+        mapper.addr,
+        FRAME_PERIOD.as_millis(),
+        t.events,
+        t.lost(),
+        t.not_applied,
+        t.held,
+        if why.is_empty() {
+            String::new()
+        } else {
+            format!(": {}", why.join(", "))
+        },
+        MATCH_WINDOW.as_millis(),
+        t.no_frame,
+        t.indistinct,
+    );
+    drop(mapper);
+    Ok(([fig, idle, busy], note))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn consecutive_events_always_move_the_thumb() {
+        let start = [0.46, 0.61];
+        for k in 0..500 {
+            assert_ne!(touch_at(start, k), touch_at(start, k + 1), "event {k}");
+            let [x, y] = touch_at(start, k);
+            assert_eq!(x, start[0]);
+            assert!((start[1] - STEP * SWEEP as f32..=start[1]).contains(&y));
+        }
+    }
+
+    #[test]
+    fn the_region_centre_is_the_surface_centre_and_up_is_base_x() {
+        let o = [0.5, -0.1];
+        assert_eq!(surface_of(o, o), [0.5, 0.5]);
+        // 2 cm along base +x is a tenth of the region's 0.2 m up (y down).
+        let [x, y] = surface_of([0.52, -0.1], o);
+        assert!((x - 0.5).abs() < 1e-6 && (y - 0.4).abs() < 1e-6, "{x} {y}");
+        // 3 cm along base −y is a tenth of its 0.3 m to the right.
+        let [x, y] = surface_of([0.5, -0.13], o);
+        assert!((x - 0.6).abs() < 1e-6 && (y - 0.5).abs() < 1e-6, "{x} {y}");
+    }
+
+    #[test]
+    fn the_address_is_read_from_the_mappers_first_line() {
+        assert_eq!(
+            listening_on("dexctl teleop: TUIO on 127.0.0.1:40123 (100 Hz); place the thumb first"),
+            Some("127.0.0.1:40123".parse().unwrap())
+        );
+        assert_eq!(listening_on("something else"), None);
+    }
+
+    #[test]
+    fn a_cycle_line_gives_the_sources_fseq_and_the_thumb_joints() {
+        let mut q = vec![0.0; 22];
+        q[ARM_JOINTS..ARM_JOINTS + JOINTS_PER_FINGER].copy_from_slice(&[0.5, 0.6, 0.7, 0.8]);
+        let v = serde_json::json!({
+            "woke_ns": 7,
+            "tick": false,
+            "moved": true,
+            "q": q,
+            "tuio": {"sources": [{"name": "", "fseq": null}, {"name": SOURCE, "fseq": 42}]},
+        });
+        let c = CycleLine::parse(&v.to_string()).expect("parsed");
+        assert!(c.moved);
+        assert_eq!(c.fseq, Some(42));
+        assert_eq!(c.finger_q, [0.5, 0.6, 0.7, 0.8]);
+    }
+
+    #[test]
+    fn the_period_error_is_taken_between_consecutive_tick_cycles_of_a_phase() {
+        let at = |ms: f64, tick: bool, fseq: Option<i32>| CycleLine {
+            woke_ns: (ms * 1e6) as u64,
+            tick,
+            moved: false,
+            hold: None,
+            fseq,
+            finger_q: [0.0; 4],
+        };
+        let lines = [
+            at(0.0, true, None),
+            at(10.2, true, None),
+            // A frame's cycle between two ticks is not a tick.
+            at(15.0, false, None),
+            at(19.9, true, None),
+            at(30.0, true, Some(1)),
+            at(41.0, true, Some(2)),
+        ];
+        let clock = RunClock { start_ns: 0 };
+        let mut idle = Figure::new("idle", "test");
+        period_error(
+            &mut idle,
+            &lines,
+            |l| l.fseq.is_none(),
+            MAPPER_PERIOD,
+            &clock,
+        );
+        assert_eq!(idle.samples(), 2);
+        assert!((idle.max_us() - 300.0).abs() < 1.0, "{}", idle.max_us());
+        let mut busy = Figure::new("busy", "test");
+        period_error(
+            &mut busy,
+            &lines,
+            |l| l.fseq.is_some(),
+            MAPPER_PERIOD,
+            &clock,
+        );
+        assert_eq!(busy.samples(), 1, "the first line of a phase starts it");
+        assert!((busy.max_us() - 1000.0).abs() < 1.0);
+    }
+
+    #[test]
+    fn events_match_the_first_frame_carrying_a_target_made_after_them() {
+        let clock = RunClock { start_ns: 0 };
+        let line = |woke_ns: u64, moved: bool, fseq: i32, q0: f64| CycleLine {
+            woke_ns,
+            tick: false,
+            moved,
+            hold: (!moved).then(|| "collision: a–b".to_string()),
+            fseq: Some(fseq),
+            finger_q: [q0, 0.1, 0.2, 0.3],
+        };
+        let lines = [
+            line(500, true, 1, 0.10),
+            // A tick cycle after event 1.
+            line(5_500, true, 1, 0.11),
+            line(10_500, true, 2, 0.12),
+            // Event 3 held.
+            line(20_500, false, 3, 0.12),
+            // Event 4's target is event 2's on the wire.
+            line(30_500, true, 4, 0.12 + 0.2 * RAD_PER_COUNT),
+            // Event 5's own target is superseded before the servo reads
+            // it: the tick cycle's, made after it, is the first on the bus.
+            line(40_500, true, 5, 0.14),
+            line(41_000, true, 5, 0.15),
+            // Event 6's target never reaches the bus.
+            line(50_500, true, 6, 0.17),
+        ];
+        let f = |t: u64, q0: f64| (t, [q0, 0.1, 0.2, 0.3]);
+        let frames = [
+            f(1_000, 0.10),
+            f(5_000, 0.10),
+            f(9_000, 0.11),
+            // Event 2 sent at 10_000: the old target first, then its own.
+            f(13_000, 0.11),
+            f(17_000, 0.12),
+            f(43_000, 0.12),
+            f(45_000, 0.15),
+            // A target of before event 6, not its own.
+            f(52_000, 0.15),
+        ];
+        let events = [
+            (1, 0),
+            (2, 10_000),
+            (3, 20_000),
+            (4, 30_000),
+            (5, 40_000),
+            (6, 50_000),
+            (7, 60_000),
+        ];
+        let mut fig = Figure::new("touch-can", "test");
+        let t = match_events(&events, &lines, &frames, &clock, &mut fig);
+        assert_eq!(
+            t,
+            TouchTally {
+                events: 7,
+                not_applied: 1,
+                held: 1,
+                held_why: [("collision: a–b".to_string(), 1)].into(),
+                no_frame: 1,
+                indistinct: 1,
+            }
+        );
+        assert_eq!(fig.samples(), 3);
+        assert_eq!(fig.lost, 3);
+        // Event 1 → the frame at 1 µs; event 2 → 7 µs (not the stale one
+        // at 3 µs); event 5 → 5 µs (the tick cycle's target).
+        assert!((fig.quantile_us(0.0) - 1.0).abs() < 0.01);
+        assert!((fig.quantile_us(0.5) - 5.0).abs() < 0.01);
+        assert!((fig.max_us() - 7.0).abs() < 0.01);
+    }
+}
