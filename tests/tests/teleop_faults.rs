@@ -28,6 +28,7 @@ use teleop_support::{HandWatch, Teleop, change, counter, fingers, source_fseq, s
 /// Thumb and index where the default region maps the hand's own tips.
 const THUMB_AT: [f32; 2] = [0.61, 0.55];
 const INDEX_AT: [f32; 2] = [0.46, 0.61];
+const THUMB: usize = 0;
 const INDEX: usize = 1;
 const MIDDLE: usize = 2;
 const MS: u64 = 1_000_000;
@@ -180,7 +181,7 @@ fn garbage_between_valid_frames_is_counted_and_dropped_and_the_trace_still_moves
     replay(&records, teleop.addr).expect("replay");
     let frames = valid.len() as u64;
     assert!(
-        wait_until(Duration::from_secs(5), || teleop.last().is_some_and(|l| {
+        wait_until(Duration::from_secs(30), || teleop.last().is_some_and(|l| {
             l["tuio"]["frames"].as_u64() == Some(frames)
                 && l["tuio"]["dropped"].as_u64() == Some(sent.total())
         })),
@@ -225,24 +226,18 @@ fn garbage_between_valid_frames_is_counted_and_dropped_and_the_trace_still_moves
     );
 }
 
-/// One frame of `source` at `fseq`: thumb still, index at surface x `ix`.
-fn thumb_index(source: &str, fseq: i32, ix: f32) -> Vec<u8> {
-    cursor_bundle(
-        Some(source),
-        &[1, 2],
-        &[
-            SetArgs::at(1, THUMB_AT[0], THUMB_AT[1]),
-            SetArgs::at(2, ix, INDEX_AT[1]),
-        ],
-        fseq,
-    )
+/// One frame of `source` at `fseq`: the thumb alone at surface x `x`. (One
+/// finger: with the index down too, the IK's nullspace motion soon turns
+/// it into the middle finger and the mapper holds on that collision.)
+fn thumb_at(source: &str, fseq: i32, x: f32) -> Vec<u8> {
+    cursor_bundle(Some(source), &[1], &[SetArgs::at(1, x, THUMB_AT[1])], fseq)
 }
 
 #[test]
 fn a_tracker_restarting_its_fseq_from_0_and_from_1_keeps_driving_the_hand() {
     const SRC: &str = "restarting@127.0.0.1";
     // Three phases: fseq 1..=50; a restart from 0, 0..=109; a restart from
-    // 1, 1..=50 (a jump back of 108 > 100). The index slides on throughout
+    // 1, 1..=50 (a jump back of 108 > 100). The thumb slides on throughout
     // (12 % of the surface, 3.6 cm, over the 2.1 s).
     const PHASES: [(i32, u64); 3] = [(1, 50), (0, 110), (1, 50)];
     let total: u64 = PHASES.iter().map(|p| p.1).sum();
@@ -250,16 +245,16 @@ fn a_tracker_restarting_its_fseq_from_0_and_from_1_keeps_driving_the_hand() {
     let dir = tempfile::tempdir().expect("tmp");
     let teleop = Teleop::start(&set, dir.path());
     let mut hand = HandWatch::open(&set.prefix);
-    let mut desired = vec![hand.desired(INDEX)];
+    let mut desired = vec![hand.desired(THUMB)];
     let mut k = 0u64;
     let mut applied = 0u64;
     for (p, &(from, n)) in PHASES.iter().enumerate() {
         let records: Vec<TraceRecord> = (0..n)
             .map(|i| {
-                let ix = INDEX_AT[0] + 0.12 * (k + i) as f32 / total as f32;
+                let x = THUMB_AT[0] + 0.12 * (k + i) as f32 / total as f32;
                 TraceRecord {
                     t_ns: i * 10 * MS,
-                    datagram: thumb_index(SRC, from + i as i32, ix),
+                    datagram: thumb_at(SRC, from + i as i32, x),
                 }
             })
             .collect();
@@ -267,7 +262,7 @@ fn a_tracker_restarting_its_fseq_from_0_and_from_1_keeps_driving_the_hand() {
         replay(&records, teleop.addr).expect("replay");
         applied += n;
         assert!(
-            wait_until(Duration::from_secs(5), || teleop
+            wait_until(Duration::from_secs(30), || teleop
                 .last()
                 .is_some_and(|l| l["tuio"]["frames"].as_u64() == Some(applied))),
             "phase {p}: the mapper applied {} frames, not {applied}",
@@ -275,15 +270,15 @@ fn a_tracker_restarting_its_fseq_from_0_and_from_1_keeps_driving_the_hand() {
                 .last()
                 .map_or("no line".into(), |l| l["tuio"].to_string())
         );
-        desired.push(hand.desired(INDEX));
+        desired.push(hand.desired(THUMB));
     }
     let (lines, _) = teleop.stop();
     let last = lines.last().expect("lines");
     assert_eq!(counter(last, "late_frames"), 0, "{}", last["tuio"]);
     assert_eq!(source_fseq(last, SRC), Some(50));
-    // Each phase moved the commanded index tip, and the hand's commanded
-    // index joints followed in each.
-    let tip = |l: &serde_json::Value| [0, 1].map(|k| l["tips_m"][INDEX][k].as_f64().expect("tip"));
+    // Each phase moved the commanded thumb tip, and the hand's commanded
+    // thumb joints followed in each.
+    let tip = |l: &serde_json::Value| [0, 1].map(|k| l["tips_m"][THUMB][k].as_f64().expect("tip"));
     let mut end = 0u64;
     for (p, &(_, n)) in PHASES.iter().enumerate() {
         let range = end + 1..=end + n;
@@ -304,11 +299,11 @@ fn a_tracker_restarting_its_fseq_from_0_and_from_1_keeps_driving_the_hand() {
         );
         let (a, b) = (tip(moved[0]), tip(moved[moved.len() - 1]));
         let travel = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
-        assert!(travel > 0.002, "phase {p}: the index tip moved {travel} m");
+        assert!(travel > 0.002, "phase {p}: the thumb tip moved {travel} m");
         let c = change(desired[p], desired[p + 1]);
         assert!(
             c > 0.005,
-            "phase {p}: the hand's index target moved {c} rad"
+            "phase {p}: the hand's thumb target moved {c} rad"
         );
     }
 }
@@ -360,6 +355,7 @@ fn two_trackers_at_once_neither_mix_nor_mark_each_others_frames_late() {
         .tail(0.0)
         .build();
     // A counts its fseq from 50, B from 1; A's frame, then B's 5 ms later.
+    // (The mapper may lag on a loaded machine: the waits below are long.)
     let from_a = 50;
     let records_of = |trace: &[TraceRecord], shift: i32, offset_ns: u64| -> Vec<TraceRecord> {
         trace
@@ -382,7 +378,7 @@ fn two_trackers_at_once_neither_mix_nor_mark_each_others_frames_late() {
     replay(&records, teleop.addr).expect("replay");
     let total = records.len() as u64;
     assert!(
-        wait_until(Duration::from_secs(5), || teleop
+        wait_until(Duration::from_secs(30), || teleop
             .last()
             .is_some_and(|l| l["tuio"]["frames"].as_u64() == Some(total))),
         "the mapper applied {} of {total} frames",

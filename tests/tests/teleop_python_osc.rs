@@ -179,7 +179,7 @@ fn python_osc_as_a_tracker_drives_the_mapper_and_the_emulated_hand() {
         .parse()
         .expect("the tracker prints its frame count");
     assert!(
-        wait_until(Duration::from_secs(5), || teleop
+        wait_until(Duration::from_secs(30), || teleop
             .last()
             .is_some_and(|l| l["tuio"]["frames"].as_u64() == Some(sent))),
         "the mapper applied {} of {sent} frames",

@@ -566,16 +566,17 @@ fn drive_mapper(
         tick();
     }
     let last = fseq;
-    // Lift both (the clutch opens, the mapper holds), then let the last
-    // cycles and frames arrive.
-    let lift = cursor_bundle(Some(SOURCE), &[], &[], last + 1);
-    tx.send_to(&lift, mapper.addr)
-        .with_context(|| format!("touch-can: send to the mapper on {}", mapper.addr))?;
+    // Let the last event's cycles and frames come, then lift the thumb (the
+    // clutch opens, the mapper holds): a lift sent at once would hold the
+    // hand before the servo took the last event's target.
     let deadline = Instant::now() + Duration::from_secs(5);
     while mapper.newest_fseq().is_none_or(|f| f < last) && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(10));
     }
     std::thread::sleep(MATCH_WINDOW);
+    let lift = cursor_bundle(Some(SOURCE), &[], &[], last + 1);
+    tx.send_to(&lift, mapper.addr)
+        .with_context(|| format!("touch-can: send to the mapper on {}", mapper.addr))?;
     let lines = mapper.lines();
     let mut thumb_frames: Vec<(u64, [f64; JOINTS_PER_FINGER])> = log
         .kind_since(mark, EmuProbeKind::CanRx)
