@@ -16,6 +16,7 @@
 //! `TryFrom<u8>` conversion.
 
 pub mod arm;
+pub mod dial;
 mod empty;
 pub mod emu;
 pub mod hand;
@@ -26,6 +27,7 @@ pub mod request_id;
 pub mod ring;
 pub mod services;
 pub mod tactile;
+pub mod teleop;
 pub mod text;
 pub mod wire_enum;
 
@@ -35,7 +37,7 @@ pub use text::FixedText;
 
 /// Version of every layout in this crate. Bump it on any change of a shared
 /// type; processes refuse to connect to services created by another version.
-pub const LAYOUT_VERSION: u32 = 4;
+pub const LAYOUT_VERSION: u32 = 5;
 
 /// Number of fingers of the hand.
 pub const FINGERS: usize = 4;

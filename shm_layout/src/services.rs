@@ -126,6 +126,28 @@ pub const EMU_PROBE: PubSub = PubSub {
     max_subscribers: 4,
 };
 
+/// `teleop/state` ([`crate::teleop::TeleopState`]), published by the
+/// teleoperation mapper (`dexctl teleop`) every cycle.
+pub const TELEOP_STATE: PubSub = PubSub {
+    name: "teleop/state",
+    history: 1,
+    buffer: 8,
+    max_publishers: 1,
+    max_subscribers: 16,
+};
+
+/// `dial/timeline` ([`crate::dial::DialTimeline`]), published by `dexctl
+/// run` on every change of the run, at most 50 Hz. Several runs may be
+/// started at once (each is refused by the devices it conflicts on), so
+/// several publishers are allowed; the newest sample is the newest run's.
+pub const DIAL_TIMELINE: PubSub = PubSub {
+    name: "dial/timeline",
+    history: 1,
+    buffer: 8,
+    max_publishers: 4,
+    max_subscribers: 16,
+};
+
 /// `latency/ping` ([`crate::latency::LatencyPing`]): `dexctl latency` to its echo process.
 pub const LATENCY_PING: PubSub = PubSub {
     name: "latency/ping",
@@ -155,6 +177,8 @@ pub const ALL_PUBSUB: &[PubSub] = &[
     EMU_WORLD,
     EMU_CONTROL,
     EMU_PROBE,
+    TELEOP_STATE,
+    DIAL_TIMELINE,
 ];
 
 /// The publish-subscribe service called `name`.

@@ -7,6 +7,7 @@
 //! when the set runs on hw_emu — the world as the run left it. With
 //! `--json` it prints no live lines: stdout holds one JSON document, the
 //! report with a `world` field (null on real hardware and in dry runs).
+//! On the set (not in dry runs) it publishes the run's `dial/timeline`.
 
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -16,12 +17,14 @@ use std::time::Duration;
 
 use anyhow::Context;
 use shm_layout::emu::WorldState;
+use shm_layout::monotonic_ns;
 
 use super::devices::DeviceBackend;
 use super::engine::{self, Options, Progress, RealClock};
 use super::library::{Library, LibraryPaths};
 use super::schedule::Schedule;
 use super::sim::{SimBackend, SimClock};
+use super::timeline::{Timeline, TimelinePublisher};
 use super::{Diagnostics, Program};
 
 /// Where the names a script may use come from.
@@ -160,19 +163,44 @@ pub fn run(args: &RunArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     };
     // A closed stdout (`dexctl run … | head`) must not panic in the middle
     // of a run, which would leave the hand and the arm without a hold or a
-    // stop: write errors are dropped.
-    let mut live = |p: &Progress<'_>| {
-        let _ = writeln!(std::io::stdout(), "{p}");
+    // stop: write errors are dropped. Ticks are not printed.
+    let json = args.json;
+    let print = move |p: &Progress<'_>| {
+        if !json && !matches!(p, Progress::Tick { .. }) {
+            let _ = writeln!(std::io::stdout(), "{p}");
+        }
     };
-    let mut quiet = |_: &Progress<'_>| {};
-    let observer: &mut dyn FnMut(&Progress<'_>) = if args.json { &mut quiet } else { &mut live };
     if !args.dry_run {
         let mut backend = DeviceBackend::open(prefix)
             .with_context(|| format!("running {}", args.file.display()))?;
+        let script = args.file.display().to_string();
+        let mut timeline = Timeline::new(&script, &Schedule::of(&program), monotonic_ns());
+        let publisher = match TimelinePublisher::start(prefix, &timeline) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                eprintln!("dexctl run: no timeline on shared memory ({e:#}); the run goes on");
+                None
+            }
+        };
         let clock = RealClock::default();
-        let (report, result) =
-            engine::run_observed(&program, &clock, &mut backend, &opts, observer);
+        let (report, result) = engine::run_observed(
+            &program,
+            &clock,
+            &mut backend,
+            &opts,
+            &mut |p: &Progress<'_>| {
+                print(p);
+                timeline.observe(p, monotonic_ns());
+                if let Some(publisher) = &publisher {
+                    publisher.update(&timeline);
+                }
+            },
+        );
         let elapsed = engine::Clock::now(&clock);
+        timeline.finish(&result, monotonic_ns());
+        if let Some(failed @ 1..) = publisher.map(|p| p.finish(&timeline)) {
+            eprintln!("dexctl run: {failed} dial/timeline sample(s) could not be published");
+        }
         if let (n @ 1.., Some(last)) = backend.dropped_publishes() {
             eprintln!(
                 "dexctl run: {n} hold/abort/pause/resume request(s) could not be published (last: {last}); the devices may not have stopped or resumed as the run asked"
@@ -181,9 +209,11 @@ pub fn run(args: &RunArgs, prefix: &str) -> anyhow::Result<ExitCode> {
         let world = world_after_run(prefix);
         return finish(args.json, &report, result, elapsed, "s", world.as_ref());
     }
+    let mut observer = print;
     let clock = SimClock::default();
     let mut backend = SimBackend::new();
-    let (report, result) = engine::run_observed(&program, &clock, &mut backend, &opts, observer);
+    let (report, result) =
+        engine::run_observed(&program, &clock, &mut backend, &opts, &mut observer);
     finish(
         args.json,
         &report,

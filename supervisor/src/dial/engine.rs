@@ -10,8 +10,9 @@
 //!
 //! Time is injected ([`Clock`]), so tests run the scheduler against a
 //! simulated clock and backend ([`super::sim`]); `dexctl run` uses
-//! [`RealClock`]. An observer given to [`run_observed`] hears each start,
-//! end and stretch as it happens ([`Progress`]); `dexctl run` prints them.
+//! [`RealClock`]. An observer given to [`run_observed`] hears each tick,
+//! start, end and stretch as it happens ([`Progress`]); `dexctl run`
+//! prints them and publishes the timeline.
 
 use std::collections::HashMap;
 use std::time::Duration;
@@ -407,6 +408,10 @@ impl Engine<'_> {
             self.clock.sleep_until(start_at);
             let late = self.clock.now().saturating_sub(start_at);
             self.report.tick_lateness.push(late);
+            (self.observer)(&Progress::Tick {
+                tick,
+                period: self.period,
+            });
             while let Some(o) = b.occs.get(next).filter(|o| u64::from(o.start) == rel) {
                 next += 1;
                 self.next_id += 1;

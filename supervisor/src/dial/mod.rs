@@ -10,7 +10,8 @@
 //! a [`program::Program`] → [`schedule`] (the nominal timetable) and
 //! [`engine`] (the scheduler that drives a [`backend::Backend`] with an
 //! injected [`clock::Clock`]; [`sim`] is the simulated pair, [`progress`]
-//! what it reports as it goes) → [`cli`].
+//! what it reports as it goes, [`timeline`] that as `dial/timeline` on
+//! shared memory) → [`cli`].
 //!
 //! Choices the language leaves open, as made here (docs/dial.md lists them too):
 //! - Definitions may appear anywhere in a script; an execution line may name
@@ -54,6 +55,7 @@ pub mod progress;
 pub mod resolve;
 pub mod schedule;
 pub mod sim;
+pub mod timeline;
 pub mod wire;
 
 pub use check::{load_file, load_str};

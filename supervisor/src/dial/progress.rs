@@ -1,6 +1,8 @@
-//! What the scheduler tells an observer while a run goes: each occurrence as
-//! it starts and as it ends (with its outcome), and each stretched tick.
-//! `dexctl run` prints these live, one line each ([`Progress`]'s `Display`);
+//! What the scheduler tells an observer while a run goes: each tick as it
+//! begins, each occurrence as it starts and as it ends (with its outcome),
+//! and each stretched tick. `dexctl run` prints these live, one line each
+//! ([`Progress`]'s `Display`; not the ticks), and publishes them as
+//! `dial/timeline` ([`super::timeline`]);
 //! tests collect them. The report at the end holds the same facts after the
 //! event; this is for watching a run that takes minutes.
 
@@ -40,6 +42,14 @@ pub enum Progress<'a> {
         /// How it ended.
         outcome: Outcome,
     },
+    /// Tick `tick` began (before its occurrences start), at `period` per
+    /// tick. Not printed by `dexctl run`; the timeline follows it.
+    Tick {
+        /// The tick (1-based, across the run).
+        tick: u64,
+        /// The tick period now.
+        period: Duration,
+    },
     /// `tick` stretched: the logical clock stood this long at its end.
     Stretch {
         /// The stretched tick.
@@ -69,6 +79,9 @@ impl fmt::Display for Progress<'_> {
                 event,
                 outcome,
             } => write!(f, "tick {tick:>3}  end    {event}: {}", outcome.as_str()),
+            Progress::Tick { tick, period } => {
+                write!(f, "tick {tick:>3}  begins ({:.3} s)", period.as_secs_f64())
+            }
             Progress::Stretch { tick, duration } => write!(
                 f,
                 "tick {tick:>3}  stretched {:.3} s",

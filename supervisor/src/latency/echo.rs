@@ -9,7 +9,7 @@ use dex_runtime::ipc::Ipc;
 use iceoryx2::prelude::ZeroCopySend;
 use serde::Serialize;
 use shm_layout::services::{self, PubSub};
-use shm_layout::{arm, emu, hand, health, tactile};
+use shm_layout::{arm, dial, emu, hand, health, tactile, teleop};
 
 /// Options of `dexctl echo`.
 #[derive(Debug, Clone)]
@@ -43,6 +43,8 @@ pub fn echo(prefix: &str, opts: &EchoOpts) -> anyhow::Result<()> {
         "emu/world" => run::<emu::WorldState>(&ipc, &spec, opts),
         "emu/control" => run::<emu::EmuControl>(&ipc, &spec, opts),
         "emu/probe" => run::<emu::EmuProbe>(&ipc, &spec, opts),
+        "teleop/state" => run::<teleop::TeleopState>(&ipc, &spec, opts),
+        "dial/timeline" => run::<dial::DialTimeline>(&ipc, &spec, opts),
         other => {
             anyhow::bail!("service {other:?} has no printer (a bug: services::ALL_PUBSUB grew)")
         }

@@ -26,7 +26,8 @@
 //!    input) → one whole-body IK step seeded with the arm's measured joints
 //!    → the step taken only if the IK moved and nothing collides; every hold
 //!    says why; [`run`] — `dexctl teleop`, the loop that feeds it from the
-//!    listener and streams its answer through [`drive`].
+//!    listener and streams its answer through [`drive`]; [`state`] —
+//!    each cycle published on `teleop/state` for consoles and touch pages.
 //!
 //! A mapper cycle is: `listener.recv_until(next_tick)` → `decoder.feed` →
 //! for each frame `registration.apply` → `mapping.step` (also on a tick with
@@ -41,6 +42,7 @@ pub mod mapper;
 pub mod mapping;
 pub mod registration;
 pub mod run;
+pub mod state;
 pub mod tilt;
 pub mod trace;
 pub mod tuio;

@@ -149,6 +149,7 @@ pub fn run(
     // `dexctl status` too).
     let mut cx = RunContext::new(&ipc, crate::launch::plan::TELEOP, false)?;
     cx.report(ProcessState::Healthy, "");
+    let mut state = super::state::StatePublisher::open(&ipc, &cfg)?;
     let period = Duration::from_secs_f64(1.0 / f64::from(cfg.rate_hz));
     let mut next_tick = Instant::now() + period;
     let mut holding = true;
@@ -213,6 +214,7 @@ pub fn run(
             None => cx.report(ProcessState::Healthy, ""),
         }
         cx.beat();
+        state.publish(&mapper, &cycle, cycles, drive.publish_failures());
         match output {
             Output::Json => println!("{}", json(&mapper, &cycle, cycles, device_error.as_deref())),
             Output::Status if last_status.elapsed() > Duration::from_millis(200) => {
