@@ -218,7 +218,7 @@ fn planned_motions_pause_while_a_slow_arm_program_stretches_its_last_tick() {
 }
 
 #[test]
-fn the_observer_hears_each_start_end_and_stretch_as_it_happens() {
+fn the_observer_hears_each_tick_start_end_and_stretch_as_it_happens() {
     let text = "% g grasp_force 0x0666 0x0666 300\n% s guarded_force 1 0 5000 5000 5000\n\
                 % arm puma_command \"ex relocate_object\"\n\
                 g   #\ns    #===\narm  #==\n";
@@ -239,13 +239,18 @@ fn the_observer_hears_each_start_end_and_stretch_as_it_happens() {
     assert_eq!(
         heard,
         [
+            "tick   1  begins (0.100 s)",
             "tick   1  start  g (grasp_force, hand)",
             "tick   1  end    g: reached",
             "tick   1  stretched 1.250 s",
+            "tick   2  begins (0.100 s)",
             "tick   2  start  s (guarded_force, finger 1)",
             "tick   2  start  arm (puma_command, arm)",
+            "tick   3  begins (0.100 s)",
             "tick   3  end    s: contact",
+            "tick   4  begins (0.100 s)",
             "tick   4  end    arm: reached",
+            "tick   5  begins (0.100 s)",
         ]
     );
     assert_eq!(lasts, [("g".into(), 1), ("s".into(), 5), ("arm".into(), 4)]);
