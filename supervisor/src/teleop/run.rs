@@ -159,6 +159,7 @@ pub fn run(
     // `dexctl status` too).
     let mut cx = RunContext::new(&ipc, crate::launch::plan::TELEOP, false)?;
     cx.report(ProcessState::Healthy, "");
+    let mut state = super::state::StatePublisher::open(&ipc, &cfg)?;
     let period = Duration::from_secs_f64(1.0 / f64::from(cfg.rate_hz));
     let mut next_tick = Instant::now() + period;
     let mut holding = true;
@@ -242,6 +243,7 @@ pub fn run(
             None => cx.report(ProcessState::Healthy, ""),
         }
         cx.beat();
+        state.publish(&mapper, &cycle, cycles, drive.publish_failures());
         match output {
             Output::Json => {
                 let woke = Woke { ns: woke_ns, tick };
