@@ -9,9 +9,12 @@
 //!   echo process;
 //! - [`teleop`]: teleoperation (`dexctl teleop`): TUIO input, finger
 //!   registration, the touch → target mapping, touch traces, and the
-//!   streams to the hand and the arm.
+//!   streams to the hand and the arm;
+//! - [`web`]: the browser front end (`dexctl web`, `dexctl up --web`): the
+//!   console and the touch page, served over HTTP and a WebSocket.
 
 pub mod dial;
 pub mod latency;
 pub mod launch;
 pub mod teleop;
+pub mod web;

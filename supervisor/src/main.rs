@@ -36,6 +36,20 @@ enum Command {
         /// (a relative path is taken from the current directory).
         #[arg(long, value_name = "FILE")]
         world: Option<PathBuf>,
+        /// Also serve the web front end on ADDR (IP:PORT), as a process of
+        /// the set (`web`); see `dexctl web --help`.
+        #[arg(long, value_name = "ADDR")]
+        web: Option<String>,
+        /// The web front end's access token (required off loopback; one is
+        /// generated and printed when not given).
+        #[arg(
+            long,
+            value_name = "TOKEN",
+            env = "DEX_WEB_TOKEN",
+            hide_env_values = true,
+            requires = "web"
+        )]
+        web_token: Option<String>,
     },
     /// Print the status table of the running set.
     Status {
@@ -83,6 +97,9 @@ enum Command {
     /// Teleoperation from a TUIO touch surface: drive the hand and arm live
     /// (the mapper), or record / replay a touch trace.
     Teleop(supervisor::teleop::cli::TeleopArgs),
+    /// Serve the browser front end for the running set: the console (`/`)
+    /// and the touch page (`/touch`).
+    Web(supervisor::web::WebArgs),
 }
 
 fn prefix(cli: &Option<String>, loaded: Option<&manifest::Loaded>) -> String {
@@ -97,6 +114,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             config,
             print_default,
             world,
+            web,
+            web_token,
         } => {
             if print_default {
                 print!("{}", manifest::DEFAULT_MANIFEST);
@@ -113,13 +132,20 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             let prefix = prefix(&cli.prefix, Some(&loaded));
             dex_runtime::ipc::validate_prefix(&prefix)?;
-            let plan = plan::plan(&loaded, &prefix)?;
+            let mut plan = plan::plan(&loaded, &prefix)?;
+            if let Some(bind) = &web {
+                plan::add_web(&mut plan, &loaded, bind, web_token.as_deref())?;
+            }
             up::up(&loaded, plan).map(|()| ExitCode::SUCCESS)
         }
         Command::Check(args) => supervisor::dial::cli::check(&args),
         Command::Teleop(args) => {
             let prefix = prefix(&cli.prefix, None);
             supervisor::teleop::cli::run(&args, &prefix).map(|()| ExitCode::SUCCESS)
+        }
+        Command::Web(args) => {
+            let prefix = prefix(&cli.prefix, None);
+            supervisor::web::run(&args, &prefix).map(|()| ExitCode::SUCCESS)
         }
         tool => {
             let prefix = prefix(&cli.prefix, None);
@@ -148,7 +174,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 Command::World { json } => ok(world_cmd::world(&prefix, json)),
                 Command::Stop { clear } => ok(stop::stop(&prefix, clear)),
                 Command::Clean => ok(clean::clean(&prefix)),
-                Command::Up { .. } | Command::Check(_) | Command::Teleop(_) => {
+                Command::Up { .. } | Command::Check(_) | Command::Teleop(_) | Command::Web(_) => {
                     unreachable!("handled above")
                 }
             };

@@ -12,6 +12,8 @@ use std::time::{Duration, Instant};
 
 pub use shm_layout;
 
+pub mod cdp;
+
 static COUNTER: AtomicU32 = AtomicU32::new(0);
 
 /// An iceoryx2 system prefix no other test uses: `t<tag><pid><n>`.

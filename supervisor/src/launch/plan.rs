@@ -108,6 +108,59 @@ pub fn plan(loaded: &Loaded, prefix: &str) -> anyhow::Result<Plan> {
     })
 }
 
+/// The process name of the web front end in the set (its heartbeat's).
+pub const WEB: &str = crate::web::state::WEB;
+
+/// Adds the web front end to `plan`, last: `dexctl web --bind BIND` for
+/// the mapper's TUIO address of the manifest. A token (given, or
+/// generated off loopback) is written to the run directory, mode 0600, for
+/// the server (and a restarted one) to read, never put on its command line;
+/// the addresses to open are printed.
+pub fn add_web(
+    plan: &mut Plan,
+    loaded: &Loaded,
+    bind: &str,
+    token: Option<&str>,
+) -> anyhow::Result<()> {
+    use crate::web::access;
+    let addr = access::parse_bind(bind)
+        .map_err(|e| anyhow::anyhow!("{}", e.to_string().replacen("--bind", "--web", 1)))?;
+    let (token, _) = access::token_for(addr, token).map_err(|e| {
+        anyhow::anyhow!("{}", format!("{e:#}").replacen("--token", "--web-token", 1))
+    })?;
+    let tuio = loaded
+        .manifest
+        .teleop
+        .as_ref()
+        .map_or(crate::teleop::config::DEFAULT_TUIO, |t| t.tuio);
+    let mut args = vec![
+        "web".to_string(),
+        "--bind".into(),
+        addr.to_string(),
+        "--tuio".into(),
+        tuio.to_string(),
+    ];
+    if let Some(t) = &token {
+        let dir = dex_runtime::rundir::ensure_run_dir(&plan.prefix)
+            .with_context(|| format!("create the run directory of prefix {:?}", plan.prefix))?;
+        dex_runtime::rundir::write_atomic(&dir, crate::web::TOKEN_FILE, &format!("{t}\n"))
+            .with_context(|| format!("write the web token into {}", dir.display()))?;
+        args.push("--token-file".into());
+        args.push(s(&dir.join(crate::web::TOKEN_FILE)));
+    }
+    println!(
+        "dexctl: web front end: console {} · touch page {}",
+        crate::web::url(addr, "/", token.as_deref()),
+        crate::web::url(addr, "/touch", token.as_deref())
+    );
+    plan.procs.push(ProcSpec {
+        name: WEB,
+        program: bin_dir().join("dexctl"),
+        args,
+    });
+    Ok(())
+}
+
 /// Explicit URIs and ports of the manifest, or loopback ones: a cannelloni
 /// pair on free UDP ports for the hand bus, PTY links under `link_dir`.
 fn transports(loaded: &Loaded, link_dir: &Path) -> anyhow::Result<Transports> {

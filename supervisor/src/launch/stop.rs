@@ -23,6 +23,20 @@ const ACTORS: &[&str] = &["hand_ctl", "arm_bridge"];
 /// Latches (`clear == false`) or clears the stop; prints who confirmed.
 /// Falls back to signals for a latch when shared memory fails.
 pub fn stop(prefix: &str, clear: bool) -> anyhow::Result<()> {
+    let origin = if clear {
+        "dexctl stop --clear"
+    } else {
+        "dexctl stop"
+    };
+    println!("{}", change(prefix, clear, origin)?);
+    Ok(())
+}
+
+/// Latches (`clear == false`) or clears the stop in the name of `origin`
+/// (`dexctl stop`, `dexctl web`), waits for the devices to confirm, and
+/// returns what happened in a sentence. Falls back to signals for a latch
+/// when shared memory fails.
+pub fn change(prefix: &str, clear: bool, origin: &str) -> anyhow::Result<String> {
     let opened = Ipc::open("dexctl_stop", prefix)
         .map_err(anyhow::Error::from)
         .and_then(|ipc| {
@@ -31,14 +45,14 @@ pub fn stop(prefix: &str, clear: bool) -> anyhow::Result<()> {
             Ok((ipc, board, publisher))
         });
     match opened {
-        Ok((_ipc, board, publisher)) => publish(prefix, clear, publisher, board),
+        Ok((_ipc, board, publisher)) => publish(prefix, clear, origin, publisher, board),
         Err(e) if !clear => stop_by_signals(prefix, &e),
         Err(e) => Err(e.context("cannot clear the emergency stop")),
     }
 }
 
 /// Latches by signals: shared memory of `prefix` failed with `why`.
-fn stop_by_signals(prefix: &str, why: &anyhow::Error) -> anyhow::Result<()> {
+fn stop_by_signals(prefix: &str, why: &anyhow::Error) -> anyhow::Result<String> {
     use dex_runtime::rundir;
     eprintln!(
         "dexctl: shared memory of prefix {prefix:?} is unusable ({why:#}); stopping the set by signals"
@@ -103,24 +117,19 @@ fn stop_by_signals(prefix: &str, why: &anyhow::Error) -> anyhow::Result<()> {
     if let Err(e) = persisted {
         eprintln!("dexctl: could not persist the latch: {e}");
     }
-    println!(
+    Ok(format!(
         "emergency stop latched by signals (shared memory unusable): stopped {}; run `dexctl clean` before starting the set again",
         names(&targets.iter().collect::<Vec<_>>())
-    );
-    Ok(())
+    ))
 }
 
 fn publish(
     prefix: &str,
     clear: bool,
+    origin: &str,
     mut publisher: EStopPublisher,
     mut board: HealthBoard,
-) -> anyhow::Result<()> {
-    let origin = if clear {
-        "dexctl stop --clear"
-    } else {
-        "dexctl stop"
-    };
+) -> anyhow::Result<String> {
     publisher.send(!clear, origin)?;
     let want = !clear;
     let start = Instant::now();
@@ -150,18 +159,16 @@ fn publish(
     }
     let what = if clear { "cleared" } else { "latched" };
     if present.is_empty() {
-        println!(
+        return Ok(format!(
             "emergency stop {what}; no hand_ctl or arm_bridge is running on prefix {prefix:?} to confirm it"
-        );
-        return Ok(());
+        ));
     }
     let missing: Vec<_> = present.iter().filter(|p| !confirmed.contains(p)).collect();
     if missing.is_empty() {
-        println!(
+        Ok(format!(
             "emergency stop {what}; confirmed by {}",
             confirmed.join(", ")
-        );
-        Ok(())
+        ))
     } else {
         anyhow::bail!(
             "emergency stop {what}, but {} did not confirm within 2 s",

@@ -1,0 +1,243 @@
+//! The HTTP and WebSocket server (axum on a single-threaded tokio runtime):
+//! the pages and their assets, the state WebSocket, the touch input it
+//! carries, and the e-stop endpoints.
+//!
+//! | route | what |
+//! | --- | --- |
+//! | `GET /` | the console |
+//! | `GET /touch` | the touch page |
+//! | `GET /assets/NAME` | the pages' scripts and style |
+//! | `GET /ws` | WebSocket: state documents to the page (text, JSON, ≤ 30 Hz, latest only); TUIO 1.1 OSC packets from it (binary), each forwarded unchanged as one UDP datagram to the mapper |
+//! | `GET /api/state` | the newest state document |
+//! | `GET /api/meta` | the robot's joint names and limits, the TUIO target |
+//! | `POST /api/estop`, `POST /api/estop/clear` | latch or clear the emergency stop, as `dexctl stop [--clear]` does |
+//!
+//! Every request passes [`guard`] first (token, origin, host).
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+use axum::Router;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{Request, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{Value, json};
+use tokio::net::UdpSocket;
+use tokio::sync::watch;
+
+use super::access::{self, Offered, TOKEN_COOKIE};
+use super::assets;
+use super::state::ServerFigures;
+
+/// The largest message a page may send (a TUIO bundle of 32 cursors is
+/// about 1.6 kB).
+pub const MAX_INPUT_BYTES: usize = 8192;
+/// What the WebSocket may hold unsent beyond the socket's own buffer: one
+/// state document and a little.
+const MAX_WRITE_BUFFER: usize = 4 << 20;
+
+/// What every handler shares.
+#[derive(Debug, Clone)]
+pub struct App {
+    pub prefix: String,
+    pub token: Option<String>,
+    /// The address the server is bound to.
+    pub bind: SocketAddr,
+    /// Where touch input goes (the mapper's TUIO address).
+    pub tuio: SocketAddr,
+    /// The newest state document and its sequence number.
+    pub state: watch::Receiver<(u64, Arc<str>)>,
+    pub figures: Arc<ServerFigures>,
+    /// The socket TUIO datagrams leave from.
+    pub udp: Arc<UdpSocket>,
+    /// `/api/meta`, made once.
+    pub meta: Arc<Value>,
+}
+
+/// The router of `app`.
+pub fn router(app: App) -> Router {
+    Router::new()
+        .route("/", get(|| async { page(assets::CONSOLE_HTML) }))
+        .route("/touch", get(|| async { page(assets::TOUCH_HTML) }))
+        .route("/assets/{name}", get(asset))
+        .route("/ws", get(ws))
+        .route("/api/state", get(api_state))
+        .route("/api/meta", get(api_meta))
+        .route("/api/estop", post(|s| estop(s, false)))
+        .route("/api/estop/clear", post(|s| estop(s, true)))
+        .layer(middleware::from_fn_with_state(app.clone(), guard))
+        .with_state(app)
+}
+
+fn page(html: &'static str) -> Response {
+    (
+        [
+            (header::CONTENT_TYPE, "text/html; charset=utf-8"),
+            (header::CACHE_CONTROL, "no-store"),
+        ],
+        html,
+    )
+        .into_response()
+}
+
+async fn asset(axum::extract::Path(name): axum::extract::Path<String>) -> Response {
+    match assets::asset(&name) {
+        Some((mime, body)) => ([(header::CONTENT_TYPE, mime)], body).into_response(),
+        None => (StatusCode::NOT_FOUND, format!("no asset {name:?}\n")).into_response(),
+    }
+}
+
+fn header_str<'a>(h: &'a HeaderMap, name: header::HeaderName) -> Option<&'a str> {
+    h.get(name).and_then(|v| v.to_str().ok())
+}
+
+/// Refuses a request without the token in force (401), from another
+/// site's page (403), or — with no token — addressed by a name other than
+/// a loopback one (403: DNS rebinding). A page opened with a valid
+/// `?token=` gets it as a cookie for its later requests.
+async fn guard(State(app): State<App>, req: Request, next: Next) -> Response {
+    let h = req.headers();
+    let query = req
+        .uri()
+        .query()
+        .and_then(|q| access::query_param(q, "token"));
+    let offered = Offered {
+        query,
+        authorization: header_str(h, header::AUTHORIZATION),
+        cookie: header_str(h, header::COOKIE),
+    };
+    let host = header_str(h, header::HOST);
+    if !access::allowed(app.token.as_deref(), offered) {
+        return (
+            StatusCode::UNAUTHORIZED,
+            "this server needs its access token: open the address dexctl printed (…/?token=TOKEN), or send `Authorization: Bearer TOKEN`\n",
+        )
+            .into_response();
+    }
+    if !access::same_origin(header_str(h, header::ORIGIN), host) {
+        return (
+            StatusCode::FORBIDDEN,
+            "refused: the request comes from a page of another origin\n",
+        )
+            .into_response();
+    }
+    if app.token.is_none() && !host.is_some_and(access::loopback_host) {
+        return (
+            StatusCode::FORBIDDEN,
+            "refused: without a token this server answers only to a loopback address (127.0.0.1, localhost, [::1])\n",
+        )
+            .into_response();
+    }
+    let set_cookie = app
+        .token
+        .as_ref()
+        .filter(|_| query.is_some())
+        .map(|t| format!("{TOKEN_COOKIE}={t}; Path=/; HttpOnly; SameSite=Strict"));
+    let mut resp = next.run(req).await;
+    if let Some(c) = set_cookie.and_then(|c| HeaderValue::from_str(&c).ok()) {
+        resp.headers_mut().insert(header::SET_COOKIE, c);
+    }
+    resp
+}
+
+async fn api_state(State(app): State<App>) -> Response {
+    let doc = app.state.borrow().1.clone();
+    (
+        [(header::CONTENT_TYPE, "application/json")],
+        doc.to_string(),
+    )
+        .into_response()
+}
+
+async fn api_meta(State(app): State<App>) -> Response {
+    axum::Json(app.meta.as_ref().clone()).into_response()
+}
+
+/// Latches or clears the stop through `dexctl stop`'s own code (publish,
+/// persist, wait for the devices to confirm; signals when shared memory is
+/// unusable).
+async fn estop(State(app): State<App>, clear: bool) -> Response {
+    let prefix = app.prefix.clone();
+    let done = tokio::task::spawn_blocking(move || {
+        crate::launch::stop::change(&prefix, clear, "dexctl web")
+    })
+    .await;
+    match done {
+        Ok(Ok(message)) => axum::Json(json!({ "ok": true, "message": message })).into_response(),
+        Ok(Err(e)) => (
+            StatusCode::INTERNAL_SERVER_ERROR,
+            axum::Json(json!({ "ok": false, "error": format!("{e:#}") })),
+        )
+            .into_response(),
+        Err(e) => (
+            StatusCode::INTERNAL_SERVER_ERROR,
+            axum::Json(json!({ "ok": false, "error": format!("e-stop task failed: {e}") })),
+        )
+            .into_response(),
+    }
+}
+
+async fn ws(State(app): State<App>, upgrade: WebSocketUpgrade) -> Response {
+    upgrade
+        .max_message_size(MAX_INPUT_BYTES)
+        .max_write_buffer_size(MAX_WRITE_BUFFER)
+        .on_upgrade(move |socket| client(app, socket))
+}
+
+/// One page: a task sends it the newest document whenever there is a newer
+/// one than it sent (documents it was too slow for are skipped and
+/// counted), while this task forwards its touch input.
+async fn client(app: App, socket: WebSocket) {
+    let figures = app.figures.clone();
+    figures.clients.fetch_add(1, Ordering::Relaxed);
+    let (mut sink, mut stream) = socket.split();
+    let mut rx = app.state.clone();
+    let out_figures = figures.clone();
+    let sender = tokio::spawn(async move {
+        let mut last: Option<u64> = None;
+        loop {
+            let (seq, doc) = rx.borrow_and_update().clone();
+            if last.is_none_or(|l| seq > l) {
+                if let Some(l) = last {
+                    out_figures
+                        .coalesced
+                        .fetch_add(seq - l - 1, Ordering::Relaxed);
+                }
+                if sink.send(Message::Text(doc.as_ref().into())).await.is_err() {
+                    break;
+                }
+                out_figures.sent.fetch_add(1, Ordering::Relaxed);
+                last = Some(seq);
+            }
+            if rx.changed().await.is_err() {
+                break;
+            }
+        }
+    });
+    while let Some(Ok(msg)) = stream.next().await {
+        match msg {
+            Message::Binary(packet) => forward(&app, &packet).await,
+            Message::Close(_) => break,
+            _ => {}
+        }
+    }
+    sender.abort();
+    figures.clients.fetch_sub(1, Ordering::Relaxed);
+}
+
+/// Sends one packet from the page to the mapper, unchanged, if it is OSC.
+async fn forward(app: &App, packet: &[u8]) {
+    let osc = rosc::decoder::decode_udp(packet).is_ok_and(|(rest, _)| rest.is_empty());
+    let sent = osc && app.udp.send_to(packet, app.tuio).await.is_ok();
+    let counter = if sent {
+        &app.figures.tuio_forwarded
+    } else {
+        &app.figures.tuio_refused
+    };
+    counter.fetch_add(1, Ordering::Relaxed);
+}

@@ -1,0 +1,245 @@
+//! The set as the pages see it: one thread reads shared memory, keeps the
+//! newest sample of every service the pages show, and at [`STATE_RATE_HZ`]
+//! serializes them into one JSON document, put in a `watch` channel — a
+//! single slot that each WebSocket sends from. A newer document replaces
+//! an unsent one, so a slow client only ever misses documents: nothing
+//! queues for it, and nothing it does reaches this thread or the set.
+//!
+//! The thread is also the server's heartbeat (`web` on `system/health`):
+//! its rate is the documents built per second, its faults the failed
+//! receives.
+
+use std::collections::BTreeMap;
+use std::fmt::Debug;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use dex_runtime::ipc::{Ipc, IpcService};
+use dex_runtime::runner::{RateWindow, RunContext};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::ZeroCopySend;
+use serde::Serialize;
+use serde_json::{Value, json};
+use shm_layout::health::ProcessState;
+use shm_layout::services::{self, PubSub};
+use shm_layout::{arm, emu, hand, monotonic_ns, tactile};
+use tokio::sync::watch;
+
+use crate::launch::health_board::{HealthBoard, row_of};
+
+/// Documents per second sent to each page, at most.
+pub const STATE_RATE_HZ: u32 = 30;
+/// The process name of the server's heartbeat.
+pub const WEB: &str = "web";
+/// A heartbeat older than this shows as stale in the status table, ms.
+const STALE_MS: u64 = 2000;
+
+/// The newest sample of one service.
+struct Latest<T: Debug + ZeroCopySend + Copy + 'static> {
+    sub: Subscriber<IpcService, T, ()>,
+    value: Option<T>,
+    /// Samples taken since start.
+    count: u64,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + Serialize + 'static> Latest<T> {
+    fn new(ipc: &Ipc, spec: &PubSub) -> anyhow::Result<Self> {
+        Ok(Self {
+            sub: ipc.subscriber::<T>(spec)?,
+            value: None,
+            count: 0,
+        })
+    }
+
+    /// Takes every pending sample; returns the failed receives.
+    fn poll(&mut self) -> u64 {
+        loop {
+            match self.sub.receive() {
+                Ok(Some(s)) => {
+                    self.value = Some(*s);
+                    self.count += 1;
+                }
+                Ok(None) => return 0,
+                Err(_) => return 1,
+            }
+        }
+    }
+
+    fn json(&self) -> Value {
+        self.value
+            .as_ref()
+            .and_then(|v| serde_json::to_value(v).ok())
+            .unwrap_or(Value::Null)
+    }
+}
+
+/// Restarts seen per process: a new start epoch under the same name.
+#[derive(Debug, Default)]
+struct Restarts {
+    epochs: BTreeMap<String, (u64, u32)>,
+}
+
+impl Restarts {
+    fn see(&mut self, process: &str, epoch: u64) -> u32 {
+        let e = self.epochs.entry(process.to_string()).or_insert((epoch, 0));
+        if e.0 != epoch {
+            *e = (epoch, e.1 + 1);
+        }
+        e.1
+    }
+}
+
+/// Every service the pages show.
+struct Sources {
+    board: HealthBoard,
+    hand: Latest<hand::HandState>,
+    tactile: Latest<tactile::TactileScan>,
+    arm: Latest<arm::ArmState>,
+    world: Latest<emu::WorldState>,
+    restarts: Restarts,
+}
+
+impl Sources {
+    fn new(ipc: &Ipc) -> anyhow::Result<Self> {
+        Ok(Self {
+            board: HealthBoard::new(ipc)?,
+            hand: Latest::new(ipc, &services::HAND_STATE)?,
+            tactile: Latest::new(ipc, &services::TACTILE_SCAN)?,
+            arm: Latest::new(ipc, &services::ARM_STATE)?,
+            world: Latest::new(ipc, &services::EMU_WORLD)?,
+            restarts: Restarts::default(),
+        })
+    }
+
+    fn poll(&mut self) -> u64 {
+        self.board.poll();
+        self.hand.poll() + self.tactile.poll() + self.arm.poll() + self.world.poll()
+    }
+
+    /// The document of this moment.
+    fn document(&mut self, estop: bool, seq: u64, extra: &Value) -> String {
+        let rows: Vec<Value> = self
+            .board
+            .all()
+            .map(|h| {
+                let mut row = row_of(h, STALE_MS);
+                row.restarts = Some(self.restarts.see(&row.process, h.epoch));
+                serde_json::to_value(row).unwrap_or(Value::Null)
+            })
+            .collect();
+        json!({
+            "type": "state",
+            "seq": seq,
+            "time_ns": monotonic_ns(),
+            "estop": estop,
+            "health": rows,
+            "hand": self.hand.json(),
+            "tactile": self.tactile.json(),
+            "arm": self.arm.json(),
+            "world": self.world.json(),
+            "server": extra,
+        })
+        .to_string()
+    }
+}
+
+/// Figures of the server that the state thread publishes with each
+/// document (the WebSocket tasks update them).
+#[derive(Debug, Default)]
+pub struct ServerFigures {
+    /// Clients connected now.
+    pub clients: std::sync::atomic::AtomicU64,
+    /// Documents sent, all clients.
+    pub sent: std::sync::atomic::AtomicU64,
+    /// Documents replaced before a client took them (a slow client).
+    pub coalesced: std::sync::atomic::AtomicU64,
+    /// TUIO packets forwarded to the mapper.
+    pub tuio_forwarded: std::sync::atomic::AtomicU64,
+    /// TUIO packets refused (not OSC, too large).
+    pub tuio_refused: std::sync::atomic::AtomicU64,
+}
+
+impl ServerFigures {
+    /// The figures as JSON.
+    pub fn json(&self) -> Value {
+        let g = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
+        json!({
+            "clients": g(&self.clients),
+            "sent": g(&self.sent),
+            "coalesced": g(&self.coalesced),
+            "tuio_forwarded": g(&self.tuio_forwarded),
+            "tuio_refused": g(&self.tuio_refused),
+        })
+    }
+}
+
+/// Runs the state thread until `stop`: opens `prefix`'s shared memory,
+/// reports healthy, and puts a document into `tx` every 1/[`STATE_RATE_HZ`]
+/// s. `ready` gets the first error, or `Ok` once it beats.
+pub fn run(
+    prefix: &str,
+    tx: watch::Sender<(u64, Arc<str>)>,
+    figures: Arc<ServerFigures>,
+    stop: Arc<AtomicBool>,
+    ready: std::sync::mpsc::Sender<anyhow::Result<()>>,
+) {
+    let opened = Ipc::open(WEB, prefix)
+        .map_err(anyhow::Error::from)
+        .and_then(|ipc| {
+            let sources = Sources::new(&ipc)?;
+            let cx = RunContext::new(&ipc, WEB, true)?;
+            Ok((ipc, sources, cx))
+        });
+    let (_ipc, mut sources, mut cx) = match opened {
+        Ok(o) => o,
+        Err(e) => {
+            let _ = ready.send(Err(e.context(format!(
+                "open the shared memory of prefix {prefix:?} (is the set up?)"
+            ))));
+            return;
+        }
+    };
+    cx.report(ProcessState::Healthy, "");
+    cx.beat();
+    let _ = ready.send(Ok(()));
+    let period = Duration::from_secs_f64(1.0 / f64::from(STATE_RATE_HZ));
+    let mut next = Instant::now() + period;
+    let mut seq: u64 = 0;
+    let mut failed: u64 = 0;
+    let mut window = RateWindow::new(Instant::now(), 0);
+    while !stop.load(Ordering::Relaxed) {
+        failed += sources.poll();
+        let estop = cx.estop();
+        seq += 1;
+        let doc = sources.document(estop, seq, &figures.json());
+        tx.send_replace((seq, Arc::from(doc)));
+        cx.figures(seq, failed);
+        cx.measured_rate(window.update(Instant::now(), seq));
+        cx.beat();
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        }
+        next += period;
+        if next < Instant::now() {
+            next = Instant::now() + period;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Restarts;
+
+    #[test]
+    fn a_new_epoch_under_the_same_name_counts_as_a_restart() {
+        let mut r = Restarts::default();
+        assert_eq!(r.see("hand_ctl", 7), 0);
+        assert_eq!(r.see("hand_ctl", 7), 0);
+        assert_eq!(r.see("arm_bridge", 9), 0);
+        assert_eq!(r.see("hand_ctl", 8), 1);
+        assert_eq!(r.see("hand_ctl", 8), 1);
+        assert_eq!(r.see("hand_ctl", 11), 2);
+    }
+}
