@@ -203,6 +203,9 @@ impl Browser {
             )?;
         }
         self.call(Some(&page), "Page.enable", json!({}))?;
+        // The page in front, so its animation frames run (a headless page
+        // behind another one is throttled).
+        self.call(Some(&page), "Page.bringToFront", json!({}))?;
         self.call(Some(&page), "Page.navigate", json!({ "url": url }))?;
         if !self.wait_for(
             &page,
@@ -212,6 +215,16 @@ impl Browser {
             return Err(format!("{url} did not load within 30 s"));
         }
         Ok(page)
+    }
+
+    /// Closes `page`.
+    pub fn close(&mut self, page: &Page) -> Result<(), String> {
+        self.call(
+            None,
+            "Target.closeTarget",
+            json!({ "targetId": page.target }),
+        )
+        .map(|_| ())
     }
 
     /// Evaluates `expr` in `page`; its value (JSON), or the exception.

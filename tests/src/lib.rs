@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 pub use shm_layout;
 
 pub mod cdp;
+pub mod web;
 
 static COUNTER: AtomicU32 = AtomicU32::new(0);
 

@@ -210,7 +210,9 @@ pub fn run(
     let mut window = RateWindow::new(Instant::now(), 0);
     while !stop.load(Ordering::Relaxed) {
         failed += sources.poll();
-        let estop = cx.estop();
+        // The latch as this thread's watch sees it, or as any process of
+        // the set confirms it in its heartbeat (the status table's column).
+        let estop = cx.estop() | sources.board.all().any(|h| h.estop != 0);
         seq += 1;
         let doc = sources.document(estop, seq, &figures.json());
         tx.send_replace((seq, Arc::from(doc)));
