@@ -6,6 +6,7 @@
 //!   index finger (judged by `hand/state`, not by the page);
 //! - the console shows the four tactile pads, and its E-STOP button,
 //!   clicked with the mouse, latches the stop (judged on `system/estop`).
+//!
 //! Screenshots of both pages are saved (into `docs/img/` with
 //! `DEX_UPDATE_SCREENSHOTS=1`). Without Chromium the test prints SKIPPED,
 //! unless `DEX_REQUIRE_CHROMIUM=1` or `CI` makes that a failure.
