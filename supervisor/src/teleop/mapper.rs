@@ -386,6 +386,11 @@ impl Mapper {
         &mut self.scene
     }
 
+    /// The control region's orientation about base z in use (rad).
+    pub fn region_yaw_rad(&self) -> f64 {
+        self.mapping.yaw_rad()
+    }
+
     /// The commanded configuration (the IK's last accepted answer).
     pub fn q(&self) -> &[f64] {
         &self.q

@@ -136,6 +136,12 @@ pub struct TouchMapping {
 }
 
 impl TouchMapping {
+    /// The surface's orientation about base z in use (rad): the manifest's
+    /// `yaw_deg`, or the one taken from the start pose.
+    pub fn yaw_rad(&self) -> f64 {
+        self.params.yaw_rad
+    }
+
     pub fn new(params: MappingParams, placement: Placement) -> Self {
         let mut m = Self {
             params,

@@ -36,7 +36,6 @@ impl StatePublisher {
             epoch: dex_runtime::process::start_epoch(),
             margin_width: cfg.margin as f32,
             region_size_m: cfg.region_size_m.map(|s| s * cfg.scale),
-            region_yaw_rad: cfg.yaw_deg.to_radians(),
             ..TeleopState::default()
         };
         for f in Finger::ALL {
@@ -118,6 +117,7 @@ fn fill(s: &mut TeleopState, mapper: &Mapper, cycle: &Cycle, n: u64, publish_fai
     s.moved = u8::from(cycle.moved);
     s.region_origin_xy_m = t.origin_xy_m;
     s.region_z_m = t.z_m;
+    s.region_yaw_rad = mapper.region_yaw_rad();
     s.scrolling = u8::from(t.scrolling.is_some());
     s.scroll_dir_xy = t.scrolling.unwrap_or([0.0; 2]);
     s.has_ik = u8::from(cycle.report.is_some());
