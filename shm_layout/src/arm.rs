@@ -47,6 +47,7 @@ wire_enum! {
 /// A request on `arm/command`.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dex.ArmCommand.v1")]
 pub struct ArmCommand {
@@ -116,6 +117,7 @@ wire_enum! {
 /// How one arm request ended: an entry of [`ArmState::recent`].
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 pub struct ArmRequestOutcome {
     /// The request's id (0: an empty slot).
@@ -165,6 +167,7 @@ pub type ArmOutcomes = OutcomeRing<ArmRequestOutcome, ARM_RECENT>;
 /// `arm/state`: published by arm_bridge at a steady rate.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dex.ArmState.v2")]
 pub struct ArmState {
@@ -221,6 +224,7 @@ pub const ARM_REPLY_MAX_PARTS: u16 = 16;
 /// together just before `arm/state` reports the outcome.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dex.ArmReply.v1")]
 pub struct ArmReply {

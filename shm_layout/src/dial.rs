@@ -66,6 +66,7 @@ wire_enum! {
 /// One occurrence of an event on the timeline.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 pub struct TimelineEvent {
     /// The event's name.
@@ -98,6 +99,7 @@ const _: () = assert!(core::mem::size_of::<TimelineEvent>() == 32 + 24 + 20 + 12
 /// One stretched tick.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 pub struct TimelineStretch {
     /// The tick whose end waited.
@@ -109,6 +111,7 @@ pub struct TimelineStretch {
 /// `dial/timeline`: the run as it stands. Serialized (JSON) with only the
 /// valid `events` and `stretches`, and without padding.
 #[repr(C)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dex.DialTimeline.v1")]
 pub struct DialTimeline {
@@ -122,6 +125,7 @@ pub struct DialTimeline {
     pub script: FixedText<60>,
     /// [`RunState`] byte.
     pub state: u8,
+    #[cfg_attr(feature = "schema", schemars(skip))]
     pub _pad: [u8; 3],
     /// Valid entries of `events`.
     pub n_events: u32,
@@ -136,6 +140,7 @@ pub struct DialTimeline {
     /// Seconds since the run began.
     pub elapsed_s: f64,
     /// The occurrences, ordered by start tick ([`TIMELINE_EVENTS`] at most).
+    #[cfg_attr(feature = "schema", schemars(with = "Vec<TimelineEvent>"))]
     pub events: [TimelineEvent; TIMELINE_EVENTS],
     /// Occurrences left out or dropped for room (see the module doc).
     pub dropped_events: u32,
@@ -146,6 +151,7 @@ pub struct DialTimeline {
     /// Time the clock stood in the whole run, s.
     pub stretched_s: f64,
     /// The newest stretches, oldest first.
+    #[cfg_attr(feature = "schema", schemars(with = "Vec<TimelineStretch>"))]
     pub stretches: [TimelineStretch; TIMELINE_STRETCHES],
     /// Why the run failed (empty unless `state` is failed).
     pub error: FixedText<156>,

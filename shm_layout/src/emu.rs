@@ -12,6 +12,7 @@ pub const MAX_OBJECTS: usize = 16;
 /// One object of the emulated world.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 pub struct ObjectState {
     /// Name from the world file.
@@ -47,6 +48,7 @@ const _: () = assert!(core::mem::size_of::<ObjectState>() == 32 + 16 + 48 + 8 + 
 /// `emu/world`: the world as hw_emu last stepped it.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dex.WorldState.v3")]
 pub struct WorldState {
@@ -99,6 +101,7 @@ wire_enum! {
 /// `emu/control`: a fault-injection request.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dex.EmuControl.v1")]
 pub struct EmuControl {
@@ -144,6 +147,7 @@ pub const PROBE_DATA: usize = 24;
 /// a reader counts what it missed.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dex.EmuProbe.v1")]
 pub struct EmuProbe {

@@ -72,6 +72,7 @@ wire_enum! {
 /// A primitive request on `hand/command`.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dex.HandCommand.v2")]
 pub struct HandCommand {
@@ -155,6 +156,7 @@ wire_enum! {
 /// One request as the servo sees it.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 pub struct RequestStatus {
     /// The request's id (0: none).
@@ -208,6 +210,7 @@ impl RequestStatus {
 /// host's own bookkeeping).
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 pub struct NodeStatus {
     /// Node state byte from STATUS (0 boot, 1 relaxed, 2 servo, 3 hold, 0x80 fault).
@@ -230,6 +233,7 @@ const _: () = assert!(core::mem::size_of::<NodeStatus>() == 16);
 /// Servo loop timing, measured by the loop itself.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 pub struct LoopTiming {
     /// Achieved loop rate over the last second, Hz.
@@ -248,6 +252,7 @@ const _: () = assert!(core::mem::size_of::<LoopTiming>() == 48);
 /// `hand/state`: published by hand_ctl once per servo cycle.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dex.HandState.v2")]
 pub struct HandState {
@@ -293,6 +298,7 @@ const _: () =
 /// One finger as the servo's safety rules saw it this cycle (bit j = joint j).
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 pub struct FingerFlags {
     /// Joints whose measured angle is beyond the robot model's limits.

@@ -27,6 +27,7 @@ pub const HEARTBEAT_PERIOD_MS: u64 = 100;
 /// `system/health`: one process's heartbeat.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dex.Health.v2")]
 pub struct Health {
@@ -65,6 +66,7 @@ const _: () = assert!(core::mem::size_of::<Health>() == 184);
 /// process started later learns it.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dex.EStop.v1")]
 pub struct EStop {

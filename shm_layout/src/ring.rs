@@ -81,6 +81,26 @@ impl<T: RingEntry + serde::Serialize, const N: usize> serde::Serialize for Outco
     }
 }
 
+#[cfg(feature = "schema")]
+impl<T: RingEntry + schemars::JsonSchema, const N: usize> schemars::JsonSchema
+    for OutcomeRing<T, N>
+{
+    fn inline_schema() -> bool {
+        true
+    }
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        format!("OutcomeRing{N}_{}", T::schema_name()).into()
+    }
+    fn json_schema(g: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({
+            "type": "array",
+            "items": g.subschema_for::<T>(),
+            "maxItems": N,
+            "description": "the outcomes held, newest first",
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

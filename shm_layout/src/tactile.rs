@@ -16,6 +16,7 @@ pub const MAX_LINES: usize = 4;
 /// centre) with x·cos θ + y·sin θ = ρ.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 pub struct HoughLine {
     /// Distance from the origin, taxels.
@@ -30,6 +31,7 @@ const _: () = assert!(core::mem::size_of::<HoughLine>() == 12);
 /// One pad's processed image and features.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 pub struct PadFeatures {
     /// Processed pressure image (tared, normalized, thresholded, filtered),
@@ -67,6 +69,7 @@ const _: () = assert!(core::mem::size_of::<PadFeatures>() == 1124);
 /// `tactile/scan`: all four pads of one scan.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dex.TactileScan.v2")]
 pub struct TactileScan {

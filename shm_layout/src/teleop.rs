@@ -43,6 +43,7 @@ pub mod margin {
 /// 3 ring: the order the operator places them in).
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 pub struct TeleopFinger {
     /// `thumb`, `index`, `middle`, `ring`.
@@ -76,6 +77,7 @@ const _: () = assert!(core::mem::size_of::<TeleopFinger>() == 16 + 4 + 4 + 8 + 8
 /// `teleop/state`: one mapper cycle.
 #[repr(C)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dex.TeleopState.v1")]
 pub struct TeleopState {

@@ -101,6 +101,23 @@ impl<const N: usize> serde::Serialize for FixedText<N> {
     }
 }
 
+#[cfg(feature = "schema")]
+impl<const N: usize> schemars::JsonSchema for FixedText<N> {
+    fn inline_schema() -> bool {
+        true
+    }
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        format!("FixedText{N}").into()
+    }
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({
+            "type": "string",
+            "maxLength": N,
+            "description": format!("UTF-8 text of at most {N} bytes"),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -14,4 +14,5 @@
 pub mod dial;
 pub mod latency;
 pub mod launch;
+pub mod record;
 pub mod teleop;

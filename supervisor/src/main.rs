@@ -36,6 +36,9 @@ enum Command {
         /// (a relative path is taken from the current directory).
         #[arg(long, value_name = "FILE")]
         world: Option<PathBuf>,
+        /// Record every service of the run into this MCAP file (as `dexctl record`), from the set's start until it stops.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
     },
     /// Print the status table of the running set.
     Status {
@@ -83,6 +86,8 @@ enum Command {
     /// Teleoperation from a TUIO touch surface: drive the hand and arm live
     /// (the mapper), or record / replay a touch trace.
     Teleop(supervisor::teleop::cli::TeleopArgs),
+    /// Record the services of the running set into an MCAP file (JSON channels Foxglove opens).
+    Record(supervisor::record::cli::RecordArgs),
 }
 
 fn prefix(cli: &Option<String>, loaded: Option<&manifest::Loaded>) -> String {
@@ -97,6 +102,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             config,
             print_default,
             world,
+            record,
         } => {
             if print_default {
                 print!("{}", manifest::DEFAULT_MANIFEST);
@@ -114,12 +120,18 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let prefix = prefix(&cli.prefix, Some(&loaded));
             dex_runtime::ipc::validate_prefix(&prefix)?;
             let plan = plan::plan(&loaded, &prefix)?;
-            up::up(&loaded, plan).map(|()| ExitCode::SUCCESS)
+            up::up(&loaded, plan, record.as_deref()).map(|()| ExitCode::SUCCESS)
         }
         Command::Check(args) => supervisor::dial::cli::check(&args),
         Command::Teleop(args) => {
             let prefix = prefix(&cli.prefix, None);
             supervisor::teleop::cli::run(&args, &prefix).map(|()| ExitCode::SUCCESS)
+        }
+        Command::Record(args) => {
+            let prefix = prefix(&cli.prefix, None);
+            let result = supervisor::record::cli::run(&args, &prefix);
+            let _ = dex_runtime::ipc::retire_prefix(&prefix);
+            result
         }
         tool => {
             let prefix = prefix(&cli.prefix, None);
@@ -148,7 +160,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 Command::World { json } => ok(world_cmd::world(&prefix, json)),
                 Command::Stop { clear } => ok(stop::stop(&prefix, clear)),
                 Command::Clean => ok(clean::clean(&prefix)),
-                Command::Up { .. } | Command::Check(_) | Command::Teleop(_) => {
+                Command::Up { .. }
+                | Command::Check(_)
+                | Command::Teleop(_)
+                | Command::Record(_) => {
                     unreachable!("handled above")
                 }
             };

@@ -12,6 +12,7 @@
 //! up stopped if it was stopped), and the pids of the set, which `dexctl
 //! stop` signals when shared memory is unusable and `dexctl clean` checks.
 
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -95,11 +96,25 @@ impl EStopRelay {
 
 /// Runs the set of `loaded` under `prefix` until Ctrl-C/SIGTERM (Ok) or a
 /// process fails for good (Err).
-pub fn up(loaded: &Loaded, plan: Plan) -> anyhow::Result<()> {
+pub fn up(loaded: &Loaded, plan: Plan, record: Option<&Path>) -> anyhow::Result<()> {
     check_built(&plan)?;
     install_termination_handler();
     let ipc = claim_prefix(&plan.prefix)?;
     let run_dir = prepare_dirs(&plan)?;
+    // The recording starts before the first process, so it holds the
+    // whole run, and ends after the last has stopped.
+    let recording = match record {
+        Some(path) => {
+            let r = crate::record::session::Session::start(
+                &plan.prefix,
+                crate::record::channels::choose(None)?,
+                path,
+            )?;
+            eprintln!("dexctl: recording every service to {}", path.display());
+            Some(r)
+        }
+        None => None,
+    };
     let mut set = Set::new(loaded, &plan, ipc)?;
     let result = set.start_all(&plan).and_then(|started| {
         if started {
@@ -112,6 +127,9 @@ pub fn up(loaded: &Loaded, plan: Plan) -> anyhow::Result<()> {
     // then stop the children in reverse order.
     set.stop_children();
     drop(set);
+    if let Some(r) = recording {
+        eprint!("dexctl: {}", r.stop().render());
+    }
     // The run directory keeps a latch set on purpose (by `dexctl stop`, not
     // by this shutdown); the PTY links and pids go.
     if plan.link_dir != run_dir {
