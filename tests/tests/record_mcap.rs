@@ -63,7 +63,7 @@ with open(sys.argv[1], "rb") as f:
 print(json.dumps(out))
 "#;
 
-/// The reader's report on `path`, or None when the test is skipped.
+/// The reader's report on `path`.
 fn read_back(path: &Path) -> Value {
     let out = std::process::Command::new("python3")
         .args(["-c", READER, &path.display().to_string()])
