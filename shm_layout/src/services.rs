@@ -107,13 +107,14 @@ pub const EMU_WORLD: PubSub = PubSub {
     max_publishers: 1,
     max_subscribers: 8,
 };
-/// `emu/control` ([`crate::emu::EmuControl`]): fault injection into hw_emu.
+/// `emu/control` ([`crate::emu::EmuControl`]): fault injection into hw_emu
+/// (and recorders: `dexctl up --record` and a `dexctl record` beside it).
 pub const EMU_CONTROL: PubSub = PubSub {
     name: "emu/control",
     history: 0,
     buffer: 16,
     max_publishers: 8,
-    max_subscribers: 2,
+    max_subscribers: 4,
 };
 
 /// `emu/probe` ([`crate::emu::EmuProbe`]): what hw_emu's devices received

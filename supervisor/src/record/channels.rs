@@ -282,7 +282,7 @@ impl ChannelSpec {
 fn schema_name<T: Recordable>() -> &'static str {
     // SAFETY: `type_name` has no precondition; it is `unsafe` in iceoryx2
     // because implementing it wrongly breaks type checks, not calling it.
-    unsafe { T::type_name() }
+    unsafe { <T as ZeroCopySend>::type_name() }
 }
 
 fn schema_of<T: Recordable>() -> serde_json::Value {
@@ -385,7 +385,9 @@ mod tests {
             let schema = c.schema();
             assert_eq!(schema["type"], "object", "{}: {schema}", c.service.name);
             assert!(
-                schema["properties"].as_object().is_some_and(|p| !p.is_empty()),
+                schema["properties"]
+                    .as_object()
+                    .is_some_and(|p| !p.is_empty()),
                 "{}: {schema}",
                 c.service.name
             );
@@ -427,10 +429,14 @@ mod tests {
 
     #[test]
     fn unknown_empty_or_repeated_service_names_are_refused_naming_the_services() {
-        let e = choose(Some("hand/state,hand/stat")).unwrap_err().to_string();
+        let e = choose(Some("hand/state,hand/stat"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("unknown service \"hand/stat\""), "{e}");
         assert!(e.contains("tactile/scan"), "{e}");
-        let e = choose(Some("hand/state,,arm/state")).unwrap_err().to_string();
+        let e = choose(Some("hand/state,,arm/state"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("name 2 is empty"), "{e}");
         let e = choose(Some("arm/state,arm/state")).unwrap_err().to_string();
         assert!(e.contains("named twice"), "{e}");
