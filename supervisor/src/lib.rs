@@ -16,5 +16,6 @@
 pub mod dial;
 pub mod latency;
 pub mod launch;
+pub mod record;
 pub mod teleop;
 pub mod web;

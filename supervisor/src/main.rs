@@ -50,6 +50,9 @@ enum Command {
             requires = "web"
         )]
         web_token: Option<String>,
+        /// Record every service of the run into this MCAP file (as `dexctl record`), from the set's start until it stops.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
     },
     /// Print the status table of the running set.
     Status {
@@ -100,6 +103,8 @@ enum Command {
     /// Serve the browser front end for the running set: the console (`/`)
     /// and the touch page (`/touch`).
     Web(supervisor::web::WebArgs),
+    /// Record the services of the running set into an MCAP file (JSON channels Foxglove opens).
+    Record(supervisor::record::cli::RecordArgs),
 }
 
 fn prefix(cli: &Option<String>, loaded: Option<&manifest::Loaded>) -> String {
@@ -116,6 +121,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             world,
             web,
             web_token,
+            record,
         } => {
             if print_default {
                 print!("{}", manifest::DEFAULT_MANIFEST);
@@ -136,7 +142,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             if let Some(bind) = &web {
                 plan::add_web(&mut plan, &loaded, bind, web_token.as_deref())?;
             }
-            up::up(&loaded, plan).map(|()| ExitCode::SUCCESS)
+            up::up(&loaded, plan, record.as_deref()).map(|()| ExitCode::SUCCESS)
         }
         Command::Check(args) => supervisor::dial::cli::check(&args),
         Command::Teleop(args) => {
@@ -146,6 +152,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Web(args) => {
             let prefix = prefix(&cli.prefix, None);
             supervisor::web::run(&args, &prefix).map(|()| ExitCode::SUCCESS)
+        }
+        Command::Record(args) => {
+            let prefix = prefix(&cli.prefix, None);
+            let result = supervisor::record::cli::run(&args, &prefix);
+            let _ = dex_runtime::ipc::retire_prefix(&prefix);
+            result
         }
         tool => {
             let prefix = prefix(&cli.prefix, None);
@@ -174,7 +186,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 Command::World { json } => ok(world_cmd::world(&prefix, json)),
                 Command::Stop { clear } => ok(stop::stop(&prefix, clear)),
                 Command::Clean => ok(clean::clean(&prefix)),
-                Command::Up { .. } | Command::Check(_) | Command::Teleop(_) | Command::Web(_) => {
+                Command::Up { .. }
+                | Command::Check(_)
+                | Command::Teleop(_)
+                | Command::Web(_)
+                | Command::Record(_) => {
                     unreachable!("handled above")
                 }
             };
