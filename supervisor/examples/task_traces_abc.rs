@@ -1,4 +1,4 @@
-//! The recorded touch traces of three of the paper's teleoperation tasks,
+//! The recorded touch traces of four of the paper's teleoperation tasks,
 //! generated reproducibly from scripted finger paths ([`TraceBuilder`]):
 //!
 //! - `task_c.trace` (world `models/worlds/task_c.toml`): push three blocks
@@ -6,6 +6,8 @@
 //! - `pick_place_tilt.trace` (`pick_and_place_step.toml`): pinch a block,
 //!   raise it by tilting the device, carry it over a step, lower it onto
 //!   the step and let go;
+//! - `slide_pinch.trace` (`slide_pinch.toml`): pinch a block and slide it
+//!   0.2 m along the table to a target, then let go;
 //! - `task_a.trace` (`task_a.toml`): move the hand from left to right
 //!   around the blocks without touching them.
 //!
@@ -57,8 +59,8 @@ impl Surface {
             .region_origin_m
             .with_context(|| format!("{name}: the [teleop] table must set region_origin_m"))?;
         anyhow::ensure!(
-            cfg.yaw_deg == 0.0,
-            "{name}: the scripts assume yaw_deg = 0, found {}",
+            cfg.yaw_deg == Some(0.0),
+            "{name}: the scripts assume yaw_deg = 0, found {:?}",
             cfg.yaw_deg
         );
         Ok(Self {
@@ -179,32 +181,38 @@ fn task_c(s: &Surface) -> TraceBuilder {
     build(&paths, &[(0.8, 6.5, -30.0)], s)
 }
 
-/// Pick and place with tilt for height: thumb and index pinch the block
-/// (its 20 mm side along x, the pinch across its 30 mm along y), the
-/// middle and ring fingers down too and moving with the index (so the
-/// index never closes on its neighbour); the device's tilt raises the
-/// block to the height ceiling of the [teleop] table, the hand carries it
-/// 0.2 m along +y over the step, a shorter tilt lowers it to 5 mm above
-/// the step's top, and thumb and index open.
-fn pick_place_tilt(s: &Surface) -> TraceBuilder {
-    // The block at (0.50, -0.10), 30 mm along y. The thumb's contact point
-    // is on its outer face (18 mm beyond its pad), the index's on its pad;
-    // they open 3 mm clear of the block's faces, close 2 mm into them.
+/// When a pinch's fingers do what (s): the hand slides along +y from
+/// `carry.0` to `carry.1`, thumb and index open from `open.0` to `open.1`,
+/// and every finger stays down until `end`.
+struct PinchTimes {
+    carry: (f64, f64),
+    open: (f64, f64),
+    end: f64,
+}
+
+/// Thumb and index pinch the block at (0.50, −0.10) m (its 20 mm side
+/// along x, the pinch across its 30 mm along y), the middle and ring
+/// fingers down too and moving with the index (so the index never closes
+/// on its neighbour); they come round it by 2.5 s, close on it from 7.5 to
+/// 8.5 s, carry it `carry` m along +y and open.
+fn pinch_paths(carry: f64, at: &PinchTimes) -> [Path2; 4] {
+    // The block is 30 mm along y. The thumb's contact point is on its
+    // outer face (18 mm beyond its pad), the index's on its pad; they open
+    // 3 mm clear of the block's faces, close 2 mm into them.
     let (bx, by, half) = (0.50, -0.10, 0.015);
     let (thumb_x, index_x) = (bx + 0.005, bx - 0.004);
     let thumb = |gap: f64| by - half - 0.018 - gap;
     let index = |gap: f64| by + half + gap;
-    let carry = 0.2;
     let thumb_path = Path2::from(0.2, START_TIPS[0])
         .hold(0.4)
         .to(2.5, thumb_x, thumb(0.003))
         .hold(7.5)
         .to(8.5, thumb_x, thumb(-0.002))
-        .hold(13.5)
-        .by(21.5, 0.0, carry)
-        .hold(25.5)
-        .by(26.0, 0.0, -0.006)
-        .hold(29.0);
+        .hold(at.carry.0)
+        .by(at.carry.1, 0.0, carry)
+        .hold(at.open.0)
+        .by(at.open.1, 0.0, -0.006)
+        .hold(at.end);
     // The index's way; the middle and ring follow it at their start offsets.
     let index_way = |f: usize| {
         let d = [
@@ -216,14 +224,28 @@ fn pick_place_tilt(s: &Surface) -> TraceBuilder {
             .to(2.5, index_x + d[0], index(0.003) + d[1])
             .hold(7.5)
             .to(8.5, index_x + d[0], index(-0.002) + d[1])
-            .hold(13.5)
-            .by(21.5, 0.0, carry)
-            .hold(25.5)
-            .by(26.0, 0.0, 0.006)
-            .hold(29.0)
+            .hold(at.carry.0)
+            .by(at.carry.1, 0.0, carry)
+            .hold(at.open.0)
+            .by(at.open.1, 0.0, 0.006)
+            .hold(at.end)
+    };
+    [thumb_path, index_way(1), index_way(2), index_way(3)]
+}
+
+/// Pick and place with tilt for height: thumb and index pinch the block
+/// ([`pinch_paths`]); the device's tilt raises it to the height ceiling of
+/// the [teleop] table, the hand carries it 0.2 m along +y over the step, a
+/// shorter tilt lowers it to 5 mm above the step's top, and thumb and
+/// index open.
+fn pick_place_tilt(s: &Surface) -> TraceBuilder {
+    let at = PinchTimes {
+        carry: (13.5, 21.5),
+        open: (25.5, 26.0),
+        end: 29.0,
     };
     build(
-        &[thumb_path, index_way(1), index_way(2), index_way(3)],
+        &pinch_paths(0.2, &at),
         &[
             // Down to the floor (contact points 25 mm above the table).
             (2.5, 7.0, -30.0),
@@ -233,6 +255,29 @@ fn pick_place_tilt(s: &Surface) -> TraceBuilder {
             (23.0, 24.4, -30.0),
             // Up again, away from the block.
             (27.0, 28.5, 30.0),
+        ],
+        s,
+    )
+}
+
+/// Sliding by a pinch: thumb and index pinch the block ([`pinch_paths`])
+/// at the height floor of the [teleop] table (contact points 25 mm above
+/// the table), the hand slides it 0.2 m along +y with its bottom on the
+/// table (never raised), thumb and index open and a tilt up takes the
+/// fingers away.
+fn slide_pinch(s: &Surface) -> TraceBuilder {
+    let at = PinchTimes {
+        carry: (9.5, 17.5),
+        open: (18.5, 19.0),
+        end: 22.0,
+    };
+    build(
+        &pinch_paths(0.2, &at),
+        &[
+            // Down to the floor (contact points 25 mm above the table).
+            (2.5, 7.0, -30.0),
+            // Up, away from the block once the fingers are open.
+            (20.0, 21.5, 30.0),
         ],
         s,
     )
@@ -282,6 +327,10 @@ const TASKS: &[Task] = &[
     Task {
         name: "pick_place_tilt",
         script: pick_place_tilt,
+    },
+    Task {
+        name: "slide_pinch",
+        script: slide_pinch,
     },
     Task {
         name: "task_a",

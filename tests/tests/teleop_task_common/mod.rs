@@ -5,6 +5,7 @@
 //! and the arm did is collected for the test to judge.
 #![allow(dead_code)]
 
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -23,6 +24,10 @@ pub struct TaskRun {
     /// The arm's wrist position (base_link, m) through the run, as
     /// `arm/state` reported it.
     pub wrist_m: Vec<[f64; 3]>,
+    /// Per object, the highest its bottom-face centre went (base_link z,
+    /// m) and the fingers that held it at some time (`held_by` bits ORed),
+    /// from `emu/world` sampled through the run.
+    pub peaks: BTreeMap<String, (f64, u8)>,
     /// The mapper's per-cycle JSON lines.
     pub cycles: Vec<serde_json::Value>,
     /// The mapper's stderr.
@@ -150,9 +155,23 @@ pub fn run_task(tag: &str, world: &str, trace: &str, config: &str) -> TaskRun {
         })
     };
     let mut wrist_m = Vec::new();
+    let mut peaks = BTreeMap::<String, (f64, u8)>::new();
+    let mut track = |w: &WorldState| {
+        let n = (w.n_objects as usize).min(w.objects.len());
+        for o in &w.objects[..n] {
+            let p = peaks
+                .entry(o.name.as_str().to_string())
+                .or_insert((f64::NEG_INFINITY, 0));
+            p.0 = p.0.max(o.position_m[2]);
+            p.1 |= o.held_by;
+        }
+    };
     while !done.load(Ordering::SeqCst) {
         if let Some(a) = newest(&arm_sub) {
             wrist_m.push(a.wrist_m);
+        }
+        if let Some(w) = newest(&world_sub) {
+            track(&w);
         }
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -172,6 +191,7 @@ pub fn run_task(tag: &str, world: &str, trace: &str, config: &str) -> TaskRun {
         let Some(w) = newest(&world_sub) else {
             continue;
         };
+        track(&w);
         if let Some(prev) = last {
             let n = w.n_objects as usize;
             let still = (0..n).all(|i| {
@@ -207,6 +227,7 @@ pub fn run_task(tag: &str, world: &str, trace: &str, config: &str) -> TaskRun {
     TaskRun {
         world,
         wrist_m,
+        peaks,
         cycles,
         stderr: teleop.stderr(),
     }
