@@ -267,9 +267,11 @@ fn pick_place_tilt(s: &Surface) -> TraceBuilder {
 /// fingers away.
 fn slide_pinch(s: &Surface) -> TraceBuilder {
     let at = PinchTimes {
-        carry: (9.5, 17.5),
-        open: (18.5, 19.0),
-        end: 22.0,
+        carry: (9.5, 18.5),
+        // Two seconds still before opening: the arm catches up with the
+        // targets (it lags them while carrying).
+        open: (20.5, 21.0),
+        end: 24.0,
     };
     build(
         &pinch_paths(0.2, &at),
@@ -277,7 +279,7 @@ fn slide_pinch(s: &Surface) -> TraceBuilder {
             // Down to the floor (contact points 25 mm above the table).
             (2.5, 7.0, -30.0),
             // Up, away from the block once the fingers are open.
-            (20.0, 21.5, 30.0),
+            (22.0, 23.5, 30.0),
         ],
         s,
     )
