@@ -118,7 +118,10 @@ fn reported(text: &str, service: &str) -> u64 {
 
 /// The recording's duration from the summary (`in 4.0 s`).
 fn seconds(text: &str) -> f64 {
-    let line = text.lines().find(|l| l.contains("recorded ")).expect("summary");
+    let line = text
+        .lines()
+        .find(|l| l.contains("recorded "))
+        .expect("summary");
     let at = line.find(" in ").expect("duration") + 4;
     line[at..]
         .split_whitespace()
@@ -152,7 +155,11 @@ fn check_channels(doc: &Value) {
         doc["channels"]
     );
     for (topic, diff) in doc["keys_ok"].as_object().expect("keys") {
-        assert_eq!(diff, &Value::Array(vec![]), "{topic}: sample keys ≠ schema properties");
+        assert_eq!(
+            diff,
+            &Value::Array(vec![]),
+            "{topic}: sample keys ≠ schema properties"
+        );
     }
     for (topic, ok) in doc["forward"].as_object().expect("forward") {
         assert_eq!(ok, true, "{topic}: log times went back");
@@ -172,16 +179,26 @@ fn a_recording_of_the_running_set_reads_back_with_every_channel_and_its_counts()
     let path = dir.path().join("run.mcap");
     let mut rec = Proc::spawn(
         "dexctl",
-        &["record", "-o", &path.display().to_string(), "--duration-s", "4"],
+        &[
+            "record",
+            "-o",
+            &path.display().to_string(),
+            "--duration-s",
+            "4",
+        ],
         &set.prefix,
         dir.path(),
     );
     // A DIAL run during the recording, for the timeline and the commands.
     std::thread::sleep(Duration::from_millis(500));
-    let script = project_path("scripts/curl_extend.dial").display().to_string();
+    let script = project_path("scripts/curl_extend.dial")
+        .display()
+        .to_string();
     let (st, _, err) = run("dexctl", &["run", &script], &set.prefix);
     assert!(st.success(), "{err}");
-    let status = rec.wait_exit(Duration::from_secs(30)).expect("record ended");
+    let status = rec
+        .wait_exit(Duration::from_secs(30))
+        .expect("record ended");
     let out = rec.stdout();
     assert!(status.success(), "{out}\n{}", rec.stderr());
     let (n, services, dropped) = totals(&out);
@@ -196,9 +213,19 @@ fn a_recording_of_the_running_set_reads_back_with_every_channel_and_its_counts()
         .filter_map(Value::as_u64)
         .sum();
     assert_eq!(total, n, "the file holds what the recorder said it wrote");
-    for t in ["hand/state", "tactile/scan", "arm/state", "system/health", "dial/timeline"] {
+    for t in [
+        "hand/state",
+        "tactile/scan",
+        "arm/state",
+        "system/health",
+        "dial/timeline",
+    ] {
         assert_eq!(count(t), reported(&out, t), "{t}: {out}");
-        assert_eq!(doc["stats"][t].as_u64(), Some(count(t)), "{t}: the summary's statistics");
+        assert_eq!(
+            doc["stats"][t].as_u64(),
+            Some(count(t)),
+            "{t}: the summary's statistics"
+        );
     }
     let secs = seconds(&out);
     let hand = count("hand/state") as f64 / secs;
@@ -207,7 +234,10 @@ fn a_recording_of_the_running_set_reads_back_with_every_channel_and_its_counts()
         "hand/state at {hand:.1}/s over {secs:.2} s: {out}"
     );
     let tactile = count("tactile/scan") as f64 / secs;
-    assert!((80.0..=110.0).contains(&tactile), "tactile/scan at {tactile:.1}/s");
+    assert!(
+        (80.0..=110.0).contains(&tactile),
+        "tactile/scan at {tactile:.1}/s"
+    );
     assert!(count("hand/command") > 0, "the run's hand commands: {out}");
     assert!(count("dial/timeline") > 5, "{out}");
     // Nothing lost at 250 Hz + 100 Hz (a stall of the drain thread longer
@@ -227,10 +257,18 @@ fn up_with_record_holds_the_whole_run_and_finalizes_the_file_on_ctrl_c() {
     let _guard = PrefixGuard(prefix.clone());
     let dir = tempfile::tempdir().expect("tmp");
     let path = dir.path().join("up.mcap");
-    let world = project_path("models/worlds/default.toml").display().to_string();
+    let world = project_path("models/worlds/default.toml")
+        .display()
+        .to_string();
     let mut up = Proc::spawn(
         "dexctl",
-        &["up", "--world", &world, "--record", &path.display().to_string()],
+        &[
+            "up",
+            "--world",
+            &world,
+            "--record",
+            &path.display().to_string(),
+        ],
         &prefix,
         dir.path(),
     );
@@ -241,7 +279,9 @@ fn up_with_record_holds_the_whole_run_and_finalizes_the_file_on_ctrl_c() {
     );
     std::thread::sleep(Duration::from_secs(2));
     up.signal(nix::sys::signal::Signal::SIGINT);
-    let status = up.wait_exit(Duration::from_secs(20)).expect("dexctl up ended");
+    let status = up
+        .wait_exit(Duration::from_secs(20))
+        .expect("dexctl up ended");
     let err = up.stderr();
     assert!(status.success(), "{err}");
     let (n, _, _) = totals(&err);
@@ -254,11 +294,17 @@ fn up_with_record_holds_the_whole_run_and_finalizes_the_file_on_ctrl_c() {
         .filter_map(Value::as_u64)
         .sum();
     assert_eq!(total, n, "{err}");
-    assert!(doc["count"]["hand/state"].as_u64().unwrap_or(0) > 250, "{err}");
+    assert!(
+        doc["count"]["hand/state"].as_u64().unwrap_or(0) > 250,
+        "{err}"
+    );
     // From the set's start: hw_emu's first heartbeat (starting) is in it.
     let health_first = doc["first"]["system/health"].as_u64().expect("heartbeats");
     let hand_first = doc["first"]["hand/state"].as_u64().expect("hand");
-    assert!(health_first < hand_first, "heartbeats before the hand's first state");
+    assert!(
+        health_first < hand_first,
+        "heartbeats before the hand's first state"
+    );
 }
 
 #[test]
@@ -277,10 +323,19 @@ fn bad_arguments_are_refused_naming_what_is_wrong() {
         err.contains("unknown service \"hand/stat\"") && err.contains("tactile/scan"),
         "{err}"
     );
-    assert!(!Path::new(&file).exists(), "nothing written for a refused command");
+    assert!(
+        !Path::new(&file).exists(),
+        "nothing written for a refused command"
+    );
     let (st, _, err) = run(
         "dexctl",
-        &["record", "-o", "/nonexistent-dir/x.mcap", "--duration-s", "1"],
+        &[
+            "record",
+            "-o",
+            "/nonexistent-dir/x.mcap",
+            "--duration-s",
+            "1",
+        ],
         &prefix,
     );
     assert!(!st.success());

@@ -241,8 +241,11 @@ pub struct ChannelSpec {
     pub checks_gaps: bool,
     schema_name: fn() -> &'static str,
     schema: fn() -> serde_json::Value,
-    open: fn(&Ipc, &PubSub, usize) -> Result<Box<dyn Source>, String>,
+    open: OpenFn,
 }
+
+/// Opens a service's subscriber as channel number `usize`.
+type OpenFn = fn(&Ipc, &PubSub, usize) -> Result<Box<dyn Source>, String>;
 
 impl Debug for ChannelSpec {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {

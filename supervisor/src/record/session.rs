@@ -104,9 +104,15 @@ impl Summary {
             let drops = if c.checks_gaps {
                 format!("{} dropped", c.gaps + c.queue_drops)
             } else {
-                format!("{} dropped (no sequence number: gaps not seen)", c.queue_drops)
+                format!(
+                    "{} dropped (no sequence number: gaps not seen)",
+                    c.queue_drops
+                )
             };
-            s.push_str(&format!("  {:<16} {:>8} samples, {drops}\n", c.service, c.written));
+            s.push_str(&format!(
+                "  {:<16} {:>8} samples, {drops}\n",
+                c.service, c.written
+            ));
         }
         if self.late > 0 {
             s.push_str(&format!(
@@ -274,6 +280,12 @@ fn drain_loop(
     tx: &SyncSender<Batch>,
     ready: &std::sync::mpsc::Sender<Result<(), String>>,
 ) -> Vec<(SourceCounts, u64)> {
+    // Samples stamped before the recorder connected are iceoryx2's history
+    // (each publisher's last few, delivered as its connection is made, so
+    // some only after newer samples were written): they precede the
+    // recording and are left out, which keeps every channel's times running
+    // forward.
+    let opened_ns = monotonic_ns();
     let opened = dex_runtime::ipc::Ipc::open("dexctl_record", prefix)
         .map_err(|e| e.to_string())
         .and_then(|ipc| {
@@ -309,6 +321,7 @@ fn drain_loop(
                 eprintln!("dexctl record: {e}; that service is no longer recorded");
             }
         }
+        msgs.retain(|m| m.time_ns >= opened_ns);
         let batch = Batch { now_ns, msgs };
         let sent = if last {
             tx.send(batch).map_err(|e| e.0)
@@ -424,7 +437,6 @@ fn write_loop(
     while let Some(Reverse(Held(m, _))) = heap.pop() {
         write(m, &mut end);
     }
-    drop(write);
     if let Err(e) = w.finish()
         && end.error.is_none()
     {
