@@ -133,7 +133,7 @@
   function fingerOf(session) {
     const fs = teleop && teleop.fingers;
     if (!Array.isArray(fs)) return -1;
-    const f = fs.find(f => f && f.session === session && f.source === undefined || f && f.session === session);
+    const f = fs.find(f => f && f.session === session);
     return f ? f.finger : -1;
   }
 
@@ -167,7 +167,11 @@
       g.fillText(f >= 0 ? Dex.FINGERS[f] : "#" + c.id, c.x * w, c.y * h - 46);
     }
     const n = cursors.size;
-    $("fingers").textContent = n ? n + (n === 1 ? " touch" : " touches") : "no touches: thumb first";
+    // The fingers the mapper registered, named as it named them.
+    const named = [...cursors.values()].map(c => fingerOf(c.id)).filter(f => f >= 0).sort().map(f => Dex.FINGERS[f]);
+    $("fingers").textContent = n
+      ? n + (n === 1 ? " touch" : " touches") + (named.length ? ": " + named.join(", ") : "")
+      : "no touches: thumb first";
     if (teleop) {
       $("height").textContent = teleop.height_m != null ? "height " + (teleop.height_m * 1000).toFixed(0) + " mm" : "height –";
       $("hold").textContent = teleop.hold ? "HOLD: " + teleop.hold : "moving";

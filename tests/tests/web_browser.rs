@@ -109,12 +109,26 @@ fn touch_moves_the_fingertip_and_the_console_shows_the_pads_and_latches_the_stop
         .touch(&touch, "touchStart", &px(&[thumb, index_f]))
         .expect("index down");
     std::thread::sleep(Duration::from_millis(400));
-    assert_eq!(
-        browser
-            .eval(&touch, "document.getElementById('fingers').textContent")
-            .expect("eval"),
-        "2 touches",
-        "the page did not take both touches as pointers"
+    let fingers = browser
+        .eval(&touch, "document.getElementById('fingers').textContent")
+        .expect("eval");
+    assert!(
+        fingers.as_str().is_some_and(|t| t.starts_with("2 touches")),
+        "the page did not take both touches as pointers: {fingers}"
+    );
+    // The mapper's view (teleop/state, through the server's documents):
+    // the touches named thumb and index as registered, and a hold line
+    // from the mapper, not "no mapper state".
+    assert!(
+        browser.wait_for(
+            &touch,
+            "document.getElementById('fingers').textContent === '2 touches: thumb, index' \
+             && document.getElementById('hold').textContent !== 'no mapper state'",
+            Duration::from_secs(5)
+        ),
+        "the touch page did not show the mapper's registration: {:?} / {:?}",
+        browser.eval(&touch, "document.getElementById('fingers').textContent"),
+        browser.eval(&touch, "document.getElementById('hold').textContent"),
     );
     let mut after = before;
     let mut moved = false;

@@ -23,6 +23,7 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use shm_layout::health::ProcessState;
 use shm_layout::services::{self, PubSub};
+use shm_layout::teleop::{TeleopState, margin};
 use shm_layout::{arm, emu, hand, monotonic_ns, tactile};
 use tokio::sync::watch;
 
@@ -97,7 +98,39 @@ struct Sources {
     tactile: Latest<tactile::TactileScan>,
     arm: Latest<arm::ArmState>,
     world: Latest<emu::WorldState>,
+    teleop: Latest<TeleopState>,
     restarts: Restarts,
+}
+
+/// A `teleop/state` older than this is no mapper state (the mapper
+/// publishes every cycle, at least at its rate).
+const TELEOP_FRESH_NS: u64 = 500_000_000;
+
+/// What the touch page draws of the mapper's cycle: the registered fingers
+/// by TUIO session, the margin width, the edge-scroll direction on the
+/// surface (x right, y down: −1, 0 or +1 each, while it scrolls), the
+/// region's height (z of base_link, m) and the hold reason (`null` while it
+/// moves). `null` when no mapper published for 0.5 s.
+fn teleop_view(t: Option<&TeleopState>, now_ns: u64) -> Value {
+    let Some(t) = t.filter(|t| now_ns.saturating_sub(t.time_ns) < TELEOP_FRESH_NS) else {
+        return Value::Null;
+    };
+    let fingers: Vec<Value> = t
+        .fingers
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| f.down != 0)
+        .map(|(i, f)| json!({"finger": i, "name": f.name.as_str(), "session": f.session}))
+        .collect();
+    let on = |bit: u8| t.scrolling != 0 && t.margins & bit != 0;
+    let dir = |neg: u8, pos: u8| i8::from(on(pos)) - i8::from(on(neg));
+    json!({
+        "fingers": fingers,
+        "margin": t.margin_width,
+        "scroll": [dir(margin::LEFT, margin::RIGHT), dir(margin::TOP, margin::BOTTOM)],
+        "height_m": t.region_z_m,
+        "hold": (t.hold != 0).then(|| t.hold_text.as_str().to_string()),
+    })
 }
 
 impl Sources {
@@ -108,13 +141,18 @@ impl Sources {
             tactile: Latest::new(ipc, &services::TACTILE_SCAN)?,
             arm: Latest::new(ipc, &services::ARM_STATE)?,
             world: Latest::new(ipc, &services::EMU_WORLD)?,
+            teleop: Latest::new(ipc, &services::TELEOP_STATE)?,
             restarts: Restarts::default(),
         })
     }
 
     fn poll(&mut self) -> u64 {
         self.board.poll();
-        self.hand.poll() + self.tactile.poll() + self.arm.poll() + self.world.poll()
+        self.hand.poll()
+            + self.tactile.poll()
+            + self.arm.poll()
+            + self.world.poll()
+            + self.teleop.poll()
     }
 
     /// The document of this moment.
@@ -138,6 +176,7 @@ impl Sources {
             "tactile": self.tactile.json(),
             "arm": self.arm.json(),
             "world": self.world.json(),
+            "teleop": teleop_view(self.teleop.value.as_ref(), monotonic_ns()),
             "server": extra,
         })
         .to_string()
