@@ -115,18 +115,30 @@ fn newest<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
 /// Runs task `trace` (a path in the project, e.g. `models/traces/task_c.trace`)
 /// on the set of `world`, `dexctl teleop` configured by `config`.
 pub fn run_task(tag: &str, world: &str, trace: &str, config: &str) -> TaskRun {
+    run_task_with(tag, world, trace, Some(config))
+}
+
+/// [`run_task`], with the mapper's defaults when `config` is `None`.
+pub fn run_task_with(tag: &str, world: &str, trace: &str, config: Option<&str>) -> TaskRun {
     let records = load_trace(&project_path(trace)).expect("the committed trace");
     let set = EmulatedSet::up(tag, world);
     let dir = tempfile::tempdir().expect("tmp");
     let port = free_udp_port();
     let addr = format!("127.0.0.1:{port}");
-    let config = project_path(config).display().to_string();
-    let mut teleop = Proc::spawn(
-        "dexctl",
-        &["teleop", "--tuio", &addr, "--config", &config, "--json"],
-        &set.prefix,
-        dir.path(),
-    );
+    let mut args = vec![
+        "teleop".to_string(),
+        "--tuio".into(),
+        addr.clone(),
+        "--json".into(),
+    ];
+    if let Some(c) = config {
+        args.extend([
+            "--config".to_string(),
+            project_path(c).display().to_string(),
+        ]);
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut teleop = Proc::spawn("dexctl", &args, &set.prefix, dir.path());
     assert!(
         wait_until(Duration::from_secs(20), || teleop
             .stdout()
