@@ -261,15 +261,9 @@ fn a_tracker_restarting_its_fseq_from_0_and_from_1_keeps_driving_the_hand() {
         k += n;
         replay(&records, teleop.addr).expect("replay");
         applied += n;
-        assert!(
-            wait_until(Duration::from_secs(30), || teleop
-                .last()
-                .is_some_and(|l| l["tuio"]["frames"].as_u64() == Some(applied))),
-            "phase {p}: the mapper applied {} frames, not {applied}",
-            teleop
-                .last()
-                .map_or("no line".into(), |l| l["tuio"].to_string())
-        );
+        if let Err(tuio) = teleop.wait_frames(applied) {
+            panic!("phase {p}: the mapper applied {tuio} frames, not {applied}");
+        }
         desired.push(hand.desired(THUMB));
     }
     let (lines, _) = teleop.stop();
@@ -377,15 +371,9 @@ fn two_trackers_at_once_neither_mix_nor_mark_each_others_frames_late() {
     records.sort_by_key(|r| r.t_ns);
     replay(&records, teleop.addr).expect("replay");
     let total = records.len() as u64;
-    assert!(
-        wait_until(Duration::from_secs(30), || teleop
-            .last()
-            .is_some_and(|l| l["tuio"]["frames"].as_u64() == Some(total))),
-        "the mapper applied {} of {total} frames",
-        teleop
-            .last()
-            .map_or("no line".into(), |l| l["tuio"].to_string())
-    );
+    if let Err(tuio) = teleop.wait_frames(total) {
+        panic!("the mapper applied {tuio} of {total} frames");
+    }
     let last = teleop.last().expect("a line");
     let (index1, middle1) = (hand.desired(INDEX), hand.desired(MIDDLE));
     let (lines, _) = teleop.stop();

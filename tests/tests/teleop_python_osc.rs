@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 mod teleop_support;
 
-use dex_tests::{EmulatedSet, wait_until};
+use dex_tests::EmulatedSet;
 use supervisor::teleop::listener::TuioListener;
 use supervisor::teleop::tuio::{CursorEvent, TuioDecoder};
 use teleop_support::{HandWatch, Teleop, change, fingers};
@@ -178,15 +178,9 @@ fn python_osc_as_a_tracker_drives_the_mapper_and_the_emulated_hand() {
         .trim()
         .parse()
         .expect("the tracker prints its frame count");
-    assert!(
-        wait_until(Duration::from_secs(30), || teleop
-            .last()
-            .is_some_and(|l| l["tuio"]["frames"].as_u64() == Some(sent))),
-        "the mapper applied {} of {sent} frames",
-        teleop
-            .last()
-            .map_or("no line".into(), |l| l["tuio"].to_string())
-    );
+    if let Err(tuio) = teleop.wait_frames(sent) {
+        panic!("the mapper applied {tuio} of {sent} frames");
+    }
     std::thread::sleep(Duration::from_millis(300));
     let after = hand.joints(1);
     let last = teleop.last().expect("a line");

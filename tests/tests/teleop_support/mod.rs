@@ -63,6 +63,21 @@ impl Teleop {
         out.lines().rev().find_map(|l| serde_json::from_str(l).ok())
     }
 
+    /// Waits (up to 30 s) until the mapper has applied `frames` TUIO
+    /// frames; otherwise the newest line's `tuio` member, for the message.
+    pub fn wait_frames(&self, frames: u64) -> Result<(), String> {
+        let applied = wait_until(Duration::from_secs(30), || {
+            self.last()
+                .is_some_and(|l| l["tuio"]["frames"].as_u64() == Some(frames))
+        });
+        if applied {
+            return Ok(());
+        }
+        Err(self
+            .last()
+            .map_or("no line".into(), |l| l["tuio"].to_string()))
+    }
+
     /// Whether the process still runs.
     pub fn running(&mut self) -> bool {
         matches!(self.proc.child.try_wait(), Ok(None))
