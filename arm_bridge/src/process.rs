@@ -349,6 +349,11 @@ impl Bridge {
                     "already streaming (the real-time path mode of request {running} goes on; send stream_stop to end it)"
                 ),
             ),
+            // Not streaming: a stop never waits in the queue (the queue is
+            // not served while a stream runs, so a stop queued behind its
+            // start would leave the arm in the path mode for good). It
+            // cancels every stream start still waiting there instead.
+            ArmCommandKind::StreamStop => self.cancel_queued_streams(c.request_id),
             _ if self.estop => self.finish(
                 c.request_id,
                 ArmOutcome::Failed,
@@ -359,6 +364,36 @@ impl Bridge {
             }
             _ => self.queue.push_back(c),
         }
+    }
+
+    /// `stream_stop` `id` while no stream runs: the stream starts waiting
+    /// in the queue are taken out (failed: cancelled) and the stop is done.
+    fn cancel_queued_streams(&mut self, id: u64) {
+        let start = ArmCommandKind::StreamStart.as_u8();
+        let mut cancelled = Vec::new();
+        self.queue.retain(|q| {
+            let hit = q.kind == start;
+            if hit {
+                cancelled.push(q.request_id);
+            }
+            !hit
+        });
+        for &s in &cancelled {
+            let m =
+                format!("cancelled by stream_stop (request {id}) before the path mode was entered");
+            self.finish(s, ArmOutcome::Failed, &m);
+        }
+        let m = match cancelled.as_slice() {
+            [] => "not in the real-time path mode".to_string(),
+            ids => format!(
+                "not in the real-time path mode; cancelled the queued stream_start {}",
+                ids.iter()
+                    .map(u64::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        };
+        self.finish(id, ArmOutcome::Done, &m);
     }
 
     /// The id of the stream start whose path mode runs (not a descent).

@@ -166,13 +166,15 @@ pub const LATENCY_PONG: PubSub = PubSub {
     max_subscribers: 2,
 };
 
-/// Every publish-subscribe service, for `dexctl echo`.
+/// Every publish-subscribe service but the latency tool's own pair, for
+/// `dexctl echo` and `dexctl record`.
 pub const ALL_PUBSUB: &[PubSub] = &[
     HAND_STATE,
     HAND_COMMAND,
     TACTILE_SCAN,
     ARM_STATE,
     ARM_COMMAND,
+    ARM_REPLY,
     SYSTEM_HEALTH,
     SYSTEM_ESTOP,
     EMU_WORLD,

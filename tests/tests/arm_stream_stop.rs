@@ -174,3 +174,47 @@ fn the_estop_ends_a_stream_and_refuses_a_new_one() {
     stream.join().unwrap();
     emu.shutdown();
 }
+
+#[test]
+fn a_stop_cancels_a_start_still_waiting_in_the_queue() {
+    let mut setup = Setup::start("armstreamcancel", |_| vec![]);
+    let Setup { client: c, .. } = &mut setup;
+    let s = c.request(
+        command(ArmCommandKind::Monitor, "SPEED 20"),
+        Duration::from_secs(10),
+    );
+    assert_eq!(outcome(&s), ArmOutcome::Done, "{}", s.message);
+    // A move keeps the bridge busy, so the start waits in the queue when
+    // the stop comes.
+    let mv = c.send(command(ArmCommandKind::MoveTo, "block_place"));
+    let start = c.send(command(ArmCommandKind::StreamStart, ""));
+    let stop = c.send(command(ArmCommandKind::StreamStop, ""));
+    let s = c
+        .wait_outcome(stop, Duration::from_secs(2))
+        .expect("the stop is answered at once, not queued");
+    assert_eq!(outcome(&s), ArmOutcome::Done, "{}", s.message);
+    assert!(
+        s.message
+            .as_str()
+            .contains(&format!("cancelled the queued stream_start {start}")),
+        "{}",
+        s.message
+    );
+    let s = c
+        .wait_outcome(start, Duration::from_secs(1))
+        .expect("the cancelled start has its outcome");
+    assert_eq!(outcome(&s), ArmOutcome::Failed, "{}", s.message);
+    assert!(s.message.as_str().contains("cancelled"), "{}", s.message);
+    // The move goes on to its end; the path mode is never entered after it.
+    let s = c
+        .wait_outcome(mv, Duration::from_secs(60))
+        .expect("the move ends");
+    assert_eq!(outcome(&s), ArmOutcome::Done, "{}", s.message);
+    let t = std::time::Instant::now();
+    while t.elapsed() < Duration::from_millis(600) {
+        if let Some(s) = c.poll() {
+            assert_eq!(s.alter_mode, 0, "the cancelled stream started: {s:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}

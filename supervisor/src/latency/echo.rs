@@ -38,6 +38,7 @@ pub fn echo(prefix: &str, opts: &EchoOpts) -> anyhow::Result<()> {
         "tactile/scan" => run::<tactile::TactileScan>(&ipc, &spec, opts),
         "arm/state" => run::<arm::ArmState>(&ipc, &spec, opts),
         "arm/command" => run::<arm::ArmCommand>(&ipc, &spec, opts),
+        "arm/reply" => run::<arm::ArmReply>(&ipc, &spec, opts),
         "system/health" => run::<health::Health>(&ipc, &spec, opts),
         "system/estop" => run::<health::EStop>(&ipc, &spec, opts),
         "emu/world" => run::<emu::WorldState>(&ipc, &spec, opts),

@@ -4,7 +4,7 @@
 use std::time::{Duration, Instant};
 
 use dex_runtime::ipc::Ipc;
-use shm_layout::emu::WorldState;
+use shm_layout::emu::{ObjectState, WorldState};
 use shm_layout::services;
 
 /// Waits up to `wait` for the newest world sample.
@@ -46,12 +46,12 @@ pub fn render(w: &WorldState) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "world {}: step {}, t = {:.2} s, table top at z = {:.3} m",
-        w.world_file, w.step, w.sim_time_s, w.table_top_m
+        "world {}: step {}, t = {:.2} s, table top at z = {:.3} m, robot links that touched the table: {}",
+        w.world_file, w.step, w.sim_time_s, w.table_top_m, w.table_touches
     );
     let _ = writeln!(
         out,
-        "{:<16} {:<9} {:>8} {:>8} {:>8} {:>7} {:>7} {:>7} {:<8} {:<5} {:>7} {:>7}",
+        "{:<16} {:<9} {:>8} {:>8} {:>8} {:>7} {:>7} {:>7} {:<8} {:<5} {:>7} {:>7} {:<7} TOUCHING",
         "OBJECT",
         "KIND",
         "X m",
@@ -63,16 +63,18 @@ pub fn render(w: &WorldState) -> String {
         "HELD BY",
         "TABLE",
         "UNSCR°",
-        "MAXTLT°"
+        "MAXTLT°",
+        "ROBOT"
     );
-    for o in w.objects.iter().take(w.n_objects as usize) {
+    let objects = &w.objects[..(w.n_objects as usize).min(w.objects.len())];
+    for o in objects {
         let held: String = (0..4)
             .filter(|f| o.held_by & (1 << f) != 0)
             .map(|f| char::from(b'0' + f as u8))
             .collect();
         let _ = writeln!(
             out,
-            "{:<16} {:<9} {:>8.4} {:>8.4} {:>8.4} {:>7.1} {:>7.1} {:>7.1} {:<8} {:<5} {:>7.0} {:>7.1}",
+            "{:<16} {:<9} {:>8.4} {:>8.4} {:>8.4} {:>7.1} {:>7.1} {:>7.1} {:<8} {:<5} {:>7.0} {:>7.1} {:<7} {}",
             o.name.as_str(),
             o.kind.as_str(),
             o.position_m[0],
@@ -88,8 +90,74 @@ pub fn render(w: &WorldState) -> String {
             },
             if o.on_table != 0 { "yes" } else { "no" },
             o.unscrewed_deg,
-            o.max_tilt_deg
+            o.max_tilt_deg,
+            // Whether any robot link has touched it in the run.
+            if o.touched_by_robot != 0 {
+                "touched"
+            } else {
+                "-"
+            },
+            touching(o.touching, objects)
         );
     }
     out
+}
+
+/// The names of the objects `bits` marks (bit j = `objects[j]`), or `-`.
+fn touching(bits: u16, objects: &[ObjectState]) -> String {
+    let names: Vec<&str> = objects
+        .iter()
+        .enumerate()
+        .filter(|(j, _)| *j < 16 && bits & (1 << j) != 0)
+        .map(|(_, o)| o.name.as_str())
+        .collect();
+    if names.is_empty() {
+        "-".to_string()
+    } else {
+        names.join(",")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_text_shows_touches_and_which_objects_touch() {
+        let mut w = WorldState {
+            step: 7,
+            sim_time_s: 1.5,
+            table_top_m: 0.1,
+            n_objects: 3,
+            table_touches: 2,
+            world_file: Default::default(),
+            objects: [ObjectState::default(); shm_layout::emu::MAX_OBJECTS],
+            joint_rad: [0.0; shm_layout::emu::ROBOT_JOINTS],
+        };
+        for (i, name) in ["a", "b", "c"].iter().enumerate() {
+            w.objects[i].name.set(name);
+            w.objects[i].kind.set("block");
+        }
+        w.objects[0].touching = 0b110;
+        w.objects[1].touching = 0b001;
+        w.objects[2].touching = 0b001;
+        w.objects[1].touched_by_robot = 1;
+        let text = render(&w);
+        assert!(
+            text.contains("robot links that touched the table: 2"),
+            "{text}"
+        );
+        // The last two columns: ROBOT and TOUCHING.
+        let tail = |n: &str| {
+            let l = text
+                .lines()
+                .find(|l| l.starts_with(&format!("{n} ")))
+                .unwrap_or_else(|| panic!("no line for {n}: {text}"));
+            let cols: Vec<&str> = l.split_whitespace().collect();
+            cols[cols.len() - 2..].join(" ")
+        };
+        assert_eq!(tail("a"), "- b,c", "{text}");
+        assert_eq!(tail("b"), "touched a", "{text}");
+        assert_eq!(tail("c"), "- a", "{text}");
+    }
 }
