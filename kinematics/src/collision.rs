@@ -62,6 +62,14 @@ pub enum CollisionError {
         /// What it was.
         found: String,
     },
+    /// A scene object's name is empty, `table`, or an earlier object's.
+    #[error("scene object #{index}: {message}")]
+    BadName {
+        /// Which object (0-based, as in [`SceneDesc::objects`]).
+        index: usize,
+        /// What is wrong with its name.
+        message: String,
+    },
     /// An option names a link the model does not have.
     #[error("collision check option {option}: the model has no link {link:?}")]
     UnknownLink {
@@ -85,16 +93,19 @@ pub enum CollisionError {
 // ---------------------------------------------------------------- scene
 
 /// The table in a scene description: a slab whose top is the plane objects
-/// stand on.
+/// stand on. Every value is checked as it is read (finite, in range), so a
+/// TOML reader reports a bad one at its line and column.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TableDesc {
-    /// Height of the top above `base_link` (m).
+    /// Height of the top above `base_link` (m, within ±[`MAX_REACH_M`]).
+    #[serde(deserialize_with = "de::coordinate")]
     pub top_height: f64,
-    /// Extent along x and y (m).
+    /// Extent along x and y (m, each above 0 up to [`MAX_SIZE_M`]).
+    #[serde(deserialize_with = "de::size2")]
     pub size: [f64; 2],
     /// Centre of the top in x and y (m).
-    #[serde(default = "default_centre")]
+    #[serde(default = "default_centre", deserialize_with = "de::point2")]
     pub centre: [f64; 2],
 }
 
@@ -102,11 +113,24 @@ fn default_centre() -> [f64; 2] {
     [0.5, 0.0]
 }
 
+/// The largest size a scene item may have along any axis (m).
+pub const MAX_SIZE_M: f64 = 10.0;
+/// How far from `base_link` a scene item may stand along any axis (m).
+pub const MAX_REACH_M: f64 = 10.0;
+
 /// One object in a scene description. Positions are of the bottom-face
 /// centre (m, base frame), as in the emulator's world files and
-/// `emu/world`; `yaw_deg` turns it about the vertical.
+/// `emu/world`; `yaw_deg` turns it about the vertical. A fixed obstacle of
+/// a lab is one of these too: a wall or a shelf is a block (it may stand
+/// below the table top, on the floor, or hang in the air: `position` is
+/// where its bottom face is), a camera post an upright cylinder.
+///
+/// Read from TOML as a table with `kind = "block"` (`size`) or
+/// `kind = "cylinder"` (`radius`, `height`), `name`, `position` and
+/// optionally `yaw_deg`; each value is checked as it is read, a key the
+/// kind does not take or one it lacks is refused by name.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+#[serde(try_from = "de::RawObject")]
 pub enum ObjectDesc {
     /// A box standing on one face.
     Block {
@@ -117,7 +141,6 @@ pub enum ObjectDesc {
         /// Bottom-face centre (m).
         position: [f64; 3],
         /// Yaw (degrees).
-        #[serde(default)]
         yaw_deg: f64,
     },
     /// An upright cylinder.
@@ -131,12 +154,20 @@ pub enum ObjectDesc {
         /// Bottom-face centre (m).
         position: [f64; 3],
         /// Yaw (degrees; a cylinder does not care).
-        #[serde(default)]
         yaw_deg: f64,
     },
 }
 
-/// A scene as a manifest or a tool writes it:
+impl ObjectDesc {
+    /// The object's name.
+    pub fn name(&self) -> &str {
+        match self {
+            ObjectDesc::Block { name, .. } | ObjectDesc::Cylinder { name, .. } => name,
+        }
+    }
+}
+
+/// A scene as a manifest or a tool writes it (m, `base_link` frame: z up):
 /// ```toml
 /// [table]
 /// top_height = 0.10
@@ -148,6 +179,8 @@ pub enum ObjectDesc {
 /// size = [0.04, 0.04, 0.04]
 /// position = [0.5, 0.1, 0.10]
 /// ```
+/// Object names are unique and none is `table` (the table's name in a
+/// collision report): [`SceneDesc::check_names`].
 #[derive(Debug, Clone, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SceneDesc {
@@ -157,6 +190,195 @@ pub struct SceneDesc {
     /// The objects.
     #[serde(default)]
     pub objects: Vec<ObjectDesc>,
+}
+
+impl SceneDesc {
+    /// Refuses an object name that is empty, `table`, or an earlier
+    /// object's: reports name what they hit, so each must say one thing.
+    pub fn check_names(&self) -> Result<(), CollisionError> {
+        for (index, o) in self.objects.iter().enumerate() {
+            let name = o.name();
+            let why = if name.is_empty() {
+                Some("an object needs a name".to_string())
+            } else if name == "table" {
+                Some("`table` is the table's name; give the object another".to_string())
+            } else {
+                self.objects[..index]
+                    .iter()
+                    .position(|p| p.name() == name)
+                    .map(|first| format!("object #{first} already has the name {name:?}"))
+            };
+            if let Some(message) = why {
+                return Err(CollisionError::BadName { index, message });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What the TOML reader of a scene checks as it reads.
+mod de {
+    use serde::{Deserialize, Deserializer};
+
+    use super::{MAX_REACH_M, MAX_SIZE_M, ObjectDesc};
+
+    fn check<E: serde::de::Error>(
+        v: &[f64],
+        ok: impl Fn(f64) -> bool,
+        what: &str,
+    ) -> Result<(), E> {
+        if v.iter().all(|&x| x.is_finite() && ok(x)) {
+            return Ok(());
+        }
+        let found = match v {
+            [x] => format!("{x}"),
+            _ => format!("{v:?}"),
+        };
+        Err(E::custom(format!("expected {what}, found {found}")))
+    }
+
+    fn size_ok(x: f64) -> bool {
+        x > 0.0 && x <= MAX_SIZE_M
+    }
+
+    fn reach_ok(x: f64) -> bool {
+        x.abs() <= MAX_REACH_M
+    }
+
+    pub(super) fn coordinate<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        let v = f64::deserialize(d)?;
+        check(
+            &[v],
+            reach_ok,
+            &format!("a height in metres within ±{MAX_REACH_M}"),
+        )?;
+        Ok(v)
+    }
+
+    pub(super) fn size2<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
+        let v = <[f64; 2]>::deserialize(d)?;
+        check(
+            &v,
+            size_ok,
+            &format!("[x, y] in metres, each above 0 up to {MAX_SIZE_M}"),
+        )?;
+        Ok(v)
+    }
+
+    pub(super) fn point2<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
+        let v = <[f64; 2]>::deserialize(d)?;
+        check(
+            &v,
+            reach_ok,
+            &format!("[x, y] in metres, each within ±{MAX_REACH_M}"),
+        )?;
+        Ok(v)
+    }
+
+    fn point3<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; 3], D::Error> {
+        let v = <[f64; 3]>::deserialize(d)?;
+        check(
+            &v,
+            reach_ok,
+            &format!("[x, y, z] in metres, each within ±{MAX_REACH_M}"),
+        )?;
+        Ok(v)
+    }
+
+    fn size3<'de, D: Deserializer<'de>>(d: D) -> Result<Option<[f64; 3]>, D::Error> {
+        let v = <[f64; 3]>::deserialize(d)?;
+        check(
+            &v,
+            size_ok,
+            &format!("[x, y, z] in metres, each above 0 up to {MAX_SIZE_M}"),
+        )?;
+        Ok(Some(v))
+    }
+
+    fn length<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+        let v = f64::deserialize(d)?;
+        check(
+            &[v],
+            size_ok,
+            &format!("a length in metres above 0 up to {MAX_SIZE_M}"),
+        )?;
+        Ok(Some(v))
+    }
+
+    fn yaw<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        let v = f64::deserialize(d)?;
+        check(&[v], |x| x.abs() <= 360.0, "degrees within ±360")?;
+        Ok(v)
+    }
+
+    /// The kinds of object.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+    #[serde(rename_all = "lowercase")]
+    pub(super) enum Kind {
+        Block,
+        Cylinder,
+    }
+
+    /// An object as written, before its kind's keys are checked.
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub(super) struct RawObject {
+        kind: Kind,
+        name: String,
+        #[serde(default, deserialize_with = "size3")]
+        size: Option<[f64; 3]>,
+        #[serde(default, deserialize_with = "length")]
+        radius: Option<f64>,
+        #[serde(default, deserialize_with = "length")]
+        height: Option<f64>,
+        #[serde(deserialize_with = "point3")]
+        position: [f64; 3],
+        #[serde(default, deserialize_with = "yaw")]
+        yaw_deg: f64,
+    }
+
+    impl TryFrom<RawObject> for ObjectDesc {
+        type Error = String;
+
+        fn try_from(o: RawObject) -> Result<Self, String> {
+            let RawObject {
+                kind,
+                name,
+                size,
+                radius,
+                height,
+                position,
+                yaw_deg,
+            } = o;
+            match (kind, size, radius, height) {
+                (Kind::Block, Some(size), None, None) => Ok(ObjectDesc::Block {
+                    name,
+                    size,
+                    position,
+                    yaw_deg,
+                }),
+                (Kind::Block, None, _, _) => Err(format!(
+                    "object {name:?}: a block needs `size` = [x, y, z] in metres"
+                )),
+                (Kind::Block, Some(_), _, _) => Err(format!(
+                    "object {name:?}: a block takes `size`, not `radius` or `height` (those are a cylinder's)"
+                )),
+                (Kind::Cylinder, None, Some(radius), Some(height)) => Ok(ObjectDesc::Cylinder {
+                    name,
+                    radius,
+                    height,
+                    position,
+                    yaw_deg,
+                }),
+                (Kind::Cylinder, Some(_), _, _) => Err(format!(
+                    "object {name:?}: a cylinder takes `radius` and `height`, not `size` (a block's)"
+                )),
+                (Kind::Cylinder, None, _, _) => Err(format!(
+                    "object {name:?}: a cylinder needs `radius` and `height` in metres"
+                )),
+            }
+        }
+    }
 }
 
 /// A solid of the scene or of the robot, ready for parry.
@@ -223,6 +445,7 @@ impl Scene {
 
     /// The scene a description gives, checked.
     pub fn from_desc(desc: &SceneDesc) -> Result<Scene, CollisionError> {
+        desc.check_names()?;
         let mut scene = Scene::new();
         if let Some(t) = &desc.table {
             finite("table", "top_height", &[t.top_height], false)?;
@@ -311,6 +534,12 @@ impl Scene {
     /// reallocating names' storage for the list itself).
     pub fn clear(&mut self) {
         self.items.clear();
+    }
+
+    /// Adds every item of `other` (say, a lab's fixed obstacles to a scene
+    /// refilled from a newer sample of what moves).
+    pub fn extend_from(&mut self, other: &Scene) {
+        self.items.extend(other.items.iter().cloned());
     }
 
     /// Number of items (the table counts as one).

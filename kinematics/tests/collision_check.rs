@@ -243,18 +243,80 @@ fn a_scene_description_loads_from_toml_and_bad_values_name_the_item() {
         (0..3).map(|i| scene.name(i)).collect::<Vec<_>>(),
         ["table", "block", "can"]
     );
-    let bad = text.replace("radius = 0.02", "radius = -0.02");
-    let desc: SceneDesc = match toml::from_str(&bad) {
+    // Read from TOML, a bad value is refused where it stands, saying what
+    // was expected; a key the kind lacks or does not take, by name.
+    for (from, to, want) in [
+        (
+            "radius = 0.02",
+            "radius = -0.02",
+            "a length in metres above 0",
+        ),
+        (
+            "size = [0.9, 1.2]",
+            "size = [0.9, nan]",
+            "[x, y] in metres, each above 0",
+        ),
+        ("yaw_deg = 30", "yaw = 30", "unknown field `yaw`"),
+        (
+            "kind = \"cylinder\"",
+            "kind = \"cone\"",
+            "unknown variant `cone`",
+        ),
+        (
+            "radius = 0.02",
+            "size = [0.02, 0.02, 0.1]",
+            "a cylinder takes `radius` and `height`, not `size`",
+        ),
+        (
+            "size = [0.04, 0.04, 0.04]",
+            "radius = 0.02",
+            "a block needs `size`",
+        ),
+    ] {
+        let bad = text.replace(from, to);
+        let err = toml::from_str::<SceneDesc>(&bad)
+            .err()
+            .map(|e| e.to_string());
+        assert!(
+            err.as_ref().is_some_and(|e| e.contains(want)),
+            "{to}: {err:?}"
+        );
+    }
+    // Built in code, the same checks hold when the scene is made.
+    let mut desc: SceneDesc = match toml::from_str(text) {
         Ok(d) => d,
         Err(e) => panic!("{e}"),
     };
+    if let Some(kinematics::collision::ObjectDesc::Cylinder { radius, .. }) =
+        desc.objects.get_mut(1)
+    {
+        *radius = -0.02;
+    }
     let err = Scene::from_desc(&desc).err();
     assert!(
         matches!(&err, Some(CollisionError::BadScene { item, key: "radius", .. }) if item == "object \"can\""),
         "{err:?}"
     );
-    let typo = text.replace("yaw_deg = 30", "yaw = 30");
-    assert!(toml::from_str::<SceneDesc>(&typo).is_err());
+    // Names: unique, and not the table's.
+    let twice = text.replace("name = \"can\"", "name = \"block\"");
+    let desc: SceneDesc = match toml::from_str(&twice) {
+        Ok(d) => d,
+        Err(e) => panic!("{e}"),
+    };
+    let err = Scene::from_desc(&desc).err();
+    assert!(
+        matches!(&err, Some(CollisionError::BadName { index: 1, message }) if message.contains("object #0 already has the name \"block\"")),
+        "{err:?}"
+    );
+    let table = text.replace("name = \"can\"", "name = \"table\"");
+    let desc: SceneDesc = match toml::from_str(&table) {
+        Ok(d) => d,
+        Err(e) => panic!("{e}"),
+    };
+    assert!(matches!(
+        desc.check_names(),
+        Err(CollisionError::BadName { index: 1, .. })
+    ));
 }
 
 #[test]

@@ -238,6 +238,30 @@ pub fn line_col(src: &str, offset: usize) -> (usize, usize) {
     (line, col)
 }
 
+/// Where the value of dotted key `key` (`teleop.scene.objects[2].name`)
+/// stands in `src`, for a value checked after the whole manifest was read
+/// (a check that involves more than one value).
+pub fn value_span(src: &str, key: &str) -> Option<std::ops::Range<usize>> {
+    use toml::de::{DeTable, DeValue};
+    let root = DeTable::parse(src).ok()?;
+    let mut span = root.span();
+    let top = DeValue::Table(root.into_inner());
+    let mut value = &top;
+    for part in key.split('.') {
+        let (name, indices) = part.split_once('[').unwrap_or((part, ""));
+        let next = value.get(name)?;
+        span = next.span();
+        value = next.get_ref();
+        for index in indices.split('[').filter(|i| !i.is_empty()) {
+            let i: usize = index.strip_suffix(']')?.parse().ok()?;
+            let next = value.get(i)?;
+            span = next.span();
+            value = next.get_ref();
+        }
+    }
+    Some(span)
+}
+
 /// Parses manifest text; `file` names it in errors, `base_dir` anchors its
 /// relative paths. Checks the values too (see [`Loaded::validate`]).
 pub fn parse(src: &str, file: &str, base_dir: &Path) -> Result<Loaded, ManifestError> {
@@ -398,10 +422,11 @@ impl Loaded {
     pub fn validate(&self) -> Result<(), ManifestError> {
         let m = &self.manifest;
         if let Some(Err(e)) = m.teleop.as_ref().map(|t| t.validate()) {
+            let key = format!("teleop.{}", e.key);
             return Err(ManifestError {
                 file: self.file.clone(),
-                line_col: None,
-                key: format!("teleop.{}", e.key),
+                line_col: value_span(&self.source, &key).map(|s| line_col(&self.source, s.start)),
+                key,
                 message: e.message,
             });
         }
@@ -658,7 +683,10 @@ mod tests {
         let e = err("[teleop]\nscroll = 1\n");
         assert!(e.starts_with("set.toml:2:1: key `teleop.scroll`"), "{e}");
         let e = err("[teleop]\nheight_min_m = 0.3\nheight_max_m = 0.2\n");
-        assert!(e.starts_with("set.toml: key `teleop.height_max_m`"), "{e}");
+        assert!(
+            e.starts_with("set.toml:3:16: key `teleop.height_max_m`"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -26,9 +26,12 @@
 //! | `tilt_alpha` | 0.1 | gravity low-pass weight per sample |
 //! | `tilt_dead_zone_deg` | 15 | no vertical motion within ± this pitch |
 //! | `tilt_speed_m_s` | 0.03 | vertical speed outside the dead zone |
+//! | `scene_source` | `"auto"` | which scene a step is checked against: see [`SceneSource`] |
+//! | `[teleop.scene]` | none | the lab's known scene: a `[teleop.scene.table]` and `[[teleop.scene.objects]]` ([`kinematics::collision::SceneDesc`]; m, base_link frame) |
 
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 
+use kinematics::collision::{CollisionError, SceneDesc};
 use serde::{Deserialize, Deserializer, de::Error as _};
 
 use super::mapping::{MappingParams, Placement};
@@ -53,6 +56,28 @@ pub enum FirstTouch {
     Fingertip,
     /// The touch's surface position mapped into the region.
     Absolute,
+}
+
+/// Which scene the mapper checks each step against (link–link pairs are
+/// checked whatever it is).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SceneSource {
+    /// `[teleop.scene]` and `emu/world` as there are: with both, the
+    /// world's table and objects (what moves) plus the manifest's objects
+    /// as fixed obstacles (the manifest's table is not used: the world's
+    /// is the one its objects stand on); the manifest's scene alone where
+    /// the set publishes no `emu/world` (real hardware); the world's alone
+    /// without `[teleop.scene]`; neither: the table taken at z = 0 and
+    /// link–link pairs only, with a warning.
+    #[default]
+    Auto,
+    /// `[teleop.scene]` only (required), `emu/world` not read even where
+    /// the set publishes one: the scene real hardware will have, tried on
+    /// the emulators.
+    Manifest,
+    /// `emu/world` only (the set must publish one); `[teleop.scene]` not used.
+    World,
 }
 
 /// The hand at the mapper's start, what the defaults are taken from.
@@ -128,6 +153,9 @@ pub struct TeleopConfig {
     pub tilt_dead_zone_deg: f64,
     #[serde(deserialize_with = "speed")]
     pub tilt_speed_m_s: f64,
+    pub scene_source: SceneSource,
+    /// The lab's scene (`[teleop.scene]`), base_link frame, m.
+    pub scene: Option<SceneDesc>,
 }
 
 impl Default for TeleopConfig {
@@ -156,6 +184,8 @@ impl Default for TeleopConfig {
             tilt_alpha: m.tilt.alpha,
             tilt_dead_zone_deg: m.tilt.dead_zone_deg,
             tilt_speed_m_s: m.tilt.speed_m_s,
+            scene_source: SceneSource::Auto,
+            scene: None,
         }
     }
 }
@@ -164,8 +194,9 @@ impl Default for TeleopConfig {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("key `teleop.{key}`: {message}")]
 pub struct ConfigError {
-    /// The key at fault, without the `teleop.` prefix.
-    pub key: &'static str,
+    /// The key at fault, without the `teleop.` prefix
+    /// (`height_max_m`, `scene.objects[2].name`).
+    pub key: String,
     /// What was found and what is expected.
     pub message: String,
 }
@@ -181,13 +212,31 @@ impl TeleopConfig {
 
     /// Checks what one key alone cannot (each key's range is checked as it is read).
     pub fn validate(&self) -> Result<(), ConfigError> {
-        match self.height_max_m {
-            Some(max) if max <= self.height_min_m => Err(ConfigError {
-                key: "height_max_m",
+        if let Some(max) = self.height_max_m
+            && max <= self.height_min_m
+        {
+            return Err(ConfigError {
+                key: "height_max_m".into(),
                 message: format!(
                     "expected more than height_min_m ({} m), found {max} m",
                     self.height_min_m
                 ),
+            });
+        }
+        if self.scene_source == SceneSource::Manifest && self.scene.is_none() {
+            return Err(ConfigError {
+                key: "scene_source".into(),
+                message: "\"manifest\" checks against the manifest's scene, and there is no [teleop.scene] table".into(),
+            });
+        }
+        match self.scene.as_ref().map(SceneDesc::check_names) {
+            Some(Err(CollisionError::BadName { index, message })) => Err(ConfigError {
+                key: format!("scene.objects[{index}].name"),
+                message,
+            }),
+            Some(Err(e)) => Err(ConfigError {
+                key: "scene".into(),
+                message: e.to_string(),
             }),
             _ => Ok(()),
         }
@@ -465,5 +514,174 @@ mod tests {
         assert!((cfg.mapping().yaw_rad - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         assert_eq!(cfg.registration().reacquire_radius, 0.2);
         assert_eq!(cfg.mapping().tilt.dead_zone_deg, 15.0);
+    }
+
+    /// A lab's scene as a manifest gives it.
+    const LAB: &str = r#"[teleop]
+scene_source = "manifest"
+
+[teleop.scene.table]
+top_height = 0.08
+size = [0.9, 1.2]
+centre = [0.55, 0.0]
+
+[[teleop.scene.objects]]
+kind = "block"
+name = "wall"
+size = [0.02, 1.2, 0.6]
+position = [0.95, 0.0, 0.08]
+yaw_deg = 5
+
+[[teleop.scene.objects]]
+kind = "cylinder"
+name = "camera_post"
+radius = 0.03
+height = 1.0
+position = [0.3, -0.45, 0.08]
+"#;
+
+    fn manifest(src: &str) -> Result<TeleopConfig, String> {
+        crate::launch::manifest::parse(src, "lab.toml", std::path::Path::new("/lab"))
+            .map(|l| l.manifest.teleop.expect("a [teleop] table"))
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn a_scene_in_the_manifest_reads_into_its_description() {
+        use kinematics::collision::{ObjectDesc, TableDesc};
+        let cfg = manifest(LAB).unwrap();
+        assert_eq!(cfg.scene_source, SceneSource::Manifest);
+        let want = SceneDesc {
+            table: Some(TableDesc {
+                top_height: 0.08,
+                size: [0.9, 1.2],
+                centre: [0.55, 0.0],
+            }),
+            objects: vec![
+                ObjectDesc::Block {
+                    name: "wall".into(),
+                    size: [0.02, 1.2, 0.6],
+                    position: [0.95, 0.0, 0.08],
+                    yaw_deg: 5.0,
+                },
+                ObjectDesc::Cylinder {
+                    name: "camera_post".into(),
+                    radius: 0.03,
+                    height: 1.0,
+                    position: [0.3, -0.45, 0.08],
+                    yaw_deg: 0.0,
+                },
+            ],
+        };
+        assert_eq!(cfg.scene, Some(want));
+        // The rest stays at its defaults; without a scene the source is auto.
+        assert_eq!(cfg.rate_hz, 100);
+        let plain = manifest("[teleop]\n").unwrap();
+        assert_eq!((plain.scene_source, plain.scene), (SceneSource::Auto, None));
+    }
+
+    #[test]
+    fn a_bad_scene_is_refused_at_its_file_line_and_column_naming_the_key() {
+        for (from, to, want) in [
+            // A wrong key: its line, column 1.
+            (
+                "top_height = 0.08",
+                "top_hieght = 0.08",
+                "lab.toml:5:1: key `teleop.scene.table.top_hieght`: unknown field `top_hieght`",
+            ),
+            // A non-finite size: the value.
+            (
+                "size = [0.02, 1.2, 0.6]",
+                "size = [0.02, nan, 0.6]",
+                "lab.toml:12:8: key `teleop.scene.objects[0].size`: expected [x, y, z] in metres, each above 0 up to 10, found [0.02, NaN, 0.6]",
+            ),
+            // A negative one.
+            (
+                "radius = 0.03",
+                "radius = -0.03",
+                "lab.toml:19:10: key `teleop.scene.objects[1].radius`: expected a length in metres above 0 up to 10, found -0.03",
+            ),
+            (
+                "size = [0.9, 1.2]",
+                "size = [0.9, -1.2]",
+                "lab.toml:6:8: key `teleop.scene.table.size`: expected [x, y] in metres, each above 0 up to 10, found [0.9, -1.2]",
+            ),
+            (
+                "top_height = 0.08",
+                "top_height = inf",
+                "lab.toml:5:14: key `teleop.scene.table.top_height`: expected a height in metres within ±10, found inf",
+            ),
+            // An unknown kind.
+            (
+                "kind = \"cylinder\"",
+                "kind = \"cone\"",
+                "lab.toml:17:8: key `teleop.scene.objects[1].kind`: unknown variant `cone`, expected `block` or `cylinder`",
+            ),
+            // A key the kind does not take.
+            (
+                "yaw_deg = 5",
+                "yaw = 5",
+                "lab.toml:14:1: key `teleop.scene.objects[0].yaw`: unknown field `yaw`",
+            ),
+            // A duplicate name: the second one.
+            (
+                "name = \"camera_post\"",
+                "name = \"wall\"",
+                "lab.toml:18:8: key `teleop.scene.objects[1].name`: object #0 already has the name \"wall\"",
+            ),
+            (
+                "name = \"camera_post\"",
+                "name = \"table\"",
+                "lab.toml:18:8: key `teleop.scene.objects[1].name`: `table` is the table's name",
+            ),
+            (
+                "scene_source = \"manifest\"",
+                "scene_source = \"lab\"",
+                "lab.toml:2:16: key `teleop.scene_source`: unknown variant `lab`, expected one of `auto`, `manifest`, `world`",
+            ),
+        ] {
+            assert!(LAB.contains(from), "{from}");
+            let e = manifest(&LAB.replacen(from, to, 1)).unwrap_err();
+            assert!(e.starts_with(want), "{to}:\n got  {e}\n want {want}");
+        }
+        // A block without its size, a cylinder with one: the object's table.
+        let e = manifest(&LAB.replacen("size = [0.02, 1.2, 0.6]\n", "", 1)).unwrap_err();
+        assert!(e.starts_with("lab.toml:"), "{e}");
+        assert!(
+            e.contains("key `teleop.scene.objects[0]`: object \"wall\": a block needs `size`"),
+            "{e}"
+        );
+        // "manifest" with no scene to check against.
+        let e = manifest("[teleop]\nscene_source = \"manifest\"\n").unwrap_err();
+        assert!(
+            e.starts_with("lab.toml:2:16: key `teleop.scene_source`: \"manifest\" checks against the manifest's scene, and there is no [teleop.scene] table"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_shipped_real_hardware_manifest_parses_and_the_readme_shows_it() {
+        let path = kinematics::project_path("models/manifests/real_hardware.toml");
+        let l = crate::launch::manifest::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        assert!(!l.manifest.hw_emu.enabled);
+        let t = l.manifest.teleop.expect("[teleop]");
+        assert_eq!(t.scene_source, SceneSource::Manifest);
+        let desc = t.scene.expect("[teleop.scene]");
+        assert_eq!(desc.table.map(|t| t.top_height), Some(0.10));
+        let names: Vec<&str> = desc.objects.iter().map(|o| o.name()).collect();
+        assert_eq!(names, ["wall", "camera_post", "vice"]);
+        let scene = kinematics::Scene::from_desc(&desc).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(scene.len(), 4);
+        // The README's "Real hardware" section shows the file from its
+        // first table on, as it is.
+        let text = std::fs::read_to_string(&path).expect("read the manifest");
+        let shown = &text[text.find("[hw_emu]").expect("[hw_emu]")..];
+        let readme =
+            std::fs::read_to_string(kinematics::project_path("README.md")).expect("README");
+        assert!(
+            readme.contains(shown),
+            "README.md's \"Real hardware\" example is not {} from [hw_emu] on",
+            path.display()
+        );
     }
 }

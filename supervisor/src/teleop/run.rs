@@ -8,6 +8,12 @@
 //! exception: the arm goes on to the last accepted configuration (a whole
 //! configuration checked collision-free), so the next step starts from it.
 //!
+//! The scene every step is checked against is chosen at the start by
+//! `teleop.scene_source` ([`SceneSource`]) from the manifest's
+//! `[teleop.scene]` and the set's `emu/world`, and named in one line on
+//! stderr (the source, the table height, the objects); `emu/world`'s
+//! objects are refreshed every cycle, the manifest's stay where they are.
+//!
 //! Output: a compact status line on stderr every 0.2 s (fingers down,
 //! region, residuals, condition number, the hold and why, bad input
 //! dropped), or with `--json` one JSON object per cycle on stdout (its
@@ -22,12 +28,13 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use dex_runtime::ipc::Ipc;
 use dex_runtime::runner::RunContext;
+use kinematics::collision::SceneDesc;
 use kinematics::{ARM_JOINTS, CONVENTIONAL_DOF, FINGERS, Robot, Scene};
 use shm_layout::emu::{ObjectState, WorldState};
 use shm_layout::health::ProcessState;
 use shm_layout::{monotonic_ns, services};
 
-use super::config::TeleopConfig;
+use super::config::{SceneSource, TeleopConfig};
 use super::drive::{Drive, DriveConfig, WholeBodyQ};
 use super::listener::TuioListener;
 use super::mapper::{Cycle, Hold, Mapper};
@@ -108,6 +115,138 @@ fn world_of(
     None
 }
 
+/// The scene the mapper checks against, chosen at the start by
+/// `scene_source` (see [`SceneSource`]) from `[teleop.scene]` and the
+/// first `emu/world` sample.
+#[derive(Debug)]
+struct SceneChoice {
+    /// The scene to start with.
+    scene: Scene,
+    /// The table top (base_link z, m): the height clamp's floor.
+    table_z_m: f64,
+    /// Whether each `emu/world` sample refills the scene.
+    follow_world: bool,
+    /// The manifest's objects, added after every refill (fixed obstacles).
+    fixed: Scene,
+    /// What `dexctl teleop` says at the start: the source, the table
+    /// height, the objects' names.
+    line: String,
+}
+
+/// The names of a scene's items other than the table, for the start line.
+fn object_names(scene: &Scene) -> String {
+    let names: Vec<&str> = (0..scene.len())
+        .map(|i| scene.name(i))
+        .filter(|n| *n != "table")
+        .collect();
+    if names.is_empty() {
+        "none".into()
+    } else {
+        names.join(", ")
+    }
+}
+
+/// Applies the rule of [`SceneSource`] to the manifest's scene and the
+/// world's first sample (`None`: the set publishes no `emu/world`, or it
+/// was not read).
+fn choose_scene(cfg: &TeleopConfig, world: Option<&WorldState>) -> anyhow::Result<SceneChoice> {
+    let manifest = match cfg.scene_source {
+        SceneSource::World => None,
+        SceneSource::Auto | SceneSource::Manifest => cfg.scene.as_ref(),
+    };
+    let world = match cfg.scene_source {
+        SceneSource::Manifest => None,
+        SceneSource::Auto | SceneSource::World => world,
+    };
+    let built = |desc: &SceneDesc| Scene::from_desc(desc).context("[teleop.scene]");
+    match (world, manifest) {
+        (None, None) if cfg.scene_source == SceneSource::World => anyhow::bail!(
+            "teleop.scene_source = \"world\": this set publishes no emu/world (only the emulators do); use \"manifest\" with a [teleop.scene] table, or \"auto\""
+        ),
+        (None, None) => Ok(SceneChoice {
+            scene: Scene::new(),
+            table_z_m: 0.0,
+            follow_world: false,
+            fixed: Scene::new(),
+            line: "scene: none (no emu/world on this set and no [teleop.scene]): the table is taken at z = 0 and only link–link collisions are checked".into(),
+        }),
+        (None, Some(desc)) => {
+            let scene = built(desc)?;
+            let table = match &desc.table {
+                Some(t) => format!("table top z = {:.3} m", t.top_height),
+                None => "no table (heights from z = 0)".into(),
+            };
+            let line = format!(
+                "scene: the manifest's [teleop.scene]{}: {table}; objects: {}",
+                if world.is_none() && cfg.scene_source == SceneSource::Auto {
+                    " (no emu/world on this set)"
+                } else {
+                    ""
+                },
+                object_names(&scene)
+            );
+            Ok(SceneChoice {
+                table_z_m: desc.table.map_or(0.0, |t| t.top_height),
+                scene,
+                follow_world: false,
+                fixed: Scene::new(),
+                line,
+            })
+        }
+        (Some(w), manifest) => {
+            let mut scene = Scene::new();
+            scene_from_world(w, &mut scene);
+            let mut line = format!(
+                "scene: emu/world: table top z = {:.3} m; objects: {}",
+                w.table_top_m,
+                object_names(&scene)
+            );
+            let fixed = match manifest {
+                Some(desc) => {
+                    let objects = SceneDesc {
+                        table: None,
+                        objects: desc.objects.clone(),
+                    };
+                    let fixed = built(&objects)?;
+                    line.push_str(&format!(
+                        "; fixed, from [teleop.scene]: {}",
+                        object_names(&fixed)
+                    ));
+                    if let Some(t) = &desc.table {
+                        line.push_str(&format!(
+                            " (its table at {:.3} m is not used: the world's is)",
+                            t.top_height
+                        ));
+                    }
+                    let world_names: Vec<&str> = (0..scene.len()).map(|i| scene.name(i)).collect();
+                    let shared: Vec<&str> = desc
+                        .objects
+                        .iter()
+                        .map(|o| o.name())
+                        .filter(|n| world_names.contains(n))
+                        .collect();
+                    if !shared.is_empty() {
+                        line.push_str(&format!(
+                            "; named in both, so a hold on it may mean either: {}",
+                            shared.join(", ")
+                        ));
+                    }
+                    scene.extend_from(&fixed);
+                    fixed
+                }
+                None => Scene::new(),
+            };
+            Ok(SceneChoice {
+                scene,
+                table_z_m: w.table_top_m,
+                follow_world: true,
+                fixed,
+                line,
+            })
+        }
+    }
+}
+
 /// Runs the mapper on the set of `prefix`, TUIO on `tuio` (the config's
 /// address unless given), until SIGINT/SIGTERM.
 pub fn run(
@@ -129,24 +268,17 @@ pub fn run(
         anyhow::bail!("the set reports no joints yet (hand/state and arm/state are needed)");
     }
     let ipc = Ipc::open(crate::launch::plan::TELEOP, prefix)?;
-    let world = world_of(&ipc);
-    let mut scene = Scene::new();
-    let table_z = match &world {
-        Some((_, w)) => {
-            scene_from_world(w, &mut scene);
-            w.table_top_m
-        }
-        None => {
-            eprintln!(
-                "dexctl teleop: no emu/world on this set: the table is taken at z = 0 and only link–link collisions are checked"
-            );
-            0.0
-        }
+    let world = match cfg.scene_source {
+        SceneSource::Manifest => None,
+        SceneSource::Auto | SceneSource::World => world_of(&ipc),
     };
-    let world = world.map(|(sub, _)| sub);
+    let choice = choose_scene(&cfg, world.as_ref().map(|(_, w)| w))?;
+    eprintln!("dexctl teleop: {}", choice.line);
+    let world = world.filter(|_| choice.follow_world).map(|(sub, _)| sub);
+    let fixed = choice.fixed;
     let mut start = vec![0.0; robot.dof()];
     start[..CONVENTIONAL_DOF].copy_from_slice(&actual.q);
-    let mut mapper = Mapper::new(robot, &cfg, &start, table_z, scene)?;
+    let mut mapper = Mapper::new(robot, &cfg, &start, choice.table_z_m, choice.scene)?;
     let mut listener =
         TuioListener::bind(cfg.tuio).with_context(|| format!("listen for TUIO on {}", cfg.tuio))?;
     eprintln!(
@@ -192,6 +324,7 @@ pub fn run(
             }
             if let Some(w) = newest {
                 scene_from_world(&w, mapper.scene_mut());
+                mapper.scene_mut().extend_from(&fixed);
             }
         }
         let estop = drive.poll();
@@ -460,5 +593,111 @@ mod tests {
         let hit = checker.check(&robot, &seed, &scene).expect("a collision");
         let what = hit.describe(&robot, &scene);
         assert!(what.contains("block"), "{what}");
+    }
+
+    fn world(table_top_m: f64, objects: &[ObjectState]) -> WorldState {
+        let mut all = [ObjectState::default(); shm_layout::emu::MAX_OBJECTS];
+        all[..objects.len()].copy_from_slice(objects);
+        WorldState {
+            step: 0,
+            sim_time_s: 0.0,
+            table_top_m,
+            n_objects: objects.len() as u32,
+            table_touches: 0,
+            world_file: FixedText::new("w.toml"),
+            objects: all,
+            joint_rad: [0.0; shm_layout::emu::ROBOT_JOINTS],
+        }
+    }
+
+    /// `[teleop]` with a lab's scene (table at 0.08 m, a wall) and `source`.
+    fn lab(source: &str) -> TeleopConfig {
+        let src = format!(
+            "[teleop]\nscene_source = \"{source}\"\n[teleop.scene.table]\ntop_height = 0.08\nsize = [1.0, 1.0]\n\
+             [[teleop.scene.objects]]\nkind = \"block\"\nname = \"wall\"\nsize = [0.02, 1.0, 0.6]\nposition = [0.9, 0.0, 0.08]\n"
+        );
+        crate::launch::manifest::parse(&src, "lab.toml", std::path::Path::new("/lab"))
+            .expect("manifest")
+            .manifest
+            .teleop
+            .expect("[teleop]")
+    }
+
+    fn names(scene: &Scene) -> Vec<&str> {
+        (0..scene.len()).map(|i| scene.name(i)).collect()
+    }
+
+    #[test]
+    fn without_emu_world_the_manifests_scene_and_its_table_height_are_used() {
+        let c = choose_scene(&lab("auto"), None).expect("scene");
+        assert_eq!(names(&c.scene), ["table", "wall"]);
+        assert_eq!(c.table_z_m, 0.08);
+        assert!(!c.follow_world);
+        assert_eq!(
+            c.line,
+            "scene: the manifest's [teleop.scene] (no emu/world on this set): table top z = 0.080 m; objects: wall"
+        );
+        // "manifest" ignores a world even where there is one.
+        let w = world(
+            0.1,
+            &[object("block", "block", [0.5, 0.1, 0.1], [0.04; 3], 0)],
+        );
+        let c = choose_scene(&lab("manifest"), Some(&w)).expect("scene");
+        assert_eq!(names(&c.scene), ["table", "wall"]);
+        assert_eq!((c.table_z_m, c.follow_world), (0.08, false));
+        assert!(
+            c.line
+                .starts_with("scene: the manifest's [teleop.scene]: table top z = 0.080 m"),
+            "{}",
+            c.line
+        );
+    }
+
+    #[test]
+    fn with_emu_world_its_objects_move_and_the_manifests_stay_as_fixed_obstacles() {
+        let w = world(
+            0.1,
+            &[object("block", "block", [0.5, 0.1, 0.1], [0.04; 3], 0)],
+        );
+        let c = choose_scene(&lab("auto"), Some(&w)).expect("scene");
+        assert_eq!(names(&c.scene), ["table", "block", "wall"]);
+        assert_eq!(names(&c.fixed), ["wall"]);
+        assert_eq!((c.table_z_m, c.follow_world), (0.1, true));
+        assert_eq!(
+            c.line,
+            "scene: emu/world: table top z = 0.100 m; objects: block; fixed, from [teleop.scene]: wall (its table at 0.080 m is not used: the world's is)"
+        );
+        // A refill from a newer sample keeps the fixed ones.
+        let mut scene = c.scene.clone();
+        scene_from_world(&world(0.1, &[]), &mut scene);
+        scene.extend_from(&c.fixed);
+        assert_eq!(names(&scene), ["table", "wall"]);
+        // "world": the manifest's scene is not used.
+        let c = choose_scene(&lab("world"), Some(&w)).expect("scene");
+        assert_eq!(names(&c.scene), ["table", "block"]);
+        assert_eq!(c.fixed.len(), 0);
+    }
+
+    #[test]
+    fn with_neither_the_table_is_at_zero_and_world_without_one_is_refused() {
+        let c = choose_scene(&TeleopConfig::default(), None).expect("scene");
+        assert!(c.scene.is_empty());
+        assert_eq!((c.table_z_m, c.follow_world), (0.0, false));
+        assert!(
+            c.line.contains("only link–link collisions are checked"),
+            "{}",
+            c.line
+        );
+        let e = choose_scene(&lab("world"), None).unwrap_err().to_string();
+        assert!(e.contains("publishes no emu/world"), "{e}");
+        // The world alone without a manifest scene.
+        let w = world(0.12, &[]);
+        let c = choose_scene(&TeleopConfig::default(), Some(&w)).expect("scene");
+        assert_eq!(names(&c.scene), ["table"]);
+        assert_eq!(c.table_z_m, 0.12);
+        assert_eq!(
+            c.line,
+            "scene: emu/world: table top z = 0.120 m; objects: none"
+        );
     }
 }
