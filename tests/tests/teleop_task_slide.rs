@@ -32,6 +32,7 @@ fn slide(tag: &str, world: &str, trace: &str) -> (ObjectState, String) {
 fn assert_on_target(b: &ObjectState, cycles: &str) {
     let [x, y, _] = b.position_m;
     let d = (x - TARGET[0]).hypot(y - TARGET[1]);
+    eprintln!("the block rests {:.1} mm from the target", d * 1e3);
     assert!(
         d < TOLERANCE_M,
         "the block rests at ({x:.4}, {y:.4}) m, {:.1} mm from the target ({}, {}); \

@@ -109,6 +109,10 @@ pub struct LatencyArgs {
     /// TUIO events, one per 10 ms).
     #[arg(long)]
     pub count: Option<u64>,
+    /// touch-can: the fingers down, 1 (the thumb, which slides) or 2 (the
+    /// index too, still beside it).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=touch::MAX_FINGERS as i64))]
+    pub fingers: u8,
     /// Write per path a percentile curve and a time series (PNG and SVG) here.
     #[arg(long, value_name = "DIR")]
     pub plot: Option<PathBuf>,
@@ -268,8 +272,9 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
             PathName::TouchCan => {
                 let h = h.context("hand")?;
                 let a = arm_ports.as_mut().context("arm")?;
-                let (figs, note) = touch::touch_can(prefix, h, a, &log, n, &clock, &tick)
-                    .context("path touch-can")?;
+                let (figs, note) =
+                    touch::touch_can(prefix, h, a, &log, n, args.fingers, &clock, &tick)
+                        .context("path touch-can")?;
                 figures.extend(figs);
                 notes.push(note);
             }

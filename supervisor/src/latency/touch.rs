@@ -71,8 +71,14 @@ const SOURCE: &str = "dexctl-latency@127.0.0.1";
 const FRAME_PERIOD: Duration = Duration::from_millis(10);
 /// Frames with the thumb down and still before the first event.
 const SETTLE_FRAMES: i32 = 150;
-/// Session id of the touch.
+/// Session id of the thumb's touch; the index's (`--fingers 2`) is the next.
 const THUMB_SESSION: i32 = 1;
+/// With two fingers, the settling frames that show the thumb alone before
+/// the index goes down too (registration names fingers in the order they
+/// are placed).
+const THUMB_ALONE_FRAMES: i32 = 20;
+/// Most fingers this path puts down: thumb and index.
+pub(super) const MAX_FINGERS: u8 = 2;
 /// The thumb slides by this per event (0.4 mm up the default region's
 /// 0.2 m) ...
 const STEP: f32 = 0.002;
@@ -100,6 +106,8 @@ struct CycleLine {
     fseq: Option<i32>,
     /// The thumb's commanded joints, rad.
     finger_q: [f64; JOINTS_PER_FINGER],
+    /// When it published its `hand/command` stream request (monotonic ns).
+    hand_sent_ns: Option<u64>,
 }
 
 impl CycleLine {
@@ -124,6 +132,7 @@ impl CycleLine {
             hold: v["hold"].as_str().map(str::to_string),
             fseq,
             finger_q,
+            hand_sent_ns: v["hand_sent_ns"].as_u64(),
         })
     }
 }
@@ -253,9 +262,9 @@ impl MapperProc {
     }
 
     /// Where the default control region maps the start configuration's
-    /// thumb tip (normalized surface x right, y down), from the first
-    /// line's `tips_m` and `origin_xy_m`.
-    fn thumb_on_surface(&self) -> anyhow::Result<[f32; 2]> {
+    /// tip of finger `f` (normalized surface x right, y down), from the
+    /// first line's `tips_m` and `origin_xy_m`.
+    fn tip_on_surface(&self, f: usize) -> anyhow::Result<[f32; 2]> {
         let first = self.first.lock().ok().and_then(|f| f.clone());
         let first = first.context("touch-can: the mapper's first line is not JSON")?;
         let num = |v: &serde_json::Value| {
@@ -267,10 +276,7 @@ impl MapperProc {
             num(&first["origin_xy_m"][0])?,
             num(&first["origin_xy_m"][1])?,
         ];
-        let t = [
-            num(&first["tips_m"][THUMB][0])?,
-            num(&first["tips_m"][THUMB][1])?,
-        ];
+        let t = [num(&first["tips_m"][f][0])?, num(&first["tips_m"][f][1])?];
         Ok(surface_of(t, origin))
     }
 
@@ -332,10 +338,16 @@ fn touch_at(start: [f32; 2], k: u64) -> [f32; 2] {
     [start[0], start[1] - STEP * steps as f32]
 }
 
-/// One probe frame: the thumb at `at`.
-fn frame(fseq: i32, at: [f32; 2]) -> Vec<u8> {
-    let thumb = SetArgs::at(THUMB_SESSION, at[0], at[1]);
-    cursor_bundle(Some(SOURCE), &[THUMB_SESSION], &[thumb], fseq)
+/// One probe frame: the thumb at `at`, and the index still at `index`
+/// when it is down.
+fn frame(fseq: i32, at: [f32; 2], index: Option<[f32; 2]>) -> Vec<u8> {
+    let mut alive = vec![THUMB_SESSION];
+    let mut sets = vec![SetArgs::at(THUMB_SESSION, at[0], at[1])];
+    if let Some([x, y]) = index {
+        alive.push(THUMB_SESSION + 1);
+        sets.push(SetArgs::at(THUMB_SESSION + 1, x, y));
+    }
+    cursor_bundle(Some(SOURCE), &alive, &sets, fseq)
 }
 
 /// The same target on the wire (every joint the same count).
@@ -376,15 +388,60 @@ impl TouchTally {
     }
 }
 
+/// Where a measured event's time went: sent → the mapper woke with it
+/// (`udp`), → its cycle published the `hand/command` request (`mapper`),
+/// → the SYNC on the bus of the servo cycle that sent the frame (`wait`,
+/// from the publish of the target the frame carries — the event's cycle's,
+/// or a later one's, so the parts need not add up to the total when a later
+/// cycle's target went first; 0 when the request came after that SYNC but
+/// before the servo read it) → the frame on the bus (`cycle`: the servo's
+/// gather and compute, and the device's receipt).
+struct Parts {
+    udp: Figure,
+    mapper: Figure,
+    wait: Figure,
+    cycle: Figure,
+}
+
+impl Parts {
+    fn new() -> Self {
+        Self {
+            udp: Figure::new(
+                "touch-udp",
+                "touch-can's first part: bundle sent → the mapper's loop woke with it",
+            ),
+            mapper: Figure::new(
+                "touch-mapper",
+                "touch-can's second part: the mapper woke → its hand/command stream request published",
+            ),
+            wait: Figure::new(
+                "touch-wait",
+                "touch-can's third part: hand/command published → SYNC on the bus of the servo cycle that sent it",
+            ),
+            cycle: Figure::new(
+                "touch-cycle",
+                "touch-can's fourth part: that SYNC on the bus → the POSITION_CMD carrying the target on the bus",
+            ),
+        }
+    }
+
+    fn into_vec(self) -> Vec<Figure> {
+        vec![self.udp, self.mapper, self.wait, self.cycle]
+    }
+}
+
 /// Matches events (fseq, send time ns) with the mapper's cycle lines and
 /// the thumb's POSITION_CMDs on the bus ((time ns, targets), time order)
-/// into `fig`. Pure, so it is tested without a set.
+/// into `fig`, and their parts into `parts` (`syncs`: the SYNCs' times on
+/// the bus, in order). Pure, so it is tested without a set.
 fn match_events(
     events: &[(i32, u64)],
     lines: &[CycleLine],
     thumb_frames: &[(u64, [f64; JOINTS_PER_FINGER])],
+    syncs: &[u64],
     clock: &RunClock,
     fig: &mut Figure,
+    parts: &mut Parts,
 ) -> TouchTally {
     let mut tally = TouchTally {
         events: events.len() as u64,
@@ -426,20 +483,38 @@ fn match_events(
         // later cycle's may be the first to reach the bus), each from when
         // its cycle woke, leaving out any that reads on the wire as the
         // target in force before the event.
-        let made: Vec<(u64, [f64; JOINTS_PER_FINGER])> = lines[i..]
+        let made: Vec<&CycleLine> = lines[i..]
             .iter()
             .filter(|l| l.moved)
             .take_while(|l| l.woke_ns <= sent + window)
             .filter(|l| !old.is_some_and(|b| same_on_wire(&b, &l.finger_q)))
-            .map(|l| (l.woke_ns, l.finger_q))
             .collect();
         let from = thumb_frames.partition_point(|(t, _)| *t < sent);
         let hit = thumb_frames[from..]
             .iter()
             .take_while(|(t, _)| *t <= sent + window)
-            .find(|(t, q)| made.iter().any(|(w, m)| w <= t && carries(q, m)));
+            .find_map(|(t, q)| {
+                let m = made
+                    .iter()
+                    .find(|m| m.woke_ns <= *t && carries(q, &m.finger_q))?;
+                Some((*t, *m))
+            });
         match hit {
-            Some((t, _)) => fig.record(t - sent, clock.at(sent)),
+            Some((t, m)) => {
+                let at = clock.at(sent);
+                fig.record(t - sent, at);
+                parts.udp.record(line.woke_ns.saturating_sub(sent), at);
+                if let Some(p) = line.hand_sent_ns {
+                    parts.mapper.record(p.saturating_sub(line.woke_ns), at);
+                }
+                let sync = syncs[..syncs.partition_point(|&s| s <= t)].last();
+                if let Some(&sync) = sync {
+                    if let Some(p) = m.hand_sent_ns {
+                        parts.wait.record(sync.saturating_sub(p), at);
+                    }
+                    parts.cycle.record(t - sync, at);
+                }
+            }
             None => tally.no_frame += 1,
         }
     }
@@ -447,13 +522,24 @@ fn match_events(
     tally
 }
 
-/// The mapper loop's period error: |interval between consecutive tick
-/// cycles − `period`| (when the loop woke for each), over the runs of
+/// The cycles [`period_error`] measures between.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Between {
+    /// Consecutive tick cycles (idle: the tick alone drives the loop).
+    Ticks,
+    /// Consecutive cycles of any kind (frames coming at the mapper's rate
+    /// drive the loop; a tick fills in only when one is late).
+    Cycles,
+}
+
+/// The mapper loop's period error: |interval between consecutive cycles
+/// (`between`) − `period`| (when the loop woke for each), over the runs of
 /// consecutive lines that `keep` selects.
 fn period_error(
     fig: &mut Figure,
     lines: &[CycleLine],
     keep: impl Fn(&CycleLine) -> bool,
+    between: Between,
     period: Duration,
     clock: &RunClock,
 ) {
@@ -464,7 +550,7 @@ fn period_error(
             prev = None;
             continue;
         }
-        if !l.tick {
+        if between == Between::Ticks && !l.tick {
             continue;
         }
         if let Some(p) = prev {
@@ -489,9 +575,13 @@ pub(super) fn touch_can(
     arm: &mut Arm,
     log: &ProbeLog,
     count: u64,
+    fingers: u8,
     clock: &RunClock,
     tick: &dyn Fn(),
-) -> anyhow::Result<([Figure; 3], String)> {
+) -> anyhow::Result<(Vec<Figure>, String)> {
+    if !(1..=MAX_FINGERS).contains(&fingers) {
+        bail!("touch-can: --fingers {fingers}: 1 (the thumb) or 2 (thumb and index)");
+    }
     // The same start every run: the arm where it is (kept, and brought
     // back after), the fingers straight.
     // A mapper that ended with the arm in the real-time path mode (its
@@ -499,7 +589,7 @@ pub(super) fn touch_can(
     arm.leave_path_mode()?;
     arm.monitor("HERE latency_touch", Duration::from_secs(3))?;
     straighten(hand)?;
-    let result = drive_mapper(prefix, log, count, clock, tick);
+    let result = drive_mapper(prefix, log, count, fingers, clock, tick);
     let back = arm
         .leave_path_mode()
         .and_then(|()| arm.monitor("DO MOVE latency_touch", Duration::from_secs(30)));
@@ -529,9 +619,10 @@ fn drive_mapper(
     prefix: &str,
     log: &ProbeLog,
     count: u64,
+    fingers: u8,
     clock: &RunClock,
     tick: &dyn Fn(),
-) -> anyhow::Result<([Figure; 3], String)> {
+) -> anyhow::Result<(Vec<Figure>, String)> {
     // The mapper's numbers: the defaults, but the control region at the
     // fingertips' own height (the default keeps it at most 0.25 m above
     // the table, which would first pull every fingertip down).
@@ -541,7 +632,12 @@ fn drive_mapper(
     let mapper = MapperProc::start(prefix, &config);
     let _ = std::fs::remove_file(&config);
     let mapper = mapper?;
-    let start = mapper.thumb_on_surface()?;
+    let start = mapper.tip_on_surface(THUMB)?;
+    let index = if fingers > 1 {
+        Some(mapper.tip_on_surface(THUMB + 1)?)
+    } else {
+        None
+    };
     std::thread::sleep(MAPPER_PERIOD * (count / 10).max(100) as u32);
     let tx = UdpSocket::bind("127.0.0.1:0").context("touch-can: bind a UDP socket")?;
     let mark = log.mark();
@@ -551,7 +647,7 @@ fn drive_mapper(
         std::thread::sleep(next.saturating_duration_since(Instant::now()));
         next += FRAME_PERIOD;
         fseq += 1;
-        let datagram = frame(fseq, at);
+        let datagram = frame(fseq, at, index.filter(|_| fseq > THUMB_ALONE_FRAMES));
         let sent = monotonic_ns();
         tx.send_to(&datagram, mapper.addr)
             .with_context(|| format!("touch-can: send to the mapper on {}", mapper.addr))?;
@@ -587,11 +683,27 @@ fn drive_mapper(
         })
         .collect();
     thumb_frames.sort_by_key(|f| f.0);
+    let mut syncs: Vec<u64> = log
+        .kind_since(mark, EmuProbeKind::CanRx)
+        .iter()
+        .filter(|p| matches!(bus_frame(p), BusFrame::Sync(_)))
+        .map(|p| p.t_ns)
+        .collect();
+    syncs.sort_unstable();
     let mut fig = Figure::new(
         "touch-can",
         "TUIO bundle sent to dexctl teleop (UDP) → first POSITION_CMD on the bus carrying the thumb target the mapper made of it",
     );
-    let t = match_events(&events, &lines, &thumb_frames, clock, &mut fig);
+    let mut parts = Parts::new();
+    let t = match_events(
+        &events,
+        &lines,
+        &thumb_frames,
+        &syncs,
+        clock,
+        &mut fig,
+        &mut parts,
+    );
     let mut idle = Figure::new(
         "mapper-period",
         "dexctl teleop loop, no input: |interval between tick cycles − 10 ms|",
@@ -600,18 +712,20 @@ fn drive_mapper(
         &mut idle,
         &lines,
         |l| l.fseq.is_none(),
+        Between::Ticks,
         MAPPER_PERIOD,
         clock,
     );
     let (first, last) = (events.first().map_or(0, |e| e.0), last);
     let mut busy = Figure::new(
         "mapper-period-touch",
-        "dexctl teleop loop, the thumb down, a bundle every 10 ms: |interval between tick cycles − 10 ms|",
+        "dexctl teleop loop, the thumb down, a bundle every 10 ms: |interval between cycles − 10 ms|",
     );
     period_error(
         &mut busy,
         &lines,
         |l| l.fseq.is_some_and(|f| f >= first && f <= last),
+        Between::Cycles,
         MAPPER_PERIOD,
         clock,
     );
@@ -630,10 +744,15 @@ fn drive_mapper(
         .map(|(w, n)| format!("{n}× {w}"))
         .collect();
     let note = format!(
-        "touch-can: drove a dexctl teleop mapper this tool started (pid {}, TUIO on {}, source {SOURCE:?}, a bundle every {} ms); {} events, lost {} (not applied {}, held {}{}, no frame within {} ms {}); {} not distinguishable on the wire from the target before them (not measured)",
+        "touch-can: drove a dexctl teleop mapper this tool started (pid {}, TUIO on {}, source {SOURCE:?}, a bundle every {} ms, {}); {} events, lost {} (not applied {}, held {}{}, no frame within {} ms {}); {} not distinguishable on the wire from the target before them (not measured)",
         mapper.pid(),
         mapper.addr,
         FRAME_PERIOD.as_millis(),
+        if fingers > 1 {
+            "thumb sliding, index down and still"
+        } else {
+            "the thumb alone"
+        },
         t.events,
         t.lost(),
         t.not_applied,
@@ -648,7 +767,9 @@ fn drive_mapper(
         t.indistinct,
     );
     drop(mapper);
-    Ok(([fig, idle, busy], note))
+    let mut figs = vec![fig, idle, busy];
+    figs.extend(parts.into_vec());
+    Ok((figs, note))
 }
 
 #[cfg(test)]
@@ -705,7 +826,7 @@ mod tests {
     }
 
     #[test]
-    fn the_period_error_is_taken_between_consecutive_tick_cycles_of_a_phase() {
+    fn the_period_error_is_taken_between_consecutive_cycles_of_a_phase() {
         let at = |ms: f64, tick: bool, fseq: Option<i32>| CycleLine {
             woke_ns: (ms * 1e6) as u64,
             tick,
@@ -713,6 +834,7 @@ mod tests {
             hold: None,
             fseq,
             finger_q: [0.0; 4],
+            hand_sent_ns: None,
         };
         let lines = [
             at(0.0, true, None),
@@ -721,7 +843,8 @@ mod tests {
             at(15.0, false, None),
             at(19.9, true, None),
             at(30.0, true, Some(1)),
-            at(41.0, true, Some(2)),
+            at(41.0, false, Some(2)),
+            at(50.5, false, Some(3)),
         ];
         let clock = RunClock { start_ns: 0 };
         let mut idle = Figure::new("idle", "test");
@@ -729,6 +852,7 @@ mod tests {
             &mut idle,
             &lines,
             |l| l.fseq.is_none(),
+            Between::Ticks,
             MAPPER_PERIOD,
             &clock,
         );
@@ -739,11 +863,13 @@ mod tests {
             &mut busy,
             &lines,
             |l| l.fseq.is_some(),
+            Between::Cycles,
             MAPPER_PERIOD,
             &clock,
         );
-        assert_eq!(busy.samples(), 1, "the first line of a phase starts it");
+        assert_eq!(busy.samples(), 2, "the first line of a phase starts it");
         assert!((busy.max_us() - 1000.0).abs() < 1.0);
+        assert!((busy.quantile_us(0.0) - 500.0).abs() < 1.0);
     }
 
     #[test]
@@ -756,6 +882,7 @@ mod tests {
             hold: (!moved).then(|| "collision: a–b".to_string()),
             fseq: Some(fseq),
             finger_q: [q0, 0.1, 0.2, 0.3],
+            hand_sent_ns: moved.then_some(woke_ns + 100),
         };
         let lines = [
             line(500, true, 1, 0.10),
@@ -796,7 +923,12 @@ mod tests {
             (7, 60_000),
         ];
         let mut fig = Figure::new("touch-can", "test");
-        let t = match_events(&events, &lines, &frames, &clock, &mut fig);
+        let mut parts = Parts::new();
+        // SYNCs on the bus, each 1 µs before the frames at 5, 17 and 45 µs.
+        let syncs = [4_000, 16_000, 44_000];
+        let t = match_events(
+            &events, &lines, &frames, &syncs, &clock, &mut fig, &mut parts,
+        );
         assert_eq!(
             t,
             TouchTally {
@@ -815,5 +947,19 @@ mod tests {
         assert!((fig.quantile_us(0.0) - 1.0).abs() < 0.01);
         assert!((fig.quantile_us(0.5) - 5.0).abs() < 0.01);
         assert!((fig.max_us() - 7.0).abs() < 0.01);
+        // The parts: each event's cycle woke 0.5 µs after the send and
+        // published 0.1 µs later; event 5's frame carries the tick cycle's
+        // target, published at 41.1 µs, so its servo part is 3.9 µs.
+        assert_eq!(parts.udp.samples(), 3);
+        assert!((parts.udp.max_us() - 0.5).abs() < 0.01);
+        assert!((parts.mapper.max_us() - 0.1).abs() < 0.01);
+        // Event 1's frame at 1 µs comes before any SYNC: no wait, no cycle.
+        // Event 2: published at 10.6, SYNC at 16, frame at 17 µs; event 5:
+        // published at 41.1, SYNC at 44, frame at 45 µs.
+        assert_eq!(parts.wait.samples(), 2);
+        assert!((parts.wait.quantile_us(0.0) - 2.9).abs() < 0.01);
+        assert!((parts.wait.max_us() - 5.4).abs() < 0.01);
+        assert_eq!(parts.cycle.samples(), 2);
+        assert!((parts.cycle.max_us() - 1.0).abs() < 0.01);
     }
 }

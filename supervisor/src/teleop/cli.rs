@@ -40,6 +40,13 @@ pub struct TeleopArgs {
     /// Print one JSON line per mapper cycle on stdout instead of the status line.
     #[arg(long, conflicts_with_all = ["record", "replay"])]
     pub json: bool,
+    /// Run the mapper loop at normal priority: no SCHED_FIFO, no memory
+    /// lock, no CPU wake-up latency request.
+    #[arg(long)]
+    pub no_realtime: bool,
+    /// The mapper loop's SCHED_FIFO priority (below hand_ctl's servo, 80).
+    #[arg(long, default_value_t = super::run::RT_PRIORITY, value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub rt_priority: i32,
 }
 
 impl TeleopArgs {
@@ -69,7 +76,8 @@ pub fn run(args: &TeleopArgs, prefix: &str) -> anyhow::Result<()> {
     } else {
         super::run::Output::Status
     };
-    super::run::run(prefix, cfg, args.tuio, output)
+    let realtime = (!args.no_realtime).then_some(args.rt_priority);
+    super::run::run(prefix, cfg, args.tuio, output, realtime)
 }
 
 fn record_cmd(addr: SocketAddr, path: &Path, count: Option<u64>) -> anyhow::Result<()> {

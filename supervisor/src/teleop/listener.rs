@@ -5,12 +5,17 @@
 //! The mapper loop waits on "a datagram arrived or the next tick is due":
 //! [`TuioListener::recv_until`] returns the next datagram, or `None` once the
 //! deadline passes, so the loop steps on a frame at once and on its tick
-//! otherwise. Blocking std sockets with a read timeout serve: one socket,
-//! one thread, nothing to multiplex.
+//! otherwise. One socket, one thread, nothing to multiplex: the socket is
+//! non-blocking and the wait is `ppoll(2)` on it with the time left to the
+//! deadline in nanoseconds, a high-resolution timer. (A read timeout,
+//! `SO_RCVTIMEO`, would serve too, but the kernel rounds it up to whole
+//! jiffies — 4 ms at `CONFIG_HZ=250` — so 10 ms ticks came 12 or 16 ms
+//! apart.)
 
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
-use std::time::Instant;
+use std::os::fd::{AsRawFd, RawFd};
+use std::time::{Duration, Instant};
 
 /// Largest datagram accepted (the UDP maximum); longer ones are truncated
 /// by the kernel and then fail to decode, which the decoder counts.
@@ -38,6 +43,7 @@ impl TuioListener {
         let socket = UdpSocket::bind(addr).map_err(|e| {
             io::Error::new(e.kind(), format!("cannot bind the TUIO socket {addr}: {e}"))
         })?;
+        socket.set_nonblocking(true)?;
         Ok(Self {
             socket,
             buf: vec![0; MAX_DATAGRAM],
@@ -53,34 +59,55 @@ impl TuioListener {
     /// it passed first (a deadline already past still takes a datagram
     /// that is waiting). Errors are the socket's, not the sender's.
     pub fn recv_until(&mut self, deadline: Instant) -> io::Result<Option<Datagram<'_>>> {
-        let now = Instant::now();
-        let wait = deadline.saturating_duration_since(now);
-        if wait.is_zero() {
-            self.socket.set_nonblocking(true)?;
-        } else {
-            self.socket.set_nonblocking(false)?;
-            self.socket.set_read_timeout(Some(wait))?;
-        }
-        match self.socket.recv_from(&mut self.buf) {
-            Ok((n, from)) => Ok(Some(Datagram {
-                bytes: &self.buf[..n],
-                from,
-                at: Instant::now(),
-            })),
-            // Timed out, or a signal (Ctrl-C) interrupted the wait.
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    io::ErrorKind::WouldBlock
-                        | io::ErrorKind::TimedOut
-                        | io::ErrorKind::Interrupted
-                ) =>
-            {
-                Ok(None)
+        loop {
+            match self.socket.recv_from(&mut self.buf) {
+                Ok((n, from)) => {
+                    return Ok(Some(Datagram {
+                        bytes: &self.buf[..n],
+                        from,
+                        at: Instant::now(),
+                    }));
+                }
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => return Ok(None),
+                // A previous send_to on this socket that bounced; not ours to act on.
+                Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => return Ok(None),
+                Err(e) => return Err(e),
             }
-            // A previous send_to on this socket that bounced; not ours to act on.
-            Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => Ok(None),
-            Err(e) => Err(e),
+            let left = deadline.saturating_duration_since(Instant::now());
+            // Nothing waiting: past the deadline, or a signal (Ctrl-C)
+            // interrupted the wait, the loop gets its tick.
+            if left.is_zero() || !readable(self.socket.as_raw_fd(), left)? {
+                return Ok(None);
+            }
+        }
+    }
+}
+
+/// Waits until `fd` is readable or `timeout` passes (`ppoll`, nanosecond
+/// timeout). False when the time passed or a signal interrupted the wait.
+fn readable(fd: RawFd, timeout: Duration) -> io::Result<bool> {
+    let ts = libc::timespec {
+        tv_sec: libc::time_t::try_from(timeout.as_secs()).unwrap_or(libc::time_t::MAX),
+        tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
+    };
+    let mut p = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    // SAFETY: one valid pollfd, count 1, a valid timespec, no signal mask.
+    let r = unsafe { libc::ppoll(&mut p, 1, &ts, std::ptr::null()) };
+    match r {
+        0 => Ok(false),
+        r if r > 0 => Ok(true),
+        _ => {
+            let e = io::Error::last_os_error();
+            if e.kind() == io::ErrorKind::Interrupted {
+                Ok(false)
+            } else {
+                Err(e)
+            }
         }
     }
 }
@@ -140,6 +167,28 @@ mod tests {
         assert!(Instant::now() >= deadline);
         // A deadline in the past polls.
         assert!(l.recv_until(deadline).unwrap().is_none());
+    }
+
+    #[test]
+    fn the_wait_ends_at_the_deadline_not_at_a_jiffy() {
+        // A socket read timeout is rounded up to whole jiffies (4 ms at
+        // HZ=250, 10 ms at HZ=100): a 10 ms wait would end ≥ 2 ms late every
+        // time. The median of 21 waits tells the wait's own timer from a
+        // loaded machine's occasional late wake-up.
+        let mut l = loopback();
+        let mut late_us: Vec<u128> = (0..21)
+            .map(|_| {
+                let deadline = Instant::now() + Duration::from_millis(10);
+                assert!(l.recv_until(deadline).unwrap().is_none());
+                Instant::now().duration_since(deadline).as_micros()
+            })
+            .collect();
+        late_us.sort_unstable();
+        let median = late_us[late_us.len() / 2];
+        assert!(
+            median < 1_500,
+            "a 10 ms wait ends {median} µs late at the median (all: {late_us:?})"
+        );
     }
 
     #[test]

@@ -1,7 +1,9 @@
 //! `dexctl teleop`: the mapper loop on a running set. It listens for TUIO
 //! on the configured address, steps the [`Mapper`] as soon as a datagram
-//! applies a frame and at least at `rate_hz` (for scrolling, tilt and
-//! holding), and streams every accepted step through the [`Drive`]: the
+//! applies a frame and on a tick at `rate_hz` when no frame came (for
+//! scrolling, tilt and holding; a frame puts the tick off to
+//! [`TICK_AFTER_FRAME`] periods after it), and streams every accepted step
+//! through the [`Drive`]: the
 //! fingers as a `hand/command` stream, the arm as path-mode increments.
 //! A hold stops both streams once (the hand holds, the arm leaves the path
 //! mode); motion resumes with a new arm stream. A collision hold is the
@@ -39,6 +41,22 @@ const ARM_FRESH: Duration = Duration::from_millis(100);
 /// A stream start that has not put the arm in the path mode after this
 /// long is sent again.
 const ARM_RESTART: Duration = Duration::from_millis(500);
+
+/// After a cycle on a TUIO frame, the next tick is due this many periods
+/// later (after a tick, one period later). A tracker sending at the
+/// mapper's rate (both 100 Hz) is then stepped once per frame: with the
+/// tick due one period after the frame, a frame a little late would find
+/// a tick just before it and be stepped a few µs after it, two steps where
+/// one serves (and half the work on a loaded machine). The tick's work —
+/// scrolling, tilt, the stale-input hold — is integrated over the time
+/// since the cycle before, so a tick a quarter period later changes no
+/// motion; idle, the ticks keep the rate.
+const TICK_AFTER_FRAME: f64 = 1.25;
+
+/// The mapper loop's SCHED_FIFO priority by default: below hand_ctl's
+/// servo (80), so the mapper never delays a servo cycle, above every
+/// process at normal priority, so a loaded machine does not delay a frame.
+pub const RT_PRIORITY: i32 = 70;
 
 /// How the loop reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -109,12 +127,15 @@ fn world_of(
 }
 
 /// Runs the mapper on the set of `prefix`, TUIO on `tuio` (the config's
-/// address unless given), until SIGINT/SIGTERM.
+/// address unless given), until SIGINT/SIGTERM. With `realtime` the loop
+/// runs at that SCHED_FIFO priority, memory locked, as hand_ctl's servo
+/// does (`hand_ctl::rt`; refused, it warns once and runs on).
 pub fn run(
     prefix: &str,
     mut cfg: TeleopConfig,
     tuio: Option<SocketAddr>,
     output: Output,
+    realtime: Option<i32>,
 ) -> anyhow::Result<()> {
     if let Some(a) = tuio {
         cfg.tuio = a;
@@ -160,6 +181,15 @@ pub fn run(
     let mut cx = RunContext::new(&ipc, crate::launch::plan::TELEOP, false)?;
     cx.report(ProcessState::Healthy, "");
     let mut state = super::state::StatePublisher::open(&ipc, &cfg)?;
+    // Set up before the loop (everything above allocated what it needs):
+    // a frame then wakes the loop at once, whatever else the machine runs.
+    let _realtime = realtime.map(|priority| {
+        let (guard, warning) = hand_ctl::rt::make_realtime(priority);
+        if let Some(w) = warning {
+            eprintln!("dexctl teleop: warning: {w}");
+        }
+        guard
+    });
     let period = Duration::from_secs_f64(1.0 / f64::from(cfg.rate_hz));
     let mut next_tick = Instant::now() + period;
     let mut holding = true;
@@ -172,17 +202,23 @@ pub fn run(
         // When the loop woke (a datagram, or the tick's deadline): the
         // period error of the tick cycles is measured on it.
         let woke_ns = monotonic_ns();
-        let due = match received {
+        let frame = match received {
             Some(d) => mapper.feed(d.bytes, woke_ns) > 0,
-            None => true,
+            None => false,
         };
-        let tick = Instant::now() >= next_tick;
-        if tick {
+        let now = Instant::now();
+        let tick = now >= next_tick;
+        if frame {
+            // A frame's cycle puts the tick off: a tracker sending at about
+            // the mapper's rate is stepped once per frame, and the ticks
+            // fill in when frames stop or come slower (see TICK_AFTER_FRAME).
+            next_tick = now + period.mul_f64(TICK_AFTER_FRAME);
+        } else if tick {
             next_tick += period;
-            if next_tick < Instant::now() {
-                next_tick = Instant::now() + period;
+            if next_tick < now {
+                next_tick = now + period;
             }
-        } else if !due {
+        } else {
             continue;
         }
         if let Some(sub) = &world {
@@ -204,9 +240,11 @@ pub fn run(
             .then(|| core::array::from_fn::<f64, ARM_JOINTS, _>(|i| actual.q[i]));
         let cycle = mapper.cycle(monotonic_ns(), arm, estop);
         cycles += 1;
+        let mut hand_sent_ns = None;
         if cycle.moved {
             let q: WholeBodyQ = core::array::from_fn(|i| mapper.q()[i]);
             let mut sent = drive.hand_from(&q).map(|_| ());
+            hand_sent_ns = sent.is_ok().then(monotonic_ns);
             // (Re)start the arm's stream after a hold, and again when a
             // start did not take (the bridge was busy or refused it): the
             // fingers alone would otherwise make up for an arm that never
@@ -246,7 +284,11 @@ pub fn run(
         state.publish(&mapper, &cycle, cycles, drive.publish_failures());
         match output {
             Output::Json => {
-                let woke = Woke { ns: woke_ns, tick };
+                let woke = Woke {
+                    ns: woke_ns,
+                    tick,
+                    hand_sent_ns,
+                };
                 println!(
                     "{}",
                     json(&mapper, &cycle, cycles, woke, device_error.as_deref())
@@ -318,14 +360,16 @@ fn status(c: &Cycle) -> String {
     s
 }
 
-/// One cycle as JSON.
-/// When a cycle's loop iteration woke, and whether the tick was due.
+/// When a cycle's loop iteration woke, whether the tick was due, and when
+/// its `hand/command` stream request was published (if it sent one).
 #[derive(Debug, Clone, Copy)]
 struct Woke {
     ns: u64,
     tick: bool,
+    hand_sent_ns: Option<u64>,
 }
 
+/// One cycle as JSON.
 fn json(
     m: &Mapper,
     c: &Cycle,
@@ -344,6 +388,7 @@ fn json(
         "t_ns": monotonic_ns(),
         "woke_ns": woke.ns,
         "tick": woke.tick,
+        "hand_sent_ns": woke.hand_sent_ns,
         "targets": c.targets.active,
         "tips_m": tips,
         "origin_xy_m": c.targets.origin_xy_m,
