@@ -47,10 +47,13 @@ const ARM_RESTART: Duration = Duration::from_millis(500);
 /// mapper's rate (both 100 Hz) is then stepped once per frame: with the
 /// tick due one period after the frame, a frame a little late would find
 /// a tick just before it and be stepped a few µs after it, two steps where
-/// one serves (and half the work on a loaded machine). The tick's work —
-/// scrolling, tilt, the stale-input hold — is integrated over the time
-/// since the cycle before, so a tick a quarter period later changes no
-/// motion; idle, the ticks keep the rate.
+/// one serves (and twice the work on a loaded machine). The tick's work —
+/// scrolling, tilt, the stale-input hold, the IK's speed limits — goes by
+/// the time since the cycle before, so a tick a quarter period later moves
+/// nothing differently; idle, the ticks keep the rate. (What does depend on
+/// the number of steps is the arm's share: each step's arm increment is
+/// 0.3 of the way to the arm joints that one step reached, and the newest
+/// wins at the bridge — see the README's Teleoperation notes.)
 const TICK_AFTER_FRAME: f64 = 1.25;
 
 /// The mapper loop's SCHED_FIFO priority by default: below hand_ctl's
