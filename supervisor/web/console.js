@@ -208,41 +208,118 @@
     $("objects").innerHTML = legend.join(" ");
   }
 
-  // The DIAL run (dial/timeline): events as bars on their ticks, the
-  // current tick, stretched ticks, outcomes coloured, the failing event
-  // highlighted.
+  // The DIAL run (dial/timeline, as the server's `timeline`): one row per
+  // resource (a row splits into lanes where bars overlap), each event a bar
+  // on its ticks coloured by its outcome, the failing one outlined, the
+  // stretched ticks shaded with how long the clock stood, the cursor at the
+  // current tick (standing at a tick's end while that tick waits). SVG, one
+  // <rect class="ev"> per event with its name and outcome as data
+  // attributes (the browser test reads them). Rebuilt only when the run
+  // changes; the cursor moves with every document. A run that ended stays
+  // until the next one begins ("hide" puts it away until then).
+  const TL_COLORS = { pending: "#444c56", running: "#d29922", ok: "#3fb950", failed: "#f85149", aborted: "#db6d28", skipped: "#6e7681" };
+  const SVG = "http://www.w3.org/2000/svg";
+  let tlKey = "", tlHidden = null, tlGeom = null;
+  $("tl-hide").addEventListener("click", () => { if (doc && doc.timeline) { tlHidden = doc.timeline.run; draw(); } });
+
   function timeline(tl) {
     const sec = $("timeline-s");
-    if (!tl || !tl.events || !tl.events.length) { sec.hidden = true; return; }
+    if (!tl || tl.run === tlHidden) { sec.hidden = true; return; }
     sec.hidden = false;
-    $("tl-title").textContent = `${tl.script || ""} · tick ${tl.current_tick ?? "–"} of ${tl.ticks ?? "–"} · ${tl.state || ""}`;
-    const { g, w, h } = Dex.fit($("timeline"));
-    g.clearRect(0, 0, w, h);
-    const ticks = Math.max(1, tl.ticks || 1);
-    const lines = Math.max(1, ...tl.events.map(e => (e.line ?? 0) + 1));
-    const left = 40, tw = (w - left - 8) / ticks, lh = Math.min(28, (h - 24) / lines);
-    const stretched = new Set(tl.stretched_ticks || []);
-    for (let t = 0; t < ticks; t++) {
-      g.fillStyle = stretched.has(t) ? "rgba(210,153,34,0.25)" : t % 2 ? "#1b1f24" : "#22272e";
-      g.fillRect(left + t * tw, 0, tw, h - 16);
-      g.fillStyle = "#8b949e"; g.font = "10px system-ui"; g.fillText(String(t), left + t * tw + 2, h - 4);
+    sec.dataset.state = tl.state;
+    sec.dataset.script = tl.script;
+    const ended = tl.ended ? ` · ended ${tl.state} ${fmt(tl.ended_ago_s, 0)} s ago` : ` · ${tl.state}`;
+    const wait = tl.waiting_s > 0.05 ? ` · tick ${tl.current_tick} waiting ${fmt(tl.waiting_s, 1)} s` : "";
+    const name = tl.script.slice(tl.script.lastIndexOf("/") + 1);
+    $("tl-title").textContent = `${name} · tick ${tl.current_tick} of ${tl.ticks}${ended}${wait}`;
+    $("tl-title").title = tl.script;
+    $("tl-title").className = tl.state === "failed" || tl.state === "lost" ? "bad" : tl.state === "ok" ? "ok" : "";
+    const svg = $("timeline");
+    const width = Math.max(300, svg.getBoundingClientRect().width);
+    const key = [tl.run, width, tl.ticks, JSON.stringify(tl.events), JSON.stringify(tl.stretches)].join("|");
+    if (key !== tlKey) { tlKey = key; tlGeom = tlBuild(svg, tl, width); }
+    // The cursor and the waiting tick, every document.
+    const g = tlGeom, x = g.X(tl.tick_pos);
+    const cur = $("tl-cursor");
+    cur.setAttribute("x1", x); cur.setAttribute("x2", x);
+    cur.style.display = tl.current_tick > 0 && !tl.ended ? "" : "none";
+    const w = $("tl-wait");
+    if (tl.waiting_s > 0.05 && !tl.ended) {
+      w.setAttribute("x", g.X(tl.current_tick - 1)); w.setAttribute("width", g.tw); w.style.display = "";
+    } else w.style.display = "none";
+    const err = $("tl-error");
+    // The error names the script as given; its directory only in the tooltip.
+    const dir = tl.script.slice(0, tl.script.lastIndexOf("/") + 1);
+    err.textContent = dir && tl.error.startsWith(dir) ? tl.error.slice(dir.length) : tl.error;
+    err.title = tl.error;
+    err.hidden = !tl.error;
+    const extra = [];
+    if (tl.stretch_count) extra.push(`${tl.stretch_count} stretched ticks, ${fmt(tl.stretched_s, 2)} s`);
+    if (tl.dropped_events) extra.push(`${tl.dropped_events} occurrences not shown (table full)`);
+    $("tl-extra").textContent = extra.join(" · ");
+  }
+
+  function tlBuild(svg, tl, width) {
+    // Rows by resource in order of first use; lanes where bars overlap.
+    // (The document's events stay as they are: a redraw of the same
+    // document compares them.)
+    const rows = [], byRes = new Map();
+    const at = tl.events.map(e => {
+      let r = byRes.get(e.res);
+      if (!r) { r = { res: e.res, lanes: [] }; byRes.set(e.res, r); rows.push(r); }
+      const end = e.start + Math.max(1, e.ticks) - 1;
+      let lane = r.lanes.findIndex(l => l.end < e.start);
+      if (lane < 0) { lane = r.lanes.length; r.lanes.push({ end: 0, prev: null }); }
+      const l = r.lanes[lane], place = { lane, row: r, next: null };
+      if (l.prev) l.prev.next = e.start;
+      l.end = end; l.prev = place;
+      return place;
+    });
+    const left = 110, right = 8, laneH = 22, top = 16, ruler = 18;
+    let y = top;
+    for (const r of rows) { r.y = y; y += Math.max(1, r.lanes.length) * laneH + 4; }
+    const height = Math.max(y, top + laneH) + ruler;
+    const ticks = Math.max(1, tl.ticks);
+    const tw = (width - left - right) / ticks;
+    const X = t => left + t * tw;
+    const parts = [];
+    const stretched = new Map((tl.stretches || []).map(([t, s]) => [t, s]));
+    for (let t = 1; t <= ticks; t++) {
+      const st = stretched.get(t);
+      const fill = st != null ? "rgba(210,153,34,0.28)" : t % 2 ? "#1b1f24" : "#22272e";
+      parts.push(`<rect class="${st != null ? "tick stretched" : "tick"}" data-tick="${t}" x="${X(t - 1)}" y="${top - 4}" width="${tw}" height="${height - top - ruler + 4}" fill="${fill}">` +
+        (st != null ? `<title>tick ${t} stretched ${fmt(st, 3)} s</title>` : "") + "</rect>");
+      if (st != null) parts.push(`<text class="stretch" x="${X(t - 0.5)}" y="${top - 6}" text-anchor="middle">+${fmt(st, 1)}s</text>`);
     }
-    const color = { reached: "#3fb950", contact: "#29a0d6", done: "#3fb950", running: "#d29922", pending: "#444c56", failed: "#f85149" };
-    for (const e of tl.events) {
-      const y = 4 + (e.line ?? 0) * lh;
-      const x = left + e.start_tick * tw, bw = Math.max(4, (e.end_tick - e.start_tick + 1) * tw - 2);
-      g.fillStyle = color[e.outcome] || "#6e7681";
-      g.fillRect(x, y, bw, lh - 4);
-      if (e.failed) { g.strokeStyle = "#fff"; g.lineWidth = 3; g.strokeRect(x, y, bw, lh - 4); }
-      g.fillStyle = "#fff"; g.font = "11px system-ui";
-      g.fillText(String(e.name || e.instr || ""), x + 3, y + lh / 2 + 2, bw - 4);
+    const every = tw >= 18 ? 1 : tw >= 7 ? 5 : 10;
+    for (let t = 1; t <= ticks; t++) {
+      if (t === 1 || t % every === 0) parts.push(`<text class="ruler" x="${X(t - 0.5)}" y="${height - 4}" text-anchor="middle">${t}</text>`);
     }
-    if (tl.current_tick != null) {
-      const x = left + (tl.current_tick + (tl.tick_fraction || 0)) * tw;
-      g.strokeStyle = "#ff7b72"; g.lineWidth = 2; g.beginPath(); g.moveTo(x, 0); g.lineTo(x, h - 16); g.stroke();
-    }
-    $("tl-legend").innerHTML = Object.entries(color).map(([k, c]) => `<span style="color:${c}">■ ${k}</span>`).join("") +
-      '<span style="color:#d29922">▒ stretched tick</span><span>□ failing event</span>' + (tl.failure ? ` <span class="bad">${esc(tl.failure)}</span>` : "");
+    for (const r of rows) parts.push(`<text class="res" x="4" y="${r.y + 15}">${esc(r.res)}</text>`);
+    tl.events.forEach((e, i) => {
+      const p = at[i];
+      const bx = X(e.start - 1) + 1, bw = Math.max(3, Math.max(1, e.ticks) * tw - 2), by = p.row.y + p.lane * laneH;
+      const c = TL_COLORS[e.outcome] || "#6e7681";
+      const skipped = e.outcome === "skipped";
+      const fill = skipped ? "none" : c, stroke = e.failing ? "#ffffff" : skipped ? c : "none";
+      const sw = e.failing ? 3 : 1.5, dash = skipped ? ' stroke-dasharray="4 3"' : "";
+      const endNote = e.end ? ` (${e.end})` : "";
+      const last = e.start + Math.max(1, e.ticks) - 1;
+      const tip = `${e.name} · ${e.instr} on ${e.res} · ticks ${e.start}–${last} · ${e.outcome}${endNote}${e.line ? " · line " + e.line : ""}${e.failing ? " · the run failed here" : ""}`;
+      parts.push(`<rect class="ev${e.failing ? " failing" : ""}" data-name="${esc(e.name)}" data-outcome="${e.outcome}" data-start="${e.start}" data-ticks="${e.ticks}"${e.failing ? ' data-failing="1"' : ""}` +
+        ` x="${bx}" y="${by}" width="${bw}" height="${laneH - 4}" rx="3" fill="${fill}" stroke="${stroke}" stroke-width="${sw}"${dash}><title>${esc(tip)}</title></rect>`);
+      // The label in its bar, or on past a short bar up to the next one.
+      const label = (e.failing ? "✖ " : "") + e.name + (e.end === "contact" ? " ⊣" : "");
+      const room = X((p.next ?? ticks + 1) - 1) - bx - 2;
+      const lw = Math.max(bw, Math.min(room, 7 * label.length + 8));
+      parts.push(`<svg x="${bx}" y="${by}" width="${lw}" height="${laneH - 4}"><text class="evl" x="4" y="13">${esc(label)}</text></svg>`);
+    });
+    parts.push(`<rect id="tl-wait" y="${top - 4}" height="${height - top - ruler + 4}" fill="none" stroke="#d29922" stroke-width="2" stroke-dasharray="3 3" style="display:none"></rect>`);
+    parts.push(`<line id="tl-cursor" y1="${top - 8}" y2="${height - ruler}" stroke="#ff7b72" stroke-width="2"></line>`);
+    svg.setAttribute("viewBox", `0 0 ${width} ${height}`);
+    svg.setAttribute("height", height);
+    svg.innerHTML = parts.join("");
+    return { X, tw };
   }
 
   window.addEventListener("resize", () => { drawn = false; requestAnimationFrame(draw); });

@@ -5,18 +5,25 @@
 //!   register thumb first, then index, and sliding them moves the emulated
 //!   index finger (judged by `hand/state`, not by the page);
 //! - the console shows the four tactile pads, and its E-STOP button,
-//!   clicked with the mouse, latches the stop (judged on `system/estop`).
+//!   clicked with the mouse, latches the stop (judged on `system/estop`);
+//! - the console shows the DIAL timeline of real `dexctl run`s: hidden
+//!   before any run, the events of `curl_extend.dial` as bars going from
+//!   running to ok while the cursor moves, then a failing `pick_and_place`
+//!   (nothing to grasp in the default world) with `grasp` failed and
+//!   highlighted, what follows skipped, and the run's error shown.
 //!
 //! Screenshots of both pages are saved (into `docs/img/` with
-//! `DEX_UPDATE_SCREENSHOTS=1`). Without Chromium the test prints SKIPPED,
-//! unless `DEX_REQUIRE_CHROMIUM=1` or `CI` makes that a failure.
+//! `DEX_UPDATE_SCREENSHOTS=1`; the console's with the failed run's
+//! timeline on it). Without Chromium the test prints SKIPPED, unless
+//! `DEX_REQUIRE_CHROMIUM=1` or `CI` makes that a failure.
 
 use std::time::{Duration, Instant};
 
 use dex_runtime::ipc::Ipc;
 use dex_tests::cdp::{Browser, Page, browser_or_skip, screenshot_path};
-use dex_tests::wait_until;
-use dex_tests::web::WebSet;
+use dex_tests::web::{WebSet, http};
+use dex_tests::{Proc, project_path, wait_until};
+use serde_json::Value;
 use shm_layout::hand::HandState;
 use shm_layout::health::EStop;
 use shm_layout::services;
@@ -177,10 +184,6 @@ fn touch_moves_the_fingertip_and_the_console_shows_the_pads_and_latches_the_stop
         "document.querySelectorAll('#status tbody tr').length >= 7",
         Duration::from_secs(10)
     ));
-    let shot = screenshot_path("web-console.png", set.dir());
-    browser
-        .screenshot(&console, &shot, true)
-        .expect("screenshot");
     while let Ok(Some(_)) = estop.receive() {}
     let (x, y) = browser
         .centre_of(&console, "#estop")
@@ -206,5 +209,244 @@ fn touch_moves_the_fingertip_and_the_console_shows_the_pads_and_latches_the_stop
             Duration::from_secs(10)
         ),
         "the console does not show the latch"
+    );
+}
+
+/// The events the console's timeline draws, in order: (name, outcome,
+/// start tick, highlighted as failing).
+const DRAWN_EVENTS: &str = "JSON.stringify([...document.querySelectorAll('#timeline rect.ev')]\
+     .map(r => [r.dataset.name, r.dataset.outcome, +r.dataset.start, r.dataset.failing === '1']))";
+
+fn drawn(browser: &mut Browser, page: &Page) -> Vec<(String, String, u64, bool)> {
+    let v = browser.eval(page, DRAWN_EVENTS).expect("eval");
+    serde_json::from_str(v.as_str().unwrap_or("[]")).expect("the drawn events")
+}
+
+fn text_of(browser: &mut Browser, page: &Page, id: &str) -> String {
+    let v = browser
+        .eval(
+            page,
+            &format!("document.getElementById({id:?}).textContent"),
+        )
+        .expect("eval");
+    v.as_str().unwrap_or("").to_string()
+}
+
+/// Runs `dexctl run ARGS` on the set to its end; its exit status.
+fn dial_run(set: &WebSet, args: &[&str]) -> (Proc, std::process::ExitStatus) {
+    let mut all = vec!["run"];
+    all.extend_from_slice(args);
+    let mut run = Proc::spawn("dexctl", &all, &set.prefix, set.dir());
+    let status = run
+        .wait_exit(Duration::from_secs(90))
+        .unwrap_or_else(|| panic!("dexctl {all:?} did not end within 90 s"));
+    (run, status)
+}
+
+#[test]
+fn the_console_shows_the_dial_timeline_of_a_run_and_highlights_the_failing_event() {
+    let Some(mut browser) = browser_or_skip() else {
+        return;
+    };
+    let set = WebSet::up("webtl", "models/worlds/default.toml", &[]);
+    let console = browser
+        .open(&set.url("/"), 1400, 1200, false)
+        .expect("open the console");
+    assert!(
+        browser.wait_for(
+            &console,
+            "document.querySelectorAll('#status tbody tr').length >= 7",
+            Duration::from_secs(20)
+        ),
+        "the console shows no status table"
+    );
+    assert_eq!(
+        browser
+            .eval(&console, "document.getElementById('timeline-s').hidden")
+            .expect("eval"),
+        Value::Bool(true),
+        "the timeline shows before any run"
+    );
+
+    // curl_extend (ticks of 150 ms: 3 s): seen running with the cursor
+    // moving, then every event ok.
+    let script = project_path("scripts/curl_extend.dial")
+        .display()
+        .to_string();
+    let runner = {
+        let (prefix, dir, script) = (set.prefix.clone(), set.dir().to_path_buf(), script.clone());
+        std::thread::spawn(move || {
+            let mut run = Proc::spawn(
+                "dexctl",
+                &["run", &script, "--tick-ms", "150"],
+                &prefix,
+                &dir,
+            );
+            let st = run.wait_exit(Duration::from_secs(60));
+            (st, run.stderr())
+        })
+    };
+    assert!(
+        browser.wait_for(
+            &console,
+            "!document.getElementById('timeline-s').hidden \
+             && document.getElementById('timeline-s').dataset.state === 'running' \
+             && document.querySelector('#timeline rect.ev[data-outcome=\"running\"]') !== null",
+            Duration::from_secs(20)
+        ),
+        "the console did not show curl_extend running: {:?}",
+        browser.eval(&console, DRAWN_EVENTS)
+    );
+    let cursor = |b: &mut Browser| {
+        b.eval(
+            &console,
+            "+document.getElementById('tl-cursor').getAttribute('x1')",
+        )
+        .ok()
+        .and_then(|v| v.as_f64())
+        .unwrap_or(f64::NAN)
+    };
+    let x0 = cursor(&mut browser);
+    std::thread::sleep(Duration::from_millis(400));
+    let x1 = cursor(&mut browser);
+    let (status, err) = runner.join().expect("the run's thread");
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "dexctl run curl_extend.dial failed: {err}"
+    );
+    assert!(x1 > x0, "the cursor did not move: {x0} -> {x1}");
+    assert!(
+        browser.wait_for(
+            &console,
+            "document.getElementById('timeline-s').dataset.state === 'ok'",
+            Duration::from_secs(10)
+        ),
+        "the console did not mark the run ended ok: {}",
+        text_of(&mut browser, &console, "tl-title")
+    );
+    let ok = |n: &str, start: u64| (n.to_string(), "ok".to_string(), start, false);
+    assert_eq!(
+        drawn(&mut browser, &console),
+        [ok("curl", 1), ok("extend", 7), ok("curl", 11)]
+    );
+    assert!(
+        text_of(&mut browser, &console, "tl-title").contains("ended ok"),
+        "{}",
+        text_of(&mut browser, &console, "tl-title")
+    );
+
+    // pick and place on the empty default world: the grasp closes on
+    // nothing (tick 15), the run fails there.
+    let script = project_path("scripts/pick_and_place.dial")
+        .display()
+        .to_string();
+    let (run, status) = dial_run(&set, &[&script]);
+    assert!(
+        !status.success(),
+        "pick and place succeeded on an empty world: {}",
+        run.stdout()
+    );
+    assert!(
+        browser.wait_for(
+            &console,
+            "document.getElementById('timeline-s').dataset.state === 'failed' \
+             && document.getElementById('timeline-s').dataset.script.endsWith('pick_and_place.dial')",
+            Duration::from_secs(10)
+        ),
+        "the console did not show the failed run: {}",
+        text_of(&mut browser, &console, "tl-title")
+    );
+    let events = drawn(&mut browser, &console);
+    let names: Vec<&str> = events.iter().map(|e| e.0.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "preshape",
+            "to_object",
+            "grasp",
+            "relocate",
+            "findtable",
+            "open",
+            "retract_arm"
+        ],
+        "{events:?}"
+    );
+    let failing: Vec<_> = events.iter().filter(|e| e.3).collect();
+    assert_eq!(
+        failing,
+        [&("grasp".to_string(), "failed".to_string(), 15, true)],
+        "{events:?}"
+    );
+    for e in &events {
+        let want = match e.0.as_str() {
+            "preshape" | "to_object" => "ok",
+            "grasp" => "failed",
+            _ => "skipped",
+        };
+        assert_eq!(e.1, want, "{events:?}");
+    }
+    assert_eq!(
+        browser
+            .eval(
+                &console,
+                "document.querySelectorAll('#timeline rect.ev.failing').length"
+            )
+            .expect("eval"),
+        Value::from(1),
+        "one bar highlighted"
+    );
+    let error = text_of(&mut browser, &console, "tl-error");
+    assert!(
+        error.contains("event `grasp` failed in tick 15"),
+        "the run's error is not shown: {error:?}"
+    );
+    // The stretched ticks the server reports are the ones shaded.
+    let api = http(set.web, "GET", "/api/state", None, &[]).expect("/api/state");
+    let doc: Value = serde_json::from_str(&api.body).expect("the state document");
+    let mut reported: Vec<u64> = doc["timeline"]["stretches"]
+        .as_array()
+        .expect("stretches")
+        .iter()
+        .filter_map(|s| s[0].as_u64())
+        .collect();
+    reported.sort_unstable();
+    let shaded = browser
+        .eval(
+            &console,
+            "JSON.stringify([...document.querySelectorAll('#timeline rect.tick.stretched')].map(r => +r.dataset.tick))",
+        )
+        .expect("eval");
+    let mut shaded: Vec<u64> =
+        serde_json::from_str(shaded.as_str().unwrap_or("[]")).expect("ticks");
+    shaded.sort_unstable();
+    assert_eq!(shaded, reported, "stretched ticks shaded vs reported");
+    let shot = screenshot_path("web-console.png", set.dir());
+    browser
+        .screenshot(&console, &shot, true)
+        .expect("screenshot");
+    // A redraw of the same document (resize) keeps it; "hide" puts the
+    // ended run away.
+    browser
+        .eval(&console, "window.dispatchEvent(new Event('resize')); true")
+        .expect("resize");
+    assert!(
+        browser.wait_for(
+            &console,
+            "document.querySelectorAll('#timeline rect.ev').length === 7",
+            Duration::from_secs(5)
+        ),
+        "a redraw lost the timeline"
+    );
+    let (x, y) = browser
+        .centre_of(&console, "#tl-hide")
+        .expect("the hide button");
+    browser.click(&console, x, y).expect("click hide");
+    assert!(
+        browser.wait_for(
+            &console,
+            "document.getElementById('timeline-s').hidden",
+            Duration::from_secs(5)
+        ),
+        "hide did not hide the ended run"
     );
 }

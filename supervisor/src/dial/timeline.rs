@@ -31,6 +31,9 @@ use super::schedule::Schedule;
 
 /// The most samples per second the publisher sends.
 pub const MAX_RATE_HZ: u32 = 50;
+/// The iceoryx2 node the publisher runs in (a console that sees a run
+/// still `running` without this node knows the run died unreported).
+pub const NODE: &str = "dexctl_timeline";
 
 /// The timeline of one run.
 #[derive(Debug, Clone)]
@@ -344,7 +347,7 @@ fn publish_loop(
     shared: &(Mutex<Shared>, Condvar),
     ready: &std::sync::mpsc::Sender<Result<(), String>>,
 ) -> u64 {
-    let opened = dex_runtime::ipc::Ipc::open("dexctl_timeline", prefix).and_then(|ipc| {
+    let opened = dex_runtime::ipc::Ipc::open(NODE, prefix).and_then(|ipc| {
         let p = ipc.publisher::<DialTimeline>(&services::DIAL_TIMELINE)?;
         Ok((ipc, p))
     });

@@ -11,6 +11,8 @@
 //!   per page carries the documents out and the page's TUIO 1.1 packets
 //!   in, each forwarded unchanged as one UDP datagram to the mapper's TUIO
 //!   address, so the page is one more TUIO tracker to the mapper;
+//! - [`timeline`]: the console's view of `dial/timeline` (the run of
+//!   `dexctl run` as bars on their ticks), part of each document;
 //! - [`access`]: loopback without a token, any other address only with
 //!   one, checked on every request and socket;
 //! - [`assets`]: the pages (plain JS, canvas), compiled in.
@@ -24,6 +26,7 @@ pub mod access;
 pub mod assets;
 pub mod server;
 pub mod state;
+pub mod timeline;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -32,6 +35,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::Context;
+use axum::serve::ListenerExt;
 use serde_json::{Value, json};
 use tokio::sync::watch;
 
@@ -226,14 +230,22 @@ async fn listen(
         url(bind, "/touch", opts.token.as_deref()),
         opts.tuio
     );
-    axum::serve(listener, server::router(app))
-        .with_graceful_shutdown(async move {
-            while !term.load(Ordering::Relaxed) {
-                tokio::time::sleep(Duration::from_millis(100)).await;
-            }
-        })
-        .await
-        .context("serve")
+    let listener = listener.tap_io(|tcp| {
+        if let Err(e) = socket2::SockRef::from(&*tcp).set_send_buffer_size(server::SEND_BUFFER) {
+            eprintln!("dexctl web: SO_SNDBUF {}: {e}", server::SEND_BUFFER);
+        }
+    });
+    axum::serve(
+        listener,
+        server::router(app).into_make_service_with_connect_info::<SocketAddr>(),
+    )
+    .with_graceful_shutdown(async move {
+        while !term.load(Ordering::Relaxed) {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    })
+    .await
+    .context("serve")
 }
 
 #[cfg(test)]

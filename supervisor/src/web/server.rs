@@ -20,13 +20,14 @@ use std::sync::atomic::Ordering;
 
 use axum::Router;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{Request, State};
+use axum::extract::{ConnectInfo, Request, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{Value, json};
+use shm_layout::monotonic_ns;
 use tokio::net::UdpSocket;
 use tokio::sync::watch;
 
@@ -40,6 +41,13 @@ pub const MAX_INPUT_BYTES: usize = 8192;
 /// What the WebSocket may hold unsent beyond the socket's own buffer: one
 /// state document and a little.
 const MAX_WRITE_BUFFER: usize = 4 << 20;
+/// The kernel's send buffer of each connection, bytes (Linux doubles it for
+/// its bookkeeping): a few state documents (~14 kB each). Left to
+/// autotuning it grows to megabytes for a page that stopped reading, which
+/// then holds seconds of old documents before it misses any; this small
+/// one keeps what a slow page is sent within a fraction of a second of the
+/// newest, and still carries 1 MB/s at 100 ms of round trip.
+pub const SEND_BUFFER: usize = 64 * 1024;
 
 /// What every handler shares.
 #[derive(Debug, Clone)]
@@ -182,37 +190,45 @@ async fn estop(State(app): State<App>, clear: bool) -> Response {
     }
 }
 
-async fn ws(State(app): State<App>, upgrade: WebSocketUpgrade) -> Response {
+async fn ws(
+    State(app): State<App>,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    upgrade: WebSocketUpgrade,
+) -> Response {
     upgrade
         .max_message_size(MAX_INPUT_BYTES)
         .max_write_buffer_size(MAX_WRITE_BUFFER)
-        .on_upgrade(move |socket| client(app, socket))
+        .on_upgrade(move |socket| client(app, peer, socket))
 }
 
 /// One page: a task sends it the newest document whenever there is a newer
-/// one than it sent (documents it was too slow for are skipped and
-/// counted), while this task forwards its touch input.
-async fn client(app: App, socket: WebSocket) {
+/// one than it took (documents replaced meanwhile are missed, counted in
+/// its [`super::state::ClientFigures`]; a send that blocks on a client that
+/// stopped reading holds only that task and one document), while this task
+/// forwards its touch input.
+async fn client(app: App, peer: SocketAddr, socket: WebSocket) {
     let figures = app.figures.clone();
-    figures.clients.fetch_add(1, Ordering::Relaxed);
-    let (mut sink, mut stream) = socket.split();
     let mut rx = app.state.clone();
-    let out_figures = figures.clone();
+    let me = figures.join(peer.to_string(), rx.borrow().0);
+    let (mut sink, mut stream) = socket.split();
+    let (out_figures, out_me) = (figures.clone(), me.clone());
     let sender = tokio::spawn(async move {
-        let mut last: Option<u64> = None;
         loop {
             let (seq, doc) = rx.borrow_and_update().clone();
-            if last.is_none_or(|l| seq > l) {
-                if let Some(l) = last {
-                    out_figures
-                        .coalesced
-                        .fetch_add(seq - l - 1, Ordering::Relaxed);
-                }
-                if sink.send(Message::Text(doc.as_ref().into())).await.is_err() {
+            let last = out_me.last_taken.load(Ordering::Relaxed);
+            if seq > last {
+                out_me.last_taken.store(seq, Ordering::Relaxed);
+                out_me.skipped.fetch_add(seq - last - 1, Ordering::Relaxed);
+                out_me
+                    .sending_since_ns
+                    .store(monotonic_ns().max(1), Ordering::Relaxed);
+                let sent = sink.send(Message::Text(doc.as_ref().into())).await;
+                out_me.sending_since_ns.store(0, Ordering::Relaxed);
+                if sent.is_err() {
                     break;
                 }
+                out_me.sent.fetch_add(1, Ordering::Relaxed);
                 out_figures.sent.fetch_add(1, Ordering::Relaxed);
-                last = Some(seq);
             }
             if rx.changed().await.is_err() {
                 break;
@@ -227,7 +243,7 @@ async fn client(app: App, socket: WebSocket) {
         }
     }
     sender.abort();
-    figures.clients.fetch_sub(1, Ordering::Relaxed);
+    figures.leave(&me, app.state.borrow().0);
 }
 
 /// Sends one packet from the page to the mapper, unchanged, if it is OSC.

@@ -5,14 +5,19 @@
 //! an unsent one, so a slow client only ever misses documents: nothing
 //! queues for it, and nothing it does reaches this thread or the set.
 //!
+//! Each document also carries the server's own figures (`server`): the
+//! clients, and per client the documents sent and those it missed (replaced
+//! before it took them) — counted live, also while a send is blocked on a
+//! client that stopped reading.
+//!
 //! The thread is also the server's heartbeat (`web` on `system/health`):
 //! its rate is the documents built per second, its faults the failed
 //! receives.
 
 use std::collections::BTreeMap;
 use std::fmt::Debug;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use dex_runtime::ipc::{Ipc, IpcService};
@@ -21,12 +26,14 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ZeroCopySend;
 use serde::Serialize;
 use serde_json::{Value, json};
+use shm_layout::dial::DialTimeline;
 use shm_layout::health::ProcessState;
 use shm_layout::services::{self, PubSub};
 use shm_layout::teleop::{TeleopState, margin};
 use shm_layout::{arm, emu, hand, monotonic_ns, tactile};
 use tokio::sync::watch;
 
+use super::timeline::TimelineView;
 use crate::launch::health_board::{HealthBoard, row_of};
 
 /// Documents per second sent to each page, at most.
@@ -35,6 +42,8 @@ pub const STATE_RATE_HZ: u32 = 30;
 pub const WEB: &str = "web";
 /// A heartbeat older than this shows as stale in the status table, ms.
 const STALE_MS: u64 = 2000;
+/// How often a run that says it runs is checked for its publisher, ns.
+const RUN_ALIVE_CHECK_NS: u64 = 1_000_000_000;
 
 /// The newest sample of one service.
 struct Latest<T: Debug + ZeroCopySend + Copy + 'static> {
@@ -99,6 +108,10 @@ struct Sources {
     arm: Latest<arm::ArmState>,
     world: Latest<emu::WorldState>,
     teleop: Latest<TeleopState>,
+    dial: Latest<DialTimeline>,
+    timeline: TimelineView,
+    /// When the timeline's publisher was last looked for, monotonic ns.
+    run_checked_ns: u64,
     restarts: Restarts,
 }
 
@@ -142,17 +155,41 @@ impl Sources {
             arm: Latest::new(ipc, &services::ARM_STATE)?,
             world: Latest::new(ipc, &services::EMU_WORLD)?,
             teleop: Latest::new(ipc, &services::TELEOP_STATE)?,
+            dial: Latest::new(ipc, &services::DIAL_TIMELINE)?,
+            timeline: TimelineView::default(),
+            run_checked_ns: 0,
             restarts: Restarts::default(),
         })
     }
 
-    fn poll(&mut self) -> u64 {
+    fn poll(&mut self, ipc: &Ipc) -> u64 {
         self.board.poll();
-        self.hand.poll()
+        // Whether a run that says it runs still has its publisher, looked
+        // at before its samples are taken: a final sample sent before the
+        // node went away is then in this poll.
+        let now = monotonic_ns();
+        if self.timeline.running() && now.saturating_sub(self.run_checked_ns) >= RUN_ALIVE_CHECK_NS
+        {
+            self.run_checked_ns = now;
+            let alive = ipc
+                .alive_nodes()
+                .iter()
+                .any(|n| n == crate::dial::timeline::NODE);
+            self.timeline.publisher_alive(alive);
+        }
+        let before = self.dial.count;
+        let failed = self.hand.poll()
             + self.tactile.poll()
             + self.arm.poll()
             + self.world.poll()
             + self.teleop.poll()
+            + self.dial.poll();
+        if self.dial.count != before
+            && let Some(t) = &self.dial.value
+        {
+            self.timeline.see(t, monotonic_ns());
+        }
+        failed
     }
 
     /// The document of this moment.
@@ -177,9 +214,38 @@ impl Sources {
             "arm": self.arm.json(),
             "world": self.world.json(),
             "teleop": teleop_view(self.teleop.value.as_ref(), monotonic_ns()),
+            "timeline": self.timeline.json(monotonic_ns()),
             "server": extra,
         })
         .to_string()
+    }
+}
+
+/// One WebSocket client's figures, updated by its task, read by the state
+/// thread.
+#[derive(Debug)]
+pub struct ClientFigures {
+    /// Its number, counting from 1 since the server started.
+    pub id: u64,
+    /// Its address.
+    pub peer: String,
+    /// The sequence number of the last document it took for sending.
+    pub last_taken: AtomicU64,
+    /// Documents it skipped when it took a newer one.
+    pub skipped: AtomicU64,
+    /// Documents sent to it (the send completed).
+    pub sent: AtomicU64,
+    /// When the send in flight began, monotonic ns (0: none in flight).
+    pub sending_since_ns: AtomicU64,
+}
+
+impl ClientFigures {
+    /// The documents it missed when `newest` is the newest one published:
+    /// those it skipped, and those between its last taken and the newest
+    /// (replaced already: it can only ever get the newest).
+    pub fn missed(&self, newest: u64) -> u64 {
+        let last = self.last_taken.load(Ordering::Relaxed);
+        self.skipped.load(Ordering::Relaxed) + newest.saturating_sub(last).saturating_sub(1)
     }
 }
 
@@ -188,27 +254,84 @@ impl Sources {
 #[derive(Debug, Default)]
 pub struct ServerFigures {
     /// Clients connected now.
-    pub clients: std::sync::atomic::AtomicU64,
+    pub clients: AtomicU64,
     /// Documents sent, all clients.
-    pub sent: std::sync::atomic::AtomicU64,
-    /// Documents replaced before a client took them (a slow client).
-    pub coalesced: std::sync::atomic::AtomicU64,
+    pub sent: AtomicU64,
+    /// Documents missed by clients that have gone.
+    missed_by_gone: AtomicU64,
     /// TUIO packets forwarded to the mapper.
-    pub tuio_forwarded: std::sync::atomic::AtomicU64,
+    pub tuio_forwarded: AtomicU64,
     /// TUIO packets refused (not OSC, too large).
-    pub tuio_refused: std::sync::atomic::AtomicU64,
+    pub tuio_refused: AtomicU64,
+    /// The clients connected now.
+    connected: Mutex<Vec<Arc<ClientFigures>>>,
+    /// The last client number given.
+    last_id: AtomicU64,
 }
 
 impl ServerFigures {
-    /// The figures as JSON.
-    pub fn json(&self) -> Value {
-        let g = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
+    /// Registers a client from `peer` whose first document is `first`.
+    pub fn join(&self, peer: String, first: u64) -> Arc<ClientFigures> {
+        let c = Arc::new(ClientFigures {
+            id: self.last_id.fetch_add(1, Ordering::Relaxed) + 1,
+            peer,
+            last_taken: AtomicU64::new(first.saturating_sub(1)),
+            skipped: AtomicU64::new(0),
+            sent: AtomicU64::new(0),
+            sending_since_ns: AtomicU64::new(0),
+        });
+        if let Ok(mut v) = self.connected.lock() {
+            v.push(c.clone());
+        }
+        self.clients.fetch_add(1, Ordering::Relaxed);
+        c
+    }
+
+    /// Unregisters `c` (gone), keeping what it missed with `newest` the
+    /// newest document.
+    pub fn leave(&self, c: &Arc<ClientFigures>, newest: u64) {
+        if let Ok(mut v) = self.connected.lock() {
+            v.retain(|x| !Arc::ptr_eq(x, c));
+        }
+        self.missed_by_gone
+            .fetch_add(c.missed(newest), Ordering::Relaxed);
+        self.clients.fetch_sub(1, Ordering::Relaxed);
+    }
+
+    /// The figures as JSON, `newest` the newest document published:
+    /// `coalesced` counts every client's missed documents, `per_client`
+    /// each connected one's (`blocked_ms`: how long its send in flight has
+    /// waited, 0 when none).
+    pub fn json(&self, newest: u64, now_ns: u64) -> Value {
+        let g = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        let connected = self.connected.lock().map(|v| v.clone()).unwrap_or_default();
+        let per_client: Vec<Value> = connected
+            .iter()
+            .map(|c| {
+                let since = g(&c.sending_since_ns);
+                let blocked_ms = if since == 0 {
+                    0
+                } else {
+                    now_ns.saturating_sub(since) / 1_000_000
+                };
+                json!({
+                    "id": c.id,
+                    "peer": c.peer,
+                    "sent": g(&c.sent),
+                    "missed": c.missed(newest),
+                    "blocked_ms": blocked_ms,
+                })
+            })
+            .collect();
+        let missed: u64 =
+            g(&self.missed_by_gone) + connected.iter().map(|c| c.missed(newest)).sum::<u64>();
         json!({
             "clients": g(&self.clients),
             "sent": g(&self.sent),
-            "coalesced": g(&self.coalesced),
+            "coalesced": missed,
             "tuio_forwarded": g(&self.tuio_forwarded),
             "tuio_refused": g(&self.tuio_refused),
+            "per_client": per_client,
         })
     }
 }
@@ -230,7 +353,7 @@ pub fn run(
             let cx = RunContext::new(&ipc, WEB, true)?;
             Ok((ipc, sources, cx))
         });
-    let (_ipc, mut sources, mut cx) = match opened {
+    let (ipc, mut sources, mut cx) = match opened {
         Ok(o) => o,
         Err(e) => {
             let _ = ready.send(Err(e.context(format!(
@@ -248,12 +371,12 @@ pub fn run(
     let mut failed: u64 = 0;
     let mut window = RateWindow::new(Instant::now(), 0);
     while !stop.load(Ordering::Relaxed) {
-        failed += sources.poll();
+        failed += sources.poll(&ipc);
         // The latch as this thread's watch sees it, or as any process of
         // the set confirms it in its heartbeat (the status table's column).
         let estop = cx.estop() | sources.board.all().any(|h| h.estop != 0);
         seq += 1;
-        let doc = sources.document(estop, seq, &figures.json());
+        let doc = sources.document(estop, seq, &figures.json(seq - 1, monotonic_ns()));
         tx.send_replace((seq, Arc::from(doc)));
         cx.figures(seq, failed);
         cx.measured_rate(window.update(Instant::now(), seq));
@@ -271,7 +394,35 @@ pub fn run(
 
 #[cfg(test)]
 mod tests {
-    use super::Restarts;
+    use super::{Ordering, Restarts, ServerFigures};
+
+    #[test]
+    fn a_client_misses_what_was_replaced_before_it_took_it_also_while_its_send_blocks() {
+        let f = ServerFigures::default();
+        let c = f.join("127.0.0.1:5000".into(), 10);
+        // Nothing taken yet, 10 the newest: nothing missed (10 is still there).
+        assert_eq!(c.missed(10), 0);
+        // It takes 10 and blocks; 11..=40 come: all but the newest are gone.
+        c.last_taken.store(10, Ordering::Relaxed);
+        assert_eq!(c.missed(10), 0);
+        assert_eq!(c.missed(40), 29);
+        // The send completes; it takes 40 (skipping 11..=39).
+        c.last_taken.store(40, Ordering::Relaxed);
+        c.skipped.fetch_add(29, Ordering::Relaxed);
+        assert_eq!(c.missed(40), 29);
+        assert_eq!(c.missed(41), 29);
+        let j = f.json(42, 0);
+        assert_eq!(j["clients"], 1);
+        assert_eq!(j["per_client"][0]["missed"], 30);
+        assert_eq!(j["per_client"][0]["peer"], "127.0.0.1:5000");
+        assert_eq!(j["coalesced"], 30);
+        // Gone, it keeps counting in the total.
+        f.leave(&c, 42);
+        let j = f.json(50, 0);
+        assert_eq!(j["clients"], 0);
+        assert_eq!(j["per_client"].as_array().map(Vec::len), Some(0));
+        assert_eq!(j["coalesced"], 30);
+    }
 
     #[test]
     fn a_new_epoch_under_the_same_name_counts_as_a_restart() {
