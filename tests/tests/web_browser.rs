@@ -420,6 +420,13 @@ fn the_console_shows_the_dial_timeline_of_a_run_and_highlights_the_failing_event
         serde_json::from_str(shaded.as_str().unwrap_or("[]")).expect("ticks");
     shaded.sort_unstable();
     assert_eq!(shaded, reported, "stretched ticks shaded vs reported");
+    // The picture once the set has settled after the abort (the arm's link
+    // reports a moment of trouble right after it; not judged here).
+    let _ = browser.wait_for(
+        &console,
+        "[...document.querySelectorAll('#status tbody tr td:nth-child(3)')].every(td => td.textContent === 'healthy')",
+        Duration::from_secs(5),
+    );
     let shot = screenshot_path("web-console.png", set.dir());
     browser
         .screenshot(&console, &shot, true)
