@@ -1,7 +1,8 @@
 //! `dexctl latency --quick` on the emulated set (`dexctl up`): every
 //! available path produces samples, matched on the bus by hw_emu's
 //! `emu/probe` (touch-can through a `dexctl teleop` mapper the tool
-//! starts, with the mapper's period error beside it); the JSON holds every histogram in a form that deserializes, the plots are
+//! starts, with the mapper's period error beside it; web-can through a
+//! `dexctl web` server it starts too); the JSON holds every histogram in a form that deserializes, the plots are
 //! written, and an earlier run serves as a baseline. Without a set the
 //! tool fails, saying why.
 
@@ -9,7 +10,7 @@ use dex_tests::{EmulatedSet, PrefixGuard, run, unique_prefix};
 use serde_json::Value;
 
 /// The figures every run on the emulated set must have samples of.
-const FIGURES: [&str; 14] = [
+const FIGURES: [&str; 15] = [
     "shm",
     "shm-raw",
     "command-can",
@@ -23,6 +24,7 @@ const FIGURES: [&str; 14] = [
     "touch-can",
     "mapper-period",
     "mapper-period-touch",
+    "web-can",
     "wake-up",
 ];
 

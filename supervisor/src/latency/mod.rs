@@ -6,6 +6,7 @@
 //! measurement ([`platform`]) for the whole run; measure each chosen path
 //! in turn — [`shm`], the hand's ([`hand`]: `command-can`, `stream-can`, `sync-state`,
 //! `tactile-halt`), [`touch`] (`touch-can`, through a `dexctl teleop` mapper it starts),
+//! [`web_can`] (`web-can`, the same through a `dexctl web` server it starts, as the touch page's packets),
 //! the arm's ([`arm`]: `arm-command`, `arm-rt`) — each probe tagged so its
 //! sample is matched exactly and an unmatched probe is counted as lost;
 //! then print the table ([`report`]), write plots ([`plot`]) and JSON, and
@@ -24,6 +25,7 @@ mod probes;
 mod report;
 mod shm;
 mod touch;
+mod web_can;
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -53,13 +55,16 @@ pub enum PathName {
     TactileHalt,
     /// TUIO bundle → POSITION_CMD through a `dexctl teleop` mapper the tool starts.
     TouchCan,
+    /// The touch page's OSC packet on the WebSocket → POSITION_CMD, through a
+    /// `dexctl web` server and a `dexctl teleop` mapper the tool starts.
+    WebCan,
     /// `arm/command` → first byte on the serial line, and motion start.
     ArmCommand,
     /// ALTER status packet → correction; cycle jitter.
     ArmRt,
 }
 
-const ALL_PATHS: [PathName; 8] = [
+const ALL_PATHS: [PathName; 9] = [
     PathName::Shm,
     PathName::CommandCan,
     PathName::StreamCan,
@@ -68,6 +73,7 @@ const ALL_PATHS: [PathName; 8] = [
     PathName::ArmRt,
     PathName::TactileHalt,
     PathName::TouchCan,
+    PathName::WebCan,
 ];
 
 impl PathName {
@@ -79,6 +85,7 @@ impl PathName {
             PathName::SyncState => "sync-state",
             PathName::TactileHalt => "tactile-halt",
             PathName::TouchCan => "touch-can",
+            PathName::WebCan => "web-can",
             PathName::ArmCommand => "arm-command",
             PathName::ArmRt => "arm-rt",
         }
@@ -91,7 +98,7 @@ impl PathName {
             PathName::CommandCan | PathName::StreamCan => (300, 20),
             PathName::SyncState => (1500, 250),
             PathName::TactileHalt => (6, 1),
-            PathName::TouchCan => (10_000, 50),
+            PathName::TouchCan | PathName::WebCan => (10_000, 50),
             PathName::ArmCommand => (20, 2),
             PathName::ArmRt => (180, 36),
         };
@@ -105,8 +112,8 @@ pub struct LatencyArgs {
     /// Measure only these paths (repeat the flag; default: every path).
     #[arg(long, value_enum)]
     pub path: Vec<PathName>,
-    /// Probes per path (sync-state: cycles; arm-rt: 28 ms cycles; touch-can:
-    /// TUIO events, one per 10 ms).
+    /// Probes per path (sync-state: cycles; arm-rt: 28 ms cycles; touch-can,
+    /// web-can: TUIO events, one per 10 ms).
     #[arg(long)]
     pub count: Option<u64>,
     /// Write per path a percentile curve and a time series (PNG and SVG) here.
@@ -157,12 +164,17 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
                 | PathName::SyncState
                 | PathName::TactileHalt
                 | PathName::TouchCan
+                | PathName::WebCan
         )
     });
     let needs_arm = paths.iter().any(|p| {
         matches!(
             p,
-            PathName::ArmCommand | PathName::ArmRt | PathName::TactileHalt | PathName::TouchCan
+            PathName::ArmCommand
+                | PathName::ArmRt
+                | PathName::TactileHalt
+                | PathName::TouchCan
+                | PathName::WebCan
         )
     });
     let mut hand = if needs_hand || !paths.is_empty() {
@@ -217,6 +229,7 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
                 | PathName::SyncState
                 | PathName::TactileHalt
                 | PathName::TouchCan
+                | PathName::WebCan
         );
         if bus_paths && !wait_for_bus(&log, listen_mark) {
             bail!(
@@ -271,6 +284,14 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
                 let (figs, note) = touch::touch_can(prefix, h, a, &log, n, &clock, &tick)
                     .context("path touch-can")?;
                 figures.extend(figs);
+                notes.push(note);
+            }
+            PathName::WebCan => {
+                let h = h.context("hand")?;
+                let a = arm_ports.as_mut().context("arm")?;
+                let (fig, note) = web_can::web_can(prefix, h, a, &log, n, &clock, &tick)
+                    .context("path web-can")?;
+                figures.push(fig);
                 notes.push(note);
             }
             PathName::ArmCommand => {

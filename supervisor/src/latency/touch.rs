@@ -37,6 +37,12 @@
 //! the target in force before it (the joints moved less than 1e-4 rad)
 //! cannot be told apart on the bus; it is counted apart and not measured.
 //!
+//! How the frames reach the mapper is a [`Link`]: here UDP datagrams from a
+//! socket of the tool's own; `web-can` ([`super::web_can`]) writes the
+//! touch page's packets on a WebSocket of a `dexctl web` server instead,
+//! and everything else — the mapper, the probes, the match, the losses —
+//! is this module's.
+//!
 //! The same run gives the mapper loop's own period error at its 100 Hz
 //! rate, from the lines' wake-up times (`woke_ns`) of consecutive tick
 //! cycles (`tick`): `mapper-period` while it idles before the first touch
@@ -68,11 +74,11 @@ use crate::teleop::builder::{SetArgs, cursor_bundle};
 /// The TUIO source name of the probes.
 const SOURCE: &str = "dexctl-latency@127.0.0.1";
 /// A tracker's frame period.
-const FRAME_PERIOD: Duration = Duration::from_millis(10);
+pub(super) const FRAME_PERIOD: Duration = Duration::from_millis(10);
 /// Frames with the thumb down and still before the first event.
 const SETTLE_FRAMES: i32 = 150;
 /// Session id of the touch.
-const THUMB_SESSION: i32 = 1;
+pub(super) const THUMB_SESSION: i32 = 1;
 /// The thumb slides by this per event (0.4 mm up the default region's
 /// 0.2 m) ...
 const STEP: f32 = 0.002;
@@ -84,7 +90,7 @@ const THUMB: usize = 0;
 const MATCH_WINDOW: Duration = Duration::from_millis(300);
 /// How long the mapper may take to listen (it loads the model, waits for
 /// the devices' first states).
-const START_TIMEOUT: Duration = Duration::from_secs(20);
+pub(super) const START_TIMEOUT: Duration = Duration::from_secs(20);
 
 /// What the tool keeps of one mapper cycle's JSON line.
 #[derive(Debug, Clone)]
@@ -103,12 +109,13 @@ struct CycleLine {
 }
 
 impl CycleLine {
-    fn parse(line: &str) -> Option<Self> {
+    /// The line's fields, with the fseq of TUIO source `source`.
+    fn parse(line: &str, source: &str) -> Option<Self> {
         let v: serde_json::Value = serde_json::from_str(line).ok()?;
         let fseq = v["tuio"]["sources"]
             .as_array()?
             .iter()
-            .find(|s| s["name"] == SOURCE)
+            .find(|s| s["name"] == source)
             .and_then(|s| s["fseq"].as_i64())
             .and_then(|f| i32::try_from(f).ok());
         let q = v["q"].as_array()?;
@@ -130,6 +137,8 @@ impl CycleLine {
 
 /// The mapper this path drives: a `dexctl teleop --json` child.
 struct MapperProc {
+    /// The path it serves, for messages.
+    name: &'static str,
     child: Child,
     addr: SocketAddr,
     lines: Arc<Mutex<Vec<CycleLine>>>,
@@ -144,8 +153,11 @@ const STDERR_TAIL: usize = 12;
 impl MapperProc {
     /// Starts the mapper on `prefix` with the `[teleop]` table of manifest
     /// `config` and waits until it listens and cycles.
-    fn start(prefix: &str, config: &std::path::Path) -> anyhow::Result<Self> {
-        let exe = std::env::current_exe().context("touch-can: find the dexctl executable")?;
+    fn start(prefix: &str, config: &std::path::Path, spec: &PathSpec) -> anyhow::Result<Self> {
+        let name = spec.name;
+        let source = spec.source;
+        let exe = std::env::current_exe()
+            .with_context(|| format!("{name}: find the dexctl executable"))?;
         let mut cmd = Command::new(&exe);
         cmd.args(["teleop", "--tuio", "127.0.0.1:0", "--json", "--config"])
             .arg(config)
@@ -153,17 +165,10 @@ impl MapperProc {
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
-        // SAFETY: prctl is async-signal-safe; it only asks the kernel to
-        // end the mapper if this tool dies, so none outlives a killed run.
-        unsafe {
-            cmd.pre_exec(|| {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-                Ok(())
-            });
-        }
+        die_with_parent(&mut cmd);
         let mut child = cmd
             .spawn()
-            .with_context(|| format!("touch-can: start {} teleop", exe.display()))?;
+            .with_context(|| format!("{name}: start {} teleop", exe.display()))?;
         let lines = Arc::new(Mutex::new(Vec::with_capacity(1 << 15)));
         let first = Arc::new(Mutex::new(None));
         let stderr = Arc::new(Mutex::new(VecDeque::new()));
@@ -178,7 +183,7 @@ impl MapperProc {
                     {
                         *f = serde_json::from_str(&line).ok();
                     }
-                    if let (Some(c), Ok(mut l)) = (CycleLine::parse(&line), lines.lock()) {
+                    if let (Some(c), Ok(mut l)) = (CycleLine::parse(&line, source), lines.lock()) {
                         l.push(c);
                     }
                 }
@@ -202,6 +207,7 @@ impl MapperProc {
             });
         }
         let mut m = Self {
+            name,
             child,
             addr: SocketAddr::from(([127, 0, 0, 1], 0)),
             lines,
@@ -215,13 +221,13 @@ impl MapperProc {
             }
             if let Ok(Some(status)) = m.child.try_wait() {
                 bail!(
-                    "touch-can: dexctl teleop exited ({status}) before it listened:\n{}",
+                    "{name}: dexctl teleop exited ({status}) before it listened:\n{}",
                     m.stderr_tail()
                 );
             }
             if Instant::now() > deadline {
                 bail!(
-                    "touch-can: dexctl teleop did not listen within {} s:\n{}",
+                    "{name}: dexctl teleop did not listen within {} s:\n{}",
                     START_TIMEOUT.as_secs(),
                     m.stderr_tail()
                 );
@@ -231,7 +237,7 @@ impl MapperProc {
         while m.lines().is_empty() {
             if Instant::now() > deadline {
                 bail!(
-                    "touch-can: dexctl teleop listens on {addr} but runs no cycle:\n{}",
+                    "{name}: dexctl teleop listens on {addr} but runs no cycle:\n{}",
                     m.stderr_tail()
                 );
             }
@@ -257,11 +263,12 @@ impl MapperProc {
     /// line's `tips_m` and `origin_xy_m`.
     fn thumb_on_surface(&self) -> anyhow::Result<[f32; 2]> {
         let first = self.first.lock().ok().and_then(|f| f.clone());
-        let first = first.context("touch-can: the mapper's first line is not JSON")?;
+        let name = self.name;
+        let first =
+            first.with_context(|| format!("{name}: the mapper's first line is not JSON"))?;
         let num = |v: &serde_json::Value| {
-            v.as_f64().with_context(|| {
-                format!("touch-can: the mapper's first line lacks a number: {first}")
-            })
+            v.as_f64()
+                .with_context(|| format!("{name}: the mapper's first line lacks a number: {first}"))
         };
         let origin = [
             num(&first["origin_xy_m"][0])?,
@@ -289,18 +296,36 @@ impl MapperProc {
 impl Drop for MapperProc {
     /// SIGTERM (the mapper holds and exits), SIGKILL after 3 s.
     fn drop(&mut self) {
-        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
-        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
-        let deadline = Instant::now() + Duration::from_secs(3);
-        while Instant::now() < deadline {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        stop_child(&mut self.child);
     }
+}
+
+/// Makes the child `cmd` starts end when this tool dies, so none outlives
+/// a killed run.
+pub(super) fn die_with_parent(cmd: &mut Command) {
+    // SAFETY: prctl is async-signal-safe; it only asks the kernel to
+    // send the child SIGTERM when its parent thread exits.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+}
+
+/// Ends a child this tool started: SIGTERM, SIGKILL after 3 s.
+pub(super) fn stop_child(child: &mut Child) {
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+    let deadline = Instant::now() + Duration::from_secs(3);
+    while Instant::now() < deadline {
+        if let Ok(Some(_)) = child.try_wait() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
 }
 
 /// Where base_link point `xy` (m) lies on the surface (normalized, x right,
@@ -478,6 +503,64 @@ fn period_error(
 /// The mapper's period at its default rate (`teleop.rate_hz` = 100).
 const MAPPER_PERIOD: Duration = Duration::from_millis(10);
 
+/// Which path a run through a mapper measures.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct PathSpec {
+    /// The path's name (`touch-can`), its figure's too.
+    pub name: &'static str,
+    /// The TUIO source name of its probes.
+    pub source: &'static str,
+    /// The figure's description.
+    pub description: &'static str,
+}
+
+/// `touch-can`'s.
+const TOUCH_CAN: PathSpec = PathSpec {
+    name: "touch-can",
+    source: SOURCE,
+    description: "TUIO bundle sent to dexctl teleop (UDP) → first POSITION_CMD on the bus carrying the thumb target the mapper made of it",
+};
+
+/// How the probes reach the mapper: the frames' layout and their way.
+pub(super) trait Link {
+    /// Waits until `t`, doing meanwhile what the sender does between frames.
+    fn wait_until(&mut self, t: Instant) -> anyhow::Result<()>;
+    /// Sends frame `fseq`, the thumb at `at` (`None`: lifted); returns when
+    /// it was written (monotonic ns, taken just before the write).
+    fn send(&mut self, fseq: i32, at: Option<[f32; 2]>) -> anyhow::Result<u64>;
+    /// How the frames went, for the run's note ("over UDP …").
+    fn describe(&mut self) -> String;
+}
+
+/// `touch-can`'s link: a tracker's bundles as UDP datagrams.
+struct UdpLink {
+    tx: UdpSocket,
+    to: SocketAddr,
+}
+
+impl Link for UdpLink {
+    fn wait_until(&mut self, t: Instant) -> anyhow::Result<()> {
+        std::thread::sleep(t.saturating_duration_since(Instant::now()));
+        Ok(())
+    }
+
+    fn send(&mut self, fseq: i32, at: Option<[f32; 2]>) -> anyhow::Result<u64> {
+        let datagram = match at {
+            Some(at) => frame(fseq, at),
+            None => cursor_bundle(Some(SOURCE), &[], &[], fseq),
+        };
+        let sent = monotonic_ns();
+        self.tx
+            .send_to(&datagram, self.to)
+            .with_context(|| format!("touch-can: send to the mapper on {}", self.to))?;
+        Ok(sent)
+    }
+
+    fn describe(&mut self) -> String {
+        format!("with TUIO bundles over UDP (source {SOURCE:?})")
+    }
+}
+
 /// `touch-can`: `count` events through a mapper this tool starts on the
 /// set of `prefix`, after it idled (no input) for a tenth as many periods
 /// (at least 100). Returns the touch-can figure, the mapper's period error
@@ -492,24 +575,48 @@ pub(super) fn touch_can(
     clock: &RunClock,
     tick: &dyn Fn(),
 ) -> anyhow::Result<([Figure; 3], String)> {
+    let open = |to: SocketAddr| -> anyhow::Result<UdpLink> {
+        let tx = UdpSocket::bind("127.0.0.1:0").context("touch-can: bind a UDP socket")?;
+        Ok(UdpLink { tx, to })
+    };
+    through_mapper(&TOUCH_CAN, prefix, hand, arm, log, count, clock, tick, open)
+}
+
+/// A path through a mapper this tool starts: `count` events, each frame
+/// sent through the link `open` makes for the mapper's TUIO address.
+/// Returns the path's figure, the mapper's period error idle and while
+/// the events came, and the run's note.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn through_mapper<L: Link>(
+    spec: &PathSpec,
+    prefix: &str,
+    hand: &mut Hand,
+    arm: &mut Arm,
+    log: &ProbeLog,
+    count: u64,
+    clock: &RunClock,
+    tick: &dyn Fn(),
+    open: impl FnOnce(SocketAddr) -> anyhow::Result<L>,
+) -> anyhow::Result<([Figure; 3], String)> {
+    let name = spec.name;
     // The same start every run: the arm where it is (kept, and brought
     // back after), the fingers straight.
     // A mapper that ended with the arm in the real-time path mode (its
     // last stream not stopped) would leave monitor commands unanswered.
     arm.leave_path_mode()?;
     arm.monitor("HERE latency_touch", Duration::from_secs(3))?;
-    straighten(hand)?;
-    let result = drive_mapper(prefix, log, count, clock, tick);
+    straighten(hand, name)?;
+    let result = drive_mapper(spec, prefix, log, count, clock, tick, open);
     let back = arm
         .leave_path_mode()
         .and_then(|()| arm.monitor("DO MOVE latency_touch", Duration::from_secs(30)));
     let out = result?;
-    back.context("touch-can: bring the arm back where it was")?;
+    back.with_context(|| format!("{name}: bring the arm back where it was"))?;
     Ok(out)
 }
 
 /// Every finger to 0 rad (straight) in 0.5 s.
-fn straighten(hand: &mut Hand) -> anyhow::Result<()> {
+fn straighten(hand: &mut Hand, name: &str) -> anyhow::Result<()> {
     let mut cmd = HandCommand::new(0, HandCommandKind::TrajectoryJoint);
     cmd.finger_mask = shm_layout::FingerMask::ALL.bits();
     cmd.duration_s = 0.5;
@@ -517,7 +624,7 @@ fn straighten(hand: &mut Hand) -> anyhow::Result<()> {
     match outcome {
         Some(o) if o == Outcome::Reached.as_u8() => Ok(()),
         o => bail!(
-            "touch-can: the fingers did not straighten (outcome {})",
+            "{name}: the fingers did not straighten (outcome {})",
             o.and_then(|o| Outcome::try_from(o).ok())
                 .map_or("none in time", |o| o.name())
         ),
@@ -525,44 +632,44 @@ fn straighten(hand: &mut Hand) -> anyhow::Result<()> {
 }
 
 /// The events through a mapper started for them, after it idled.
-fn drive_mapper(
+fn drive_mapper<L: Link>(
+    spec: &PathSpec,
     prefix: &str,
     log: &ProbeLog,
     count: u64,
     clock: &RunClock,
     tick: &dyn Fn(),
+    open: impl FnOnce(SocketAddr) -> anyhow::Result<L>,
 ) -> anyhow::Result<([Figure; 3], String)> {
+    let name = spec.name;
     // The mapper's numbers: the defaults, but the control region at the
     // fingertips' own height (the default keeps it at most 0.25 m above
     // the table, which would first pull every fingertip down).
-    let config = std::env::temp_dir().join(format!("dexctl-latency-{}.toml", std::process::id()));
+    let config =
+        std::env::temp_dir().join(format!("dexctl-latency-{name}-{}.toml", std::process::id()));
     std::fs::write(&config, "[teleop]\nheight_max_m = 2.0\n")
-        .with_context(|| format!("touch-can: write {}", config.display()))?;
-    let mapper = MapperProc::start(prefix, &config);
+        .with_context(|| format!("{name}: write {}", config.display()))?;
+    let mapper = MapperProc::start(prefix, &config, spec);
     let _ = std::fs::remove_file(&config);
     let mapper = mapper?;
     let start = mapper.thumb_on_surface()?;
-    std::thread::sleep(MAPPER_PERIOD * (count / 10).max(100) as u32);
-    let tx = UdpSocket::bind("127.0.0.1:0").context("touch-can: bind a UDP socket")?;
+    let mut link = open(mapper.addr)?;
+    link.wait_until(Instant::now() + MAPPER_PERIOD * (count / 10).max(100) as u32)?;
     let mark = log.mark();
     let mut next = Instant::now();
     let mut fseq = 0i32;
-    let mut send = |at: [f32; 2]| -> anyhow::Result<(i32, u64)> {
-        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+    let mut send = |link: &mut L, at: [f32; 2]| -> anyhow::Result<(i32, u64)> {
+        link.wait_until(next)?;
         next += FRAME_PERIOD;
         fseq += 1;
-        let datagram = frame(fseq, at);
-        let sent = monotonic_ns();
-        tx.send_to(&datagram, mapper.addr)
-            .with_context(|| format!("touch-can: send to the mapper on {}", mapper.addr))?;
-        Ok((fseq, sent))
+        Ok((fseq, link.send(fseq, Some(at))?))
     };
     for _ in 0..SETTLE_FRAMES {
-        send(start)?;
+        send(&mut link, start)?;
     }
     let mut events = Vec::with_capacity(count as usize);
     for k in 0..count {
-        events.push(send(touch_at(start, k))?);
+        events.push(send(&mut link, touch_at(start, k))?);
         tick();
     }
     let last = fseq;
@@ -571,12 +678,10 @@ fn drive_mapper(
     // hand before the servo took the last event's target.
     let deadline = Instant::now() + Duration::from_secs(5);
     while mapper.newest_fseq().is_none_or(|f| f < last) && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(10));
+        link.wait_until(Instant::now() + Duration::from_millis(10))?;
     }
-    std::thread::sleep(MATCH_WINDOW);
-    let lift = cursor_bundle(Some(SOURCE), &[], &[], last + 1);
-    tx.send_to(&lift, mapper.addr)
-        .with_context(|| format!("touch-can: send to the mapper on {}", mapper.addr))?;
+    link.wait_until(Instant::now() + MATCH_WINDOW)?;
+    link.send(last + 1, None)?;
     let lines = mapper.lines();
     let mut thumb_frames: Vec<(u64, [f64; JOINTS_PER_FINGER])> = log
         .kind_since(mark, EmuProbeKind::CanRx)
@@ -587,10 +692,7 @@ fn drive_mapper(
         })
         .collect();
     thumb_frames.sort_by_key(|f| f.0);
-    let mut fig = Figure::new(
-        "touch-can",
-        "TUIO bundle sent to dexctl teleop (UDP) → first POSITION_CMD on the bus carrying the thumb target the mapper made of it",
-    );
+    let mut fig = Figure::new(name, spec.description);
     let t = match_events(&events, &lines, &thumb_frames, clock, &mut fig);
     let mut idle = Figure::new(
         "mapper-period",
@@ -615,9 +717,10 @@ fn drive_mapper(
         MAPPER_PERIOD,
         clock,
     );
+    let how = link.describe();
     if lines.is_empty() || (t.events > 0 && t.not_applied == t.events) {
         bail!(
-            "touch-can: the mapper (pid {}, {}) applied none of the {} events:\n{}",
+            "{name}: the mapper (pid {}, {}) applied none of the {} events sent {how}:\n{}",
             mapper.pid(),
             mapper.addr,
             t.events,
@@ -630,7 +733,7 @@ fn drive_mapper(
         .map(|(w, n)| format!("{n}× {w}"))
         .collect();
     let note = format!(
-        "touch-can: drove a dexctl teleop mapper this tool started (pid {}, TUIO on {}, source {SOURCE:?}, a bundle every {} ms); {} events, lost {} (not applied {}, held {}{}, no frame within {} ms {}); {} not distinguishable on the wire from the target before them (not measured)",
+        "{name}: drove a dexctl teleop mapper this tool started (pid {}, TUIO on {}) {how}, a bundle every {} ms; {} events, lost {} (not applied {}, held {}{}, no frame within {} ms {}); {} not distinguishable on the wire from the target before them (not measured)",
         mapper.pid(),
         mapper.addr,
         FRAME_PERIOD.as_millis(),
@@ -647,6 +750,7 @@ fn drive_mapper(
         t.no_frame,
         t.indistinct,
     );
+    drop(link);
     drop(mapper);
     Ok(([fig, idle, busy], note))
 }
@@ -698,7 +802,7 @@ mod tests {
             "q": q,
             "tuio": {"sources": [{"name": "", "fseq": null}, {"name": SOURCE, "fseq": 42}]},
         });
-        let c = CycleLine::parse(&v.to_string()).expect("parsed");
+        let c = CycleLine::parse(&v.to_string(), SOURCE).expect("parsed");
         assert!(c.moved);
         assert_eq!(c.fseq, Some(42));
         assert_eq!(c.finger_q, [0.5, 0.6, 0.7, 0.8]);
