@@ -115,6 +115,11 @@ impl Browser {
         })
     }
 
+    /// The browser's process (its renderers and helpers are its children).
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// Sends `method` (to `page`'s session, or to the browser) and waits up
     /// to `timeout` for its reply; `Err` carries the protocol's error.
     pub fn call_within(

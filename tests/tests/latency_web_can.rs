@@ -77,7 +77,7 @@ fn web_can_measures_every_event_through_a_server_and_a_mapper_it_starts() {
         "{note}"
     );
     assert_eq!(number_after(note, "refused "), Some(0), "{note}");
-    let documents = number_after(note, "reading its ").unwrap_or(0);
+    let documents = number_after(note, "the client read ").unwrap_or(0);
     // 30 documents a second over the run's ≥ 3.5 s of frames.
     assert!(documents >= 60, "{documents} state documents read:\n{note}");
 

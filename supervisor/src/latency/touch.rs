@@ -528,8 +528,9 @@ pub(super) trait Link {
     /// Sends frame `fseq`, the thumb at `at` (`None`: lifted); returns when
     /// it was written (monotonic ns, taken just before the write).
     fn send(&mut self, fseq: i32, at: Option<[f32; 2]>) -> anyhow::Result<u64>;
-    /// How the frames went, for the run's note ("over UDP …").
-    fn describe(&mut self) -> String;
+    /// How the frames went, for the run's note: how they were sent ("with
+    /// TUIO bundles over UDP …"), and what else the link saw, if anything.
+    fn describe(&mut self) -> (String, Option<String>);
 }
 
 /// `touch-can`'s link: a tracker's bundles as UDP datagrams.
@@ -556,8 +557,11 @@ impl Link for UdpLink {
         Ok(sent)
     }
 
-    fn describe(&mut self) -> String {
-        format!("with TUIO bundles over UDP (source {SOURCE:?})")
+    fn describe(&mut self) -> (String, Option<String>) {
+        (
+            format!("with TUIO bundles over UDP (source {SOURCE:?})"),
+            None,
+        )
     }
 }
 
@@ -717,7 +721,7 @@ fn drive_mapper<L: Link>(
         MAPPER_PERIOD,
         clock,
     );
-    let how = link.describe();
+    let (how, seen) = link.describe();
     if lines.is_empty() || (t.events > 0 && t.not_applied == t.events) {
         bail!(
             "{name}: the mapper (pid {}, {}) applied none of the {} events sent {how}:\n{}",
@@ -733,7 +737,7 @@ fn drive_mapper<L: Link>(
         .map(|(w, n)| format!("{n}× {w}"))
         .collect();
     let note = format!(
-        "{name}: drove a dexctl teleop mapper this tool started (pid {}, TUIO on {}) {how}, a bundle every {} ms; {} events, lost {} (not applied {}, held {}{}, no frame within {} ms {}); {} not distinguishable on the wire from the target before them (not measured)",
+        "{name}: drove a dexctl teleop mapper this tool started (pid {}, TUIO on {}) {how}, a bundle every {} ms; {} events, lost {} (not applied {}, held {}{}, no frame within {} ms {}); {} not distinguishable on the wire from the target before them (not measured){}",
         mapper.pid(),
         mapper.addr,
         FRAME_PERIOD.as_millis(),
@@ -749,6 +753,7 @@ fn drive_mapper<L: Link>(
         MATCH_WINDOW.as_millis(),
         t.no_frame,
         t.indistinct,
+        seen.map_or(String::new(), |s| format!("; {s}")),
     );
     drop(link);
     drop(mapper);

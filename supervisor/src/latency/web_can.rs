@@ -393,20 +393,23 @@ impl Link for PageLink {
         Ok(written)
     }
 
-    fn describe(&mut self) -> String {
+    fn describe(&mut self) -> (String, Option<String>) {
         let counts = match self.counts() {
             Some(c) => format!(
-                "the server forwarded {} of the {} packets as UDP datagrams, refused {}, and coalesced {} documents (skipped for a reader slower than they came)",
-                c.forwarded, self.sent, c.refused, c.coalesced
+                "the server forwarded {} of the {} packets as UDP datagrams and refused {}; the client read {} state documents, the server coalesced {} (skipped for a reader slower than they came)",
+                c.forwarded, self.sent, c.refused, self.documents, c.coalesced
             ),
-            None => "the server's counts were not in its documents".to_string(),
+            None => format!(
+                "the client read {} state documents; the server's counts were not in them",
+                self.documents
+            ),
         };
-        format!(
-            "through a dexctl web server this tool started (pid {}, http://{}/), as a WebSocket client sending the page's packets to /ws (source {SOURCE:?}, TCP_NODELAY; the browser's own input path is not in it) and reading its {} state documents; {counts}",
+        let how = format!(
+            "through a dexctl web server this tool started (pid {}, http://{}/), as a WebSocket client sending the page's packets to /ws (source {SOURCE:?}, TCP_NODELAY; the browser's own input path is not in it)",
             self.web.child.id(),
             self.web.addr,
-            self.documents,
-        )
+        );
+        (how, Some(counts))
     }
 }
 
