@@ -1,7 +1,8 @@
 //! `dexctl latency --quick` on the emulated set (`dexctl up`): every
 //! available path produces samples, matched on the bus by hw_emu's
 //! `emu/probe` (touch-can through a `dexctl teleop` mapper the tool
-//! starts, with the mapper's period error beside it); the JSON holds every histogram in a form that deserializes, the plots are
+//! starts, with the mapper's period error beside it; web-can through a
+//! `dexctl web` server it starts too); the JSON holds every histogram in a form that deserializes, the plots are
 //! written, and an earlier run serves as a baseline. Without a set the
 //! tool fails, saying why.
 
@@ -22,7 +23,7 @@ const FIGURES: [&str; 14] = [
     "tactile-halt",
     "touch-can",
     "mapper-period",
-    "mapper-period-touch",
+    "web-can",
     "wake-up",
 ];
 

@@ -55,8 +55,8 @@ fn touch_can_measures_every_event_through_a_mapper_it_starts() {
         "{samples} of {EVENTS} events measured:\n{out}"
     );
     assert!(touch["p50_us"].as_f64().is_some_and(|v| v > 0.0));
-    // The mapper's own period error, idle and under the events.
-    for name in ["mapper-period", "mapper-period-touch"] {
+    // The mapper's own period error, idle.
+    for name in ["mapper-period"] {
         assert!(
             fig(name)["samples"].as_u64().unwrap_or(0) >= 50,
             "{name}: too few tick cycles:\n{out}"

@@ -37,10 +37,18 @@
 //! the target in force before it (the joints moved less than 1e-4 rad)
 //! cannot be told apart on the bus; it is counted apart and not measured.
 //!
+//! How the frames reach the mapper is a [`Link`]: here UDP datagrams from a
+//! socket of the tool's own; `web-can` ([`super::web_can`]) writes the
+//! touch page's packets on a WebSocket of a `dexctl web` server instead,
+//! and everything else — the mapper, the probes, the match, the losses —
+//! is this module's.
+//!
 //! The same run gives the mapper loop's own period error at its 100 Hz
 //! rate, from the lines' wake-up times (`woke_ns`) of consecutive tick
 //! cycles (`tick`): `mapper-period` while it idles before the first touch
-//! (no input, the clutch open), `mapper-period-touch` while the events come.
+//! (no input, the clutch open). (While the events come, frames drive the
+//! loop and their send times are spread on purpose, see [`phase_offset`],
+//! so the intervals then say nothing of the mapper's timing.)
 
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::io::{BufRead, BufReader};
@@ -68,11 +76,11 @@ use crate::teleop::builder::{SetArgs, cursor_bundle};
 /// The TUIO source name of the probes.
 const SOURCE: &str = "dexctl-latency@127.0.0.1";
 /// A tracker's frame period.
-const FRAME_PERIOD: Duration = Duration::from_millis(10);
+pub(super) const FRAME_PERIOD: Duration = Duration::from_millis(10);
 /// Frames with the thumb down and still before the first event.
 const SETTLE_FRAMES: i32 = 150;
 /// Session id of the thumb's touch; the index's (`--fingers 2`) is the next.
-const THUMB_SESSION: i32 = 1;
+pub(super) const THUMB_SESSION: i32 = 1;
 /// With two fingers, the settling frames that show the thumb alone before
 /// the index goes down too (registration names fingers in the order they
 /// are placed).
@@ -90,7 +98,7 @@ const THUMB: usize = 0;
 const MATCH_WINDOW: Duration = Duration::from_millis(300);
 /// How long the mapper may take to listen (it loads the model, waits for
 /// the devices' first states).
-const START_TIMEOUT: Duration = Duration::from_secs(20);
+pub(super) const START_TIMEOUT: Duration = Duration::from_secs(20);
 
 /// What the tool keeps of one mapper cycle's JSON line.
 #[derive(Debug, Clone)]
@@ -111,12 +119,13 @@ struct CycleLine {
 }
 
 impl CycleLine {
-    fn parse(line: &str) -> Option<Self> {
+    /// The line's fields, with the fseq of TUIO source `source`.
+    fn parse(line: &str, source: &str) -> Option<Self> {
         let v: serde_json::Value = serde_json::from_str(line).ok()?;
         let fseq = v["tuio"]["sources"]
             .as_array()?
             .iter()
-            .find(|s| s["name"] == SOURCE)
+            .find(|s| s["name"] == source)
             .and_then(|s| s["fseq"].as_i64())
             .and_then(|f| i32::try_from(f).ok());
         let q = v["q"].as_array()?;
@@ -139,6 +148,8 @@ impl CycleLine {
 
 /// The mapper this path drives: a `dexctl teleop --json` child.
 struct MapperProc {
+    /// The path it serves, for messages.
+    name: &'static str,
     child: Child,
     addr: SocketAddr,
     lines: Arc<Mutex<Vec<CycleLine>>>,
@@ -153,8 +164,11 @@ const STDERR_TAIL: usize = 12;
 impl MapperProc {
     /// Starts the mapper on `prefix` with the `[teleop]` table of manifest
     /// `config` and waits until it listens and cycles.
-    fn start(prefix: &str, config: &std::path::Path) -> anyhow::Result<Self> {
-        let exe = std::env::current_exe().context("touch-can: find the dexctl executable")?;
+    fn start(prefix: &str, config: &std::path::Path, spec: &PathSpec) -> anyhow::Result<Self> {
+        let name = spec.name;
+        let source = spec.source;
+        let exe = std::env::current_exe()
+            .with_context(|| format!("{name}: find the dexctl executable"))?;
         let mut cmd = Command::new(&exe);
         cmd.args(["teleop", "--tuio", "127.0.0.1:0", "--json", "--config"])
             .arg(config)
@@ -162,17 +176,10 @@ impl MapperProc {
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
-        // SAFETY: prctl is async-signal-safe; it only asks the kernel to
-        // end the mapper if this tool dies, so none outlives a killed run.
-        unsafe {
-            cmd.pre_exec(|| {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-                Ok(())
-            });
-        }
+        die_with_parent(&mut cmd);
         let mut child = cmd
             .spawn()
-            .with_context(|| format!("touch-can: start {} teleop", exe.display()))?;
+            .with_context(|| format!("{name}: start {} teleop", exe.display()))?;
         let lines = Arc::new(Mutex::new(Vec::with_capacity(1 << 15)));
         let first = Arc::new(Mutex::new(None));
         let stderr = Arc::new(Mutex::new(VecDeque::new()));
@@ -187,7 +194,7 @@ impl MapperProc {
                     {
                         *f = serde_json::from_str(&line).ok();
                     }
-                    if let (Some(c), Ok(mut l)) = (CycleLine::parse(&line), lines.lock()) {
+                    if let (Some(c), Ok(mut l)) = (CycleLine::parse(&line, source), lines.lock()) {
                         l.push(c);
                     }
                 }
@@ -211,6 +218,7 @@ impl MapperProc {
             });
         }
         let mut m = Self {
+            name,
             child,
             addr: SocketAddr::from(([127, 0, 0, 1], 0)),
             lines,
@@ -224,13 +232,13 @@ impl MapperProc {
             }
             if let Ok(Some(status)) = m.child.try_wait() {
                 bail!(
-                    "touch-can: dexctl teleop exited ({status}) before it listened:\n{}",
+                    "{name}: dexctl teleop exited ({status}) before it listened:\n{}",
                     m.stderr_tail()
                 );
             }
             if Instant::now() > deadline {
                 bail!(
-                    "touch-can: dexctl teleop did not listen within {} s:\n{}",
+                    "{name}: dexctl teleop did not listen within {} s:\n{}",
                     START_TIMEOUT.as_secs(),
                     m.stderr_tail()
                 );
@@ -240,7 +248,7 @@ impl MapperProc {
         while m.lines().is_empty() {
             if Instant::now() > deadline {
                 bail!(
-                    "touch-can: dexctl teleop listens on {addr} but runs no cycle:\n{}",
+                    "{name}: dexctl teleop listens on {addr} but runs no cycle:\n{}",
                     m.stderr_tail()
                 );
             }
@@ -266,11 +274,12 @@ impl MapperProc {
     /// first line's `tips_m` and `origin_xy_m`.
     fn tip_on_surface(&self, f: usize) -> anyhow::Result<[f32; 2]> {
         let first = self.first.lock().ok().and_then(|f| f.clone());
-        let first = first.context("touch-can: the mapper's first line is not JSON")?;
+        let name = self.name;
+        let first =
+            first.with_context(|| format!("{name}: the mapper's first line is not JSON"))?;
         let num = |v: &serde_json::Value| {
-            v.as_f64().with_context(|| {
-                format!("touch-can: the mapper's first line lacks a number: {first}")
-            })
+            v.as_f64()
+                .with_context(|| format!("{name}: the mapper's first line lacks a number: {first}"))
         };
         let origin = [
             num(&first["origin_xy_m"][0])?,
@@ -295,18 +304,36 @@ impl MapperProc {
 impl Drop for MapperProc {
     /// SIGTERM (the mapper holds and exits), SIGKILL after 3 s.
     fn drop(&mut self) {
-        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
-        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
-        let deadline = Instant::now() + Duration::from_secs(3);
-        while Instant::now() < deadline {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        stop_child(&mut self.child);
     }
+}
+
+/// Makes the child `cmd` starts end when this tool dies, so none outlives
+/// a killed run.
+pub(super) fn die_with_parent(cmd: &mut Command) {
+    // SAFETY: prctl is async-signal-safe; it only asks the kernel to
+    // send the child SIGTERM when its parent thread exits.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+}
+
+/// Ends a child this tool started: SIGTERM, SIGKILL after 3 s.
+pub(super) fn stop_child(child: &mut Child) {
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+    let deadline = Instant::now() + Duration::from_secs(3);
+    while Instant::now() < deadline {
+        if let Ok(Some(_)) = child.try_wait() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
 }
 
 /// Where base_link point `xy` (m) lies on the surface (normalized, x right,
@@ -336,6 +363,18 @@ fn touch_at(start: [f32; 2], k: u64) -> [f32; 2] {
     let p = (k + 1) % (2 * SWEEP);
     let steps = if p <= SWEEP { p } else { 2 * SWEEP - p };
     [start[0], start[1] - STEP * steps as f32]
+}
+
+/// The span the events' send times are spread over within their frame
+/// period: one servo cycle at the default 250 Hz.
+const PHASE_SWEEP: Duration = Duration::from_millis(4);
+
+/// Event `k`'s offset from its place on the frame grid: PHASE_SWEEP times
+/// the fractional part of k·φ (golden ratio), a sequence that covers the
+/// sweep evenly for any number of events.
+fn phase_offset(k: u64) -> Duration {
+    const INV_PHI: f64 = 0.618_033_988_749_894_9;
+    PHASE_SWEEP.mul_f64((k as f64 * INV_PHI).fract())
 }
 
 /// One probe frame: the thumb at `at`, and the index still at `index`
@@ -522,24 +561,13 @@ fn match_events(
     tally
 }
 
-/// The cycles [`period_error`] measures between.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Between {
-    /// Consecutive tick cycles (idle: the tick alone drives the loop).
-    Ticks,
-    /// Consecutive cycles of any kind (frames coming at the mapper's rate
-    /// drive the loop; a tick fills in only when one is late).
-    Cycles,
-}
-
-/// The mapper loop's period error: |interval between consecutive cycles
-/// (`between`) − `period`| (when the loop woke for each), over the runs of
+/// The mapper loop's period error: |interval between consecutive tick
+/// cycles − `period`| (when the loop woke for each), over the runs of
 /// consecutive lines that `keep` selects.
 fn period_error(
     fig: &mut Figure,
     lines: &[CycleLine],
     keep: impl Fn(&CycleLine) -> bool,
-    between: Between,
     period: Duration,
     clock: &RunClock,
 ) {
@@ -550,7 +578,7 @@ fn period_error(
             prev = None;
             continue;
         }
-        if between == Between::Ticks && !l.tick {
+        if !l.tick {
             continue;
         }
         if let Some(p) = prev {
@@ -563,6 +591,79 @@ fn period_error(
 
 /// The mapper's period at its default rate (`teleop.rate_hz` = 100).
 const MAPPER_PERIOD: Duration = Duration::from_millis(10);
+
+/// Which path a run through a mapper measures.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct PathSpec {
+    /// The path's name (`touch-can`), its figure's too.
+    pub name: &'static str,
+    /// The TUIO source name of its probes.
+    pub source: &'static str,
+    /// The figure's description.
+    pub description: &'static str,
+}
+
+/// `touch-can`'s.
+const TOUCH_CAN: PathSpec = PathSpec {
+    name: "touch-can",
+    source: SOURCE,
+    description: "TUIO bundle sent to dexctl teleop (UDP) → first POSITION_CMD on the bus carrying the thumb target the mapper made of it",
+};
+
+/// How the probes reach the mapper: the frames' layout and their way.
+pub(super) trait Link {
+    /// Waits until `t`, doing meanwhile what the sender does between frames.
+    fn wait_until(&mut self, t: Instant) -> anyhow::Result<()>;
+    /// Sends frame `fseq`, the thumb at `at` (`None`: every finger
+    /// lifted) and the index at `index` when it is down; returns when it
+    /// was written (monotonic ns, taken just before the write).
+    fn send(
+        &mut self,
+        fseq: i32,
+        at: Option<[f32; 2]>,
+        index: Option<[f32; 2]>,
+    ) -> anyhow::Result<u64>;
+    /// How the frames went, for the run's note: how they were sent ("with
+    /// TUIO bundles over UDP …"), and what else the link saw, if anything.
+    fn describe(&mut self) -> (String, Option<String>);
+}
+
+/// `touch-can`'s link: a tracker's bundles as UDP datagrams.
+struct UdpLink {
+    tx: UdpSocket,
+    to: SocketAddr,
+}
+
+impl Link for UdpLink {
+    fn wait_until(&mut self, t: Instant) -> anyhow::Result<()> {
+        std::thread::sleep(t.saturating_duration_since(Instant::now()));
+        Ok(())
+    }
+
+    fn send(
+        &mut self,
+        fseq: i32,
+        at: Option<[f32; 2]>,
+        index: Option<[f32; 2]>,
+    ) -> anyhow::Result<u64> {
+        let datagram = match at {
+            Some(at) => frame(fseq, at, index),
+            None => cursor_bundle(Some(SOURCE), &[], &[], fseq),
+        };
+        let sent = monotonic_ns();
+        self.tx
+            .send_to(&datagram, self.to)
+            .with_context(|| format!("touch-can: send to the mapper on {}", self.to))?;
+        Ok(sent)
+    }
+
+    fn describe(&mut self) -> (String, Option<String>) {
+        (
+            format!("with TUIO bundles over UDP (source {SOURCE:?})"),
+            None,
+        )
+    }
+}
 
 /// `touch-can`: `count` events through a mapper this tool starts on the
 /// set of `prefix`, after it idled (no input) for a tenth as many periods
@@ -582,24 +683,52 @@ pub(super) fn touch_can(
     if !(1..=MAX_FINGERS).contains(&fingers) {
         bail!("touch-can: --fingers {fingers}: 1 (the thumb) or 2 (thumb and index)");
     }
+    let open = |to: SocketAddr| -> anyhow::Result<UdpLink> {
+        let tx = UdpSocket::bind("127.0.0.1:0").context("touch-can: bind a UDP socket")?;
+        Ok(UdpLink { tx, to })
+    };
+    through_mapper(
+        &TOUCH_CAN, prefix, hand, arm, log, count, fingers, clock, tick, open,
+    )
+}
+
+/// A path through a mapper this tool starts: `count` events, each frame
+/// sent through the link `open` makes for the mapper's TUIO address, with
+/// `fingers` down (the thumb slides; a second, the index, stays still).
+/// Returns the path's figure, the mapper's period error idle and while
+/// the events came, the parts of the path, and the run's note.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn through_mapper<L: Link>(
+    spec: &PathSpec,
+    prefix: &str,
+    hand: &mut Hand,
+    arm: &mut Arm,
+    log: &ProbeLog,
+    count: u64,
+    fingers: u8,
+    clock: &RunClock,
+    tick: &dyn Fn(),
+    open: impl FnOnce(SocketAddr) -> anyhow::Result<L>,
+) -> anyhow::Result<(Vec<Figure>, String)> {
+    let name = spec.name;
     // The same start every run: the arm where it is (kept, and brought
     // back after), the fingers straight.
     // A mapper that ended with the arm in the real-time path mode (its
     // last stream not stopped) would leave monitor commands unanswered.
     arm.leave_path_mode()?;
     arm.monitor("HERE latency_touch", Duration::from_secs(3))?;
-    straighten(hand)?;
-    let result = drive_mapper(prefix, log, count, fingers, clock, tick);
+    straighten(hand, name)?;
+    let result = drive_mapper(spec, prefix, log, count, fingers, clock, tick, open);
     let back = arm
         .leave_path_mode()
         .and_then(|()| arm.monitor("DO MOVE latency_touch", Duration::from_secs(30)));
     let out = result?;
-    back.context("touch-can: bring the arm back where it was")?;
+    back.with_context(|| format!("{name}: bring the arm back where it was"))?;
     Ok(out)
 }
 
 /// Every finger to 0 rad (straight) in 0.5 s.
-fn straighten(hand: &mut Hand) -> anyhow::Result<()> {
+fn straighten(hand: &mut Hand, name: &str) -> anyhow::Result<()> {
     let mut cmd = HandCommand::new(0, HandCommandKind::TrajectoryJoint);
     cmd.finger_mask = shm_layout::FingerMask::ALL.bits();
     cmd.duration_s = 0.5;
@@ -607,7 +736,7 @@ fn straighten(hand: &mut Hand) -> anyhow::Result<()> {
     match outcome {
         Some(o) if o == Outcome::Reached.as_u8() => Ok(()),
         o => bail!(
-            "touch-can: the fingers did not straighten (outcome {})",
+            "{name}: the fingers did not straighten (outcome {})",
             o.and_then(|o| Outcome::try_from(o).ok())
                 .map_or("none in time", |o| o.name())
         ),
@@ -615,21 +744,25 @@ fn straighten(hand: &mut Hand) -> anyhow::Result<()> {
 }
 
 /// The events through a mapper started for them, after it idled.
-fn drive_mapper(
+fn drive_mapper<L: Link>(
+    spec: &PathSpec,
     prefix: &str,
     log: &ProbeLog,
     count: u64,
     fingers: u8,
     clock: &RunClock,
     tick: &dyn Fn(),
+    open: impl FnOnce(SocketAddr) -> anyhow::Result<L>,
 ) -> anyhow::Result<(Vec<Figure>, String)> {
+    let name = spec.name;
     // The mapper's numbers: the defaults, but the control region at the
     // fingertips' own height (the default keeps it at most 0.25 m above
     // the table, which would first pull every fingertip down).
-    let config = std::env::temp_dir().join(format!("dexctl-latency-{}.toml", std::process::id()));
+    let config =
+        std::env::temp_dir().join(format!("dexctl-latency-{name}-{}.toml", std::process::id()));
     std::fs::write(&config, "[teleop]\nheight_max_m = 2.0\n")
-        .with_context(|| format!("touch-can: write {}", config.display()))?;
-    let mapper = MapperProc::start(prefix, &config);
+        .with_context(|| format!("{name}: write {}", config.display()))?;
+    let mapper = MapperProc::start(prefix, &config, spec);
     let _ = std::fs::remove_file(&config);
     let mapper = mapper?;
     let start = mapper.tip_on_surface(THUMB)?;
@@ -638,27 +771,28 @@ fn drive_mapper(
     } else {
         None
     };
-    std::thread::sleep(MAPPER_PERIOD * (count / 10).max(100) as u32);
-    let tx = UdpSocket::bind("127.0.0.1:0").context("touch-can: bind a UDP socket")?;
+    let mut link = open(mapper.addr)?;
+    link.wait_until(Instant::now() + MAPPER_PERIOD * (count / 10).max(100) as u32)?;
     let mark = log.mark();
     let mut next = Instant::now();
     let mut fseq = 0i32;
-    let mut send = |at: [f32; 2]| -> anyhow::Result<(i32, u64)> {
-        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+    // Event k is sent PHASE_SWEEP·frac(k·φ) after its place on the 10 ms
+    // grid: the servo's 4 ms cycle would otherwise meet the 10 ms frames
+    // at two phases only, and the wait for the cycle would be sampled at
+    // two points instead of over the whole period.
+    let mut send = |link: &mut L, at: [f32; 2], k: Option<u64>| -> anyhow::Result<(i32, u64)> {
+        link.wait_until(next + k.map_or(Duration::ZERO, phase_offset))?;
         next += FRAME_PERIOD;
         fseq += 1;
-        let datagram = frame(fseq, at, index.filter(|_| fseq > THUMB_ALONE_FRAMES));
-        let sent = monotonic_ns();
-        tx.send_to(&datagram, mapper.addr)
-            .with_context(|| format!("touch-can: send to the mapper on {}", mapper.addr))?;
-        Ok((fseq, sent))
+        let index = index.filter(|_| fseq > THUMB_ALONE_FRAMES);
+        Ok((fseq, link.send(fseq, Some(at), index)?))
     };
     for _ in 0..SETTLE_FRAMES {
-        send(start)?;
+        send(&mut link, start, None)?;
     }
     let mut events = Vec::with_capacity(count as usize);
     for k in 0..count {
-        events.push(send(touch_at(start, k))?);
+        events.push(send(&mut link, touch_at(start, k), Some(k))?);
         tick();
     }
     let last = fseq;
@@ -667,12 +801,10 @@ fn drive_mapper(
     // hand before the servo took the last event's target.
     let deadline = Instant::now() + Duration::from_secs(5);
     while mapper.newest_fseq().is_none_or(|f| f < last) && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(10));
+        link.wait_until(Instant::now() + Duration::from_millis(10))?;
     }
-    std::thread::sleep(MATCH_WINDOW);
-    let lift = cursor_bundle(Some(SOURCE), &[], &[], last + 1);
-    tx.send_to(&lift, mapper.addr)
-        .with_context(|| format!("touch-can: send to the mapper on {}", mapper.addr))?;
+    link.wait_until(Instant::now() + MATCH_WINDOW)?;
+    link.send(last + 1, None, None)?;
     let lines = mapper.lines();
     let mut thumb_frames: Vec<(u64, [f64; JOINTS_PER_FINGER])> = log
         .kind_since(mark, EmuProbeKind::CanRx)
@@ -690,10 +822,7 @@ fn drive_mapper(
         .map(|p| p.t_ns)
         .collect();
     syncs.sort_unstable();
-    let mut fig = Figure::new(
-        "touch-can",
-        "TUIO bundle sent to dexctl teleop (UDP) → first POSITION_CMD on the bus carrying the thumb target the mapper made of it",
-    );
+    let mut fig = Figure::new(name, spec.description);
     let mut parts = Parts::new();
     let t = match_events(
         &events,
@@ -712,26 +841,13 @@ fn drive_mapper(
         &mut idle,
         &lines,
         |l| l.fseq.is_none(),
-        Between::Ticks,
         MAPPER_PERIOD,
         clock,
     );
-    let (first, last) = (events.first().map_or(0, |e| e.0), last);
-    let mut busy = Figure::new(
-        "mapper-period-touch",
-        "dexctl teleop loop, the thumb down, a bundle every 10 ms: |interval between cycles − 10 ms|",
-    );
-    period_error(
-        &mut busy,
-        &lines,
-        |l| l.fseq.is_some_and(|f| f >= first && f <= last),
-        Between::Cycles,
-        MAPPER_PERIOD,
-        clock,
-    );
+    let (how, seen) = link.describe();
     if lines.is_empty() || (t.events > 0 && t.not_applied == t.events) {
         bail!(
-            "touch-can: the mapper (pid {}, {}) applied none of the {} events:\n{}",
+            "{name}: the mapper (pid {}, {}) applied none of the {} events sent {how}:\n{}",
             mapper.pid(),
             mapper.addr,
             t.events,
@@ -744,10 +860,11 @@ fn drive_mapper(
         .map(|(w, n)| format!("{n}× {w}"))
         .collect();
     let note = format!(
-        "touch-can: drove a dexctl teleop mapper this tool started (pid {}, TUIO on {}, source {SOURCE:?}, a bundle every {} ms, {}); {} events, lost {} (not applied {}, held {}{}, no frame within {} ms {}); {} not distinguishable on the wire from the target before them (not measured)",
+        "{name}: drove a dexctl teleop mapper this tool started (pid {}, TUIO on {}) {how}, a bundle every {} ms (each event spread over a {} ms servo cycle), {}; {} events, lost {} (not applied {}, held {}{}, no frame within {} ms {}); {} not distinguishable on the wire from the target before them (not measured){}",
         mapper.pid(),
         mapper.addr,
         FRAME_PERIOD.as_millis(),
+        PHASE_SWEEP.as_millis(),
         if fingers > 1 {
             "thumb sliding, index down and still"
         } else {
@@ -765,9 +882,11 @@ fn drive_mapper(
         MATCH_WINDOW.as_millis(),
         t.no_frame,
         t.indistinct,
+        seen.map_or(String::new(), |s| format!("; {s}")),
     );
+    drop(link);
     drop(mapper);
-    let mut figs = vec![fig, idle, busy];
+    let mut figs = vec![fig, idle];
     figs.extend(parts.into_vec());
     Ok((figs, note))
 }
@@ -819,10 +938,27 @@ mod tests {
             "q": q,
             "tuio": {"sources": [{"name": "", "fseq": null}, {"name": SOURCE, "fseq": 42}]},
         });
-        let c = CycleLine::parse(&v.to_string()).expect("parsed");
+        let c = CycleLine::parse(&v.to_string(), SOURCE).expect("parsed");
         assert!(c.moved);
         assert_eq!(c.fseq, Some(42));
         assert_eq!(c.finger_q, [0.5, 0.6, 0.7, 0.8]);
+    }
+
+    #[test]
+    fn the_events_are_spread_evenly_over_a_servo_cycle() {
+        let n = 10_000u64;
+        let mut bins = [0u32; 8];
+        for k in 0..n {
+            let o = phase_offset(k);
+            assert!(o < PHASE_SWEEP, "{o:?}");
+            bins[(o.as_secs_f64() / PHASE_SWEEP.as_secs_f64() * 8.0) as usize] += 1;
+        }
+        for b in bins {
+            assert!(
+                (b as f64 - n as f64 / 8.0).abs() < 0.01 * n as f64,
+                "{bins:?}"
+            );
+        }
     }
 
     #[test]
@@ -852,24 +988,11 @@ mod tests {
             &mut idle,
             &lines,
             |l| l.fseq.is_none(),
-            Between::Ticks,
             MAPPER_PERIOD,
             &clock,
         );
         assert_eq!(idle.samples(), 2);
         assert!((idle.max_us() - 300.0).abs() < 1.0, "{}", idle.max_us());
-        let mut busy = Figure::new("busy", "test");
-        period_error(
-            &mut busy,
-            &lines,
-            |l| l.fseq.is_some(),
-            Between::Cycles,
-            MAPPER_PERIOD,
-            &clock,
-        );
-        assert_eq!(busy.samples(), 2, "the first line of a phase starts it");
-        assert!((busy.max_us() - 1000.0).abs() < 1.0);
-        assert!((busy.quantile_us(0.0) - 500.0).abs() < 1.0);
     }
 
     #[test]
