@@ -56,12 +56,10 @@ fn touch_can_measures_every_event_through_a_mapper_it_starts() {
     );
     assert!(touch["p50_us"].as_f64().is_some_and(|v| v > 0.0));
     // The mapper's own period error, idle.
-    for name in ["mapper-period"] {
-        assert!(
-            fig(name)["samples"].as_u64().unwrap_or(0) >= 50,
-            "{name}: too few tick cycles:\n{out}"
-        );
-    }
+    assert!(
+        fig("mapper-period")["samples"].as_u64().unwrap_or(0) >= 50,
+        "mapper-period: too few tick cycles:\n{out}"
+    );
     // The mapper it started (the run names its pid) is gone.
     let pid: u32 = out
         .split("started (pid ")
