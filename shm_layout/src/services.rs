@@ -128,12 +128,13 @@ pub const EMU_PROBE: PubSub = PubSub {
 };
 
 /// `teleop/state` ([`crate::teleop::TeleopState`]), published by the
-/// teleoperation mapper (`dexctl teleop`) every cycle.
+/// teleoperation mapper (`dexctl teleop`) every cycle. Two publishers: the
+/// set's mapper and one `dexctl latency` starts beside it.
 pub const TELEOP_STATE: PubSub = PubSub {
     name: "teleop/state",
     history: 1,
     buffer: 8,
-    max_publishers: 1,
+    max_publishers: 2,
     max_subscribers: 16,
 };
 

@@ -19,3 +19,31 @@ pub mod launch;
 pub mod record;
 pub mod teleop;
 pub mod web;
+
+/// Checks a process name given on a command line (`--name`): what a
+/// heartbeat carries — 1 to 20 bytes of letters, digits, `_` and `-`.
+pub fn process_name(s: &str) -> Result<String, String> {
+    let ok = !s.is_empty()
+        && s.len() <= 20
+        && s.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if ok {
+        Ok(s.to_string())
+    } else {
+        Err(format!(
+            "{s:?}: a process name is 1 to 20 bytes of letters, digits, `_` and `-`"
+        ))
+    }
+}
+
+#[cfg(test)]
+mod process_name_tests {
+    #[test]
+    fn a_process_name_is_short_and_plain() {
+        assert_eq!(super::process_name("latency_web").unwrap(), "latency_web");
+        for bad in ["", "a b", "web/1", "abcdefghijklmnopqrstu"] {
+            let e = super::process_name(bad).unwrap_err();
+            assert!(e.contains("1 to 20 bytes"), "{bad:?}: {e}");
+        }
+    }
+}

@@ -5,9 +5,13 @@
 //! the bus carrying the target the mapper made of it. A short run must
 //! give a figure with a sample for (nearly) every event and none lost, say
 //! which server and mapper it drove and that the server forwarded every
-//! packet, and leave neither running.
+//! packet, and leave neither running. The set runs its own mapper and
+//! server (`dexctl up --web`, `[teleop]`): the tool's pair carries heartbeat
+//! names of its own, so the set's watchdog never takes them for its own
+//! (it once restarted its `web` until it stopped the set).
 
-use dex_tests::{EmulatedSet, run};
+use dex_tests::run;
+use dex_tests::web::WebSet;
 use serde_json::Value;
 
 const EVENTS: u64 = 200;
@@ -21,7 +25,7 @@ fn number_after(text: &str, key: &str) -> Option<u64> {
 
 #[test]
 fn web_can_measures_every_event_through_a_server_and_a_mapper_it_starts() {
-    let set = EmulatedSet::up("latweb", "models/worlds/default.toml");
+    let set = WebSet::up("latweb", "models/worlds/default.toml", &[]);
     let dir = tempfile::tempdir().expect("tmp");
     let json = dir.path().join("web.json");
     let count = EVENTS.to_string();
@@ -80,6 +84,21 @@ fn web_can_measures_every_event_through_a_server_and_a_mapper_it_starts() {
     let documents = number_after(note, "the client read ").unwrap_or(0);
     // 30 documents a second over the run's ≥ 3.5 s of frames.
     assert!(documents >= 60, "{documents} state documents read:\n{note}");
+
+    // The set's own server and mapper went on untouched.
+    let up = set.up.stderr();
+    assert!(
+        !up.contains("missed its heartbeat") && !up.contains("restarted"),
+        "the set's watchdog saw the tool's processes as its own:\n{up}"
+    );
+    assert!(
+        dex_tests::wait_healthy(
+            &set.prefix,
+            &["web", "teleop"],
+            std::time::Duration::from_secs(5)
+        ),
+        "the set's web and teleop are not healthy after the run:\n{up}"
+    );
 
     // Neither process the run started is left.
     for key in ["started (pid ", "server this tool started (pid "] {

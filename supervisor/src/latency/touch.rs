@@ -73,6 +73,8 @@ use super::hand::{BusFrame, Hand, bus_frame};
 use super::probes::ProbeLog;
 use crate::teleop::builder::{SetArgs, cursor_bundle};
 
+/// The heartbeat name of the mapper the tool starts.
+const MAPPER_NAME: &str = "latency_teleop";
 /// The TUIO source name of the probes.
 const SOURCE: &str = "dexctl-latency@127.0.0.1";
 /// A tracker's frame period.
@@ -170,12 +172,21 @@ impl MapperProc {
         let exe = std::env::current_exe()
             .with_context(|| format!("{name}: find the dexctl executable"))?;
         let mut cmd = Command::new(&exe);
-        cmd.args(["teleop", "--tuio", "127.0.0.1:0", "--json", "--config"])
-            .arg(config)
-            .env(dex_runtime::ipc::PREFIX_ENV, prefix)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped());
+        // A name of its own: the set may run its own mapper (`teleop`).
+        cmd.args([
+            "teleop",
+            "--name",
+            MAPPER_NAME,
+            "--tuio",
+            "127.0.0.1:0",
+            "--json",
+            "--config",
+        ])
+        .arg(config)
+        .env(dex_runtime::ipc::PREFIX_ENV, prefix)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
         die_with_parent(&mut cmd);
         let mut child = cmd
             .spawn()

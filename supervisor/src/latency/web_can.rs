@@ -123,14 +123,22 @@ impl WebProc {
     fn start(prefix: &str, tuio: SocketAddr) -> anyhow::Result<Self> {
         let exe = std::env::current_exe().context("web-can: find the dexctl executable")?;
         let mut cmd = Command::new(&exe);
-        cmd.args(["web", "--bind", "127.0.0.1:0", "--tuio"])
-            .arg(tuio.to_string())
-            .env(dex_runtime::ipc::PREFIX_ENV, prefix)
-            // A token of the environment is not wanted on loopback here.
-            .env_remove("DEX_WEB_TOKEN")
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped());
+        // A name of its own: the set may run its own server (`web`).
+        cmd.args([
+            "web",
+            "--name",
+            "latency_web",
+            "--bind",
+            "127.0.0.1:0",
+            "--tuio",
+        ])
+        .arg(tuio.to_string())
+        .env(dex_runtime::ipc::PREFIX_ENV, prefix)
+        // A token of the environment is not wanted on loopback here.
+        .env_remove("DEX_WEB_TOKEN")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
         die_with_parent(&mut cmd);
         let mut child = cmd
             .spawn()

@@ -47,6 +47,11 @@ pub struct TeleopArgs {
     /// The mapper loop's SCHED_FIFO priority (below hand_ctl's servo, 80).
     #[arg(long, default_value_t = super::run::RT_PRIORITY, value_parser = clap::value_parser!(i32).range(1..=99))]
     pub rt_priority: i32,
+    /// The process name of its heartbeat (`dexctl status`): a second mapper
+    /// beside a set's own `teleop` needs a name of its own (letters,
+    /// digits, `_`, `-`; at most 20 bytes).
+    #[arg(long, default_value = crate::launch::plan::TELEOP, value_parser = crate::process_name)]
+    pub name: String,
 }
 
 impl TeleopArgs {
@@ -77,7 +82,7 @@ pub fn run(args: &TeleopArgs, prefix: &str) -> anyhow::Result<()> {
         super::run::Output::Status
     };
     let realtime = (!args.no_realtime).then_some(args.rt_priority);
-    super::run::run(prefix, cfg, args.tuio, output, realtime)
+    super::run::run(prefix, &args.name, cfg, args.tuio, output, realtime)
 }
 
 fn record_cmd(addr: SocketAddr, path: &Path, count: Option<u64>) -> anyhow::Result<()> {

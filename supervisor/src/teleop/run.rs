@@ -274,6 +274,7 @@ fn choose_scene(cfg: &TeleopConfig, world: Option<&WorldState>) -> anyhow::Resul
 /// does (`hand_ctl::rt`; refused, it warns once and runs on).
 pub fn run(
     prefix: &str,
+    name: &str,
     mut cfg: TeleopConfig,
     tuio: Option<SocketAddr>,
     output: Output,
@@ -291,7 +292,7 @@ pub fn run(
     if actual.q.iter().any(|x| !x.is_finite()) {
         anyhow::bail!("the set reports no joints yet (hand/state and arm/state are needed)");
     }
-    let ipc = Ipc::open(crate::launch::plan::TELEOP, prefix)?;
+    let ipc = Ipc::open(name, prefix)?;
     let world = match cfg.scene_source {
         SceneSource::Manifest => None,
         SceneSource::Auto | SceneSource::World => world_of(&ipc),
@@ -313,7 +314,7 @@ pub fn run(
     // Its own heartbeat, as every process of the set has (`dexctl up`
     // watches it under the name `teleop`; run by hand it shows in
     // `dexctl status` too).
-    let mut cx = RunContext::new(&ipc, crate::launch::plan::TELEOP, false)?;
+    let mut cx = RunContext::new(&ipc, name, false)?;
     cx.report(ProcessState::Healthy, "");
     let mut state = super::state::StatePublisher::open(&ipc, &cfg)?;
     // Set up before the loop (everything above allocated what it needs):

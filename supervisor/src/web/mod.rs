@@ -64,6 +64,11 @@ pub struct WebArgs {
     /// A manifest whose `[teleop]` table names the mapper's TUIO address.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// The process name of its heartbeat (`dexctl status`): a second server
+    /// beside a set's own `web` needs a name of its own (letters, digits,
+    /// `_`, `-`; at most 20 bytes).
+    #[arg(long, default_value = state::WEB, value_parser = crate::process_name)]
+    pub name: String,
 }
 
 /// What a server needs, resolved and checked.
@@ -72,6 +77,8 @@ pub struct WebOptions {
     pub bind: SocketAddr,
     pub token: Option<String>,
     pub tuio: SocketAddr,
+    /// The heartbeat's process name.
+    pub name: String,
 }
 
 impl WebArgs {
@@ -107,7 +114,12 @@ impl WebArgs {
                 .map_or(crate::teleop::config::DEFAULT_TUIO, |t| t.tuio),
             (None, None) => crate::teleop::config::DEFAULT_TUIO,
         };
-        Ok(WebOptions { bind, token, tuio })
+        Ok(WebOptions {
+            bind,
+            token,
+            tuio,
+            name: self.name.clone(),
+        })
     }
 }
 
@@ -173,9 +185,10 @@ pub fn serve(opts: &WebOptions, prefix: &str) -> anyhow::Result<()> {
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let reader = {
         let (prefix, figures, stop) = (prefix.to_string(), figures.clone(), stop.clone());
+        let name = opts.name.clone();
         std::thread::Builder::new()
             .name("web-state".into())
-            .spawn(move || state::run(&prefix, tx, figures, stop, ready_tx))
+            .spawn(move || state::run(&prefix, &name, tx, figures, stop, ready_tx))
             .context("start the state thread")?
     };
     let started = ready_rx
@@ -272,6 +285,7 @@ mod tests {
             token_file: None,
             tuio: tuio.map(Into::into),
             config: None,
+            name: state::WEB.into(),
         };
         let e = args("localhost", None).resolve().unwrap_err().to_string();
         assert!(e.starts_with("--bind \"localhost\""), "{e}");

@@ -341,16 +341,17 @@ impl ServerFigures {
 /// s. `ready` gets the first error, or `Ok` once it beats.
 pub fn run(
     prefix: &str,
+    name: &str,
     tx: watch::Sender<(u64, Arc<str>)>,
     figures: Arc<ServerFigures>,
     stop: Arc<AtomicBool>,
     ready: std::sync::mpsc::Sender<anyhow::Result<()>>,
 ) {
-    let opened = Ipc::open(WEB, prefix)
+    let opened = Ipc::open(name, prefix)
         .map_err(anyhow::Error::from)
         .and_then(|ipc| {
             let sources = Sources::new(&ipc)?;
-            let cx = RunContext::new(&ipc, WEB, true)?;
+            let cx = RunContext::new(&ipc, name, true)?;
             Ok((ipc, sources, cx))
         });
     let (ipc, mut sources, mut cx) = match opened {
