@@ -678,9 +678,9 @@ impl Link for UdpLink {
 
 /// `touch-can`: `count` events through a mapper this tool starts on the
 /// set of `prefix`, after it idled (no input) for a tenth as many periods
-/// (at least 100). Returns the touch-can figure, the mapper's period error
-/// idle and while the events came, and a line saying what was driven and
-/// how the events ended.
+/// (at least 100). Returns the touch-can figure, the mapper's idle period
+/// error, the path's parts, and a line saying what was driven and how the
+/// events ended.
 pub(super) fn touch_can(
     prefix: &str,
     hand: &mut Hand,
@@ -706,8 +706,8 @@ pub(super) fn touch_can(
 /// A path through a mapper this tool starts: `count` events, each frame
 /// sent through the link `open` makes for the mapper's TUIO address, with
 /// `fingers` down (the thumb slides; a second, the index, stays still).
-/// Returns the path's figure, the mapper's period error idle and while
-/// the events came, the parts of the path, and the run's note.
+/// Returns the path's figure, the mapper's idle period error, the parts of
+/// the path, and the run's note.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn through_mapper<L: Link>(
     spec: &PathSpec,
