@@ -237,23 +237,23 @@ impl MapperProc {
             stderr,
         };
         let deadline = Instant::now() + START_TIMEOUT;
-        let addr = loop {
-            if let Ok(a) = addr_rx.recv_timeout(Duration::from_millis(50)) {
-                break a;
-            }
-            if let Ok(Some(status)) = m.child.try_wait() {
-                bail!(
-                    "{name}: dexctl teleop exited ({status}) before it listened:\n{}",
-                    m.stderr_tail()
-                );
-            }
-            if Instant::now() > deadline {
-                bail!(
-                    "{name}: dexctl teleop did not listen within {} s:\n{}",
-                    START_TIMEOUT.as_secs(),
-                    m.stderr_tail()
-                );
-            }
+        let addr = {
+            let stderr = m.stderr.clone();
+            let tail = || {
+                stderr
+                    .lock()
+                    .map(|t| t.iter().cloned().collect::<Vec<_>>().join("\n"))
+                    .unwrap_or_default()
+            };
+            let what = format!("{name}: dexctl teleop");
+            wait_for_address(
+                &mut m.child,
+                &addr_rx,
+                deadline,
+                &what,
+                ["listened", "listen"],
+                &tail,
+            )?
         };
         m.addr = addr;
         while m.lines().is_empty() {
@@ -333,6 +333,40 @@ pub(super) fn die_with_parent(cmd: &mut Command) {
 }
 
 /// Ends a child this tool started: SIGTERM, SIGKILL after 3 s.
+/// Waits for the address a child this tool started sends on `rx` once it
+/// listens; fails, with `tail` (its last stderr lines), if it exits first
+/// or `deadline` passes. `what` names it (`touch-can: dexctl teleop`),
+/// `verbs` says what it does, past and infinitive (`listened`, `listen`).
+pub(super) fn wait_for_address(
+    child: &mut Child,
+    rx: &mpsc::Receiver<SocketAddr>,
+    deadline: Instant,
+    what: &str,
+    verbs: [&str; 2],
+    tail: &dyn Fn() -> String,
+) -> anyhow::Result<SocketAddr> {
+    loop {
+        if let Ok(a) = rx.recv_timeout(Duration::from_millis(50)) {
+            return Ok(a);
+        }
+        if let Ok(Some(status)) = child.try_wait() {
+            bail!(
+                "{what} exited ({status}) before it {}:\n{}",
+                verbs[0],
+                tail()
+            );
+        }
+        if Instant::now() > deadline {
+            bail!(
+                "{what} did not {} within {} s:\n{}",
+                verbs[1],
+                START_TIMEOUT.as_secs(),
+                tail()
+            );
+        }
+    }
+}
+
 pub(super) fn stop_child(child: &mut Child) {
     let pid = nix::unistd::Pid::from_raw(child.id() as i32);
     let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);

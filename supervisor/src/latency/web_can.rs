@@ -40,7 +40,7 @@ use super::hand::Hand;
 use super::probes::ProbeLog;
 use super::touch::{
     FRAME_PERIOD, Link, PathSpec, START_TIMEOUT, THUMB_SESSION, die_with_parent, stop_child,
-    through_mapper,
+    through_mapper, wait_for_address,
 };
 use crate::teleop::builder::{SetArgs, accel_message, bundle, cursor_messages, encode};
 use crate::teleop::tilt::gravity_for_pitch;
@@ -177,24 +177,16 @@ impl WebProc {
             stderr,
         };
         let deadline = Instant::now() + START_TIMEOUT;
-        w.addr = loop {
-            if let Ok(a) = addr_rx.recv_timeout(Duration::from_millis(50)) {
-                break a;
-            }
-            if let Ok(Some(status)) = w.child.try_wait() {
-                bail!(
-                    "web-can: dexctl web exited ({status}) before it served:\n{}",
-                    w.stderr_tail()
-                );
-            }
-            if Instant::now() > deadline {
-                bail!(
-                    "web-can: dexctl web did not serve within {} s:\n{}",
-                    START_TIMEOUT.as_secs(),
-                    w.stderr_tail()
-                );
-            }
-        };
+        let stderr = w.stderr.clone();
+        let tail = || stderr.lock().map(|t| t.join("\n")).unwrap_or_default();
+        w.addr = wait_for_address(
+            &mut w.child,
+            &addr_rx,
+            deadline,
+            "web-can: dexctl web",
+            ["served", "serve"],
+            &tail,
+        )?;
         Ok(w)
     }
 
