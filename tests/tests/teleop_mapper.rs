@@ -2,6 +2,9 @@
 //! trace sent over UDP registers the thumb and the index finger and slides
 //! both 3 cm; the mapper's IK moves the commanded fingertips after their
 //! targets, and the emulated hand's measured joints (`hand/state`) follow.
+//! The tracker sends a frame every 25 ms (40 Hz, as tablets do): the
+//! mapper steps on each and fills in with its 100 Hz tick, so while frames
+//! come no step is more than one period after the one before.
 //! When the input stops with the fingers still down, the mapper holds for
 //! stale input within 0.1 s of the last frame (plus its next cycle), moves
 //! nothing after that, and the hand holds: its commanded joints stay where
@@ -70,6 +73,7 @@ fn sliding_thumb_and_index_move_the_emulated_hand_and_stopped_input_holds_after_
     // the thumb toward the fingers, so they move side by side) over a
     // second, and stay.
     let trace = TraceBuilder::new("test@127.0.0.1")
+        .period(Duration::from_millis(25))
         .stroke(
             Stroke::new(1)
                 .at(0.0, 0.61, 0.70)
@@ -142,6 +146,34 @@ fn sliding_thumb_and_index_move_the_emulated_hand_and_stopped_input_holds_after_
             .iter()
             .find(|l| l["hold"].is_null())
             .map_or(serde_json::Value::Null, |l| l["targets"].clone())
+    );
+    // While frames came the mapper stepped at least at its rate: between
+    // the first and the last frame's cycle, the gaps between consecutive
+    // cycles are one 10 ms period (a tick after a frame, or after a tick)
+    // or less (a frame between ticks). Counted, not each asserted: the VM
+    // stalls a vCPU now and then. (With the tick put off to 1.25 periods
+    // after a frame, every gap here was 12.5 ms.)
+    let woke: Vec<(u64, bool)> = lines
+        .iter()
+        .filter_map(|l| Some((l["woke_ns"].as_u64()?, l["tick"].as_bool()?)))
+        .collect();
+    let first_frame = woke.iter().position(|w| !w.1).expect("a frame's cycle");
+    let last_frame = woke.iter().rposition(|w| !w.1).expect("a frame's cycle");
+    let gaps: Vec<f64> = woke[first_frame..=last_frame]
+        .windows(2)
+        .map(|w| (w[1].0 - w[0].0) as f64 * 1e-6)
+        .collect();
+    let long = gaps.iter().filter(|&&g| g > 11.0).count();
+    let frames = woke[first_frame..=last_frame]
+        .iter()
+        .filter(|w| !w.1)
+        .count();
+    assert!(
+        gaps.len() > 100 && long * 10 < gaps.len(),
+        "{long} of {} gaps between cycles over 11 ms while frames came ({frames} frame cycles); \
+         the longest {:.1} ms",
+        gaps.len(),
+        gaps.iter().fold(0.0f64, |m, &g| m.max(g))
     );
     // The commanded index fingertip followed its target: the residual of
     // the last moving cycle is small, and the tip moved with the slide.

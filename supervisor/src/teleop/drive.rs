@@ -8,17 +8,23 @@
 //!
 //! The arm is not driven by joints: arm_bridge's real-time path mode takes
 //! one pose increment (x, y, z in m; VAL O, A, T in rad) per 28 ms path
-//! cycle, added by the controller to the location it holds. [`Drive::arm`]
-//! turns the IK's arm joints into the flange pose (`arm_bridge::puma560`
-//! forward kinematics) and sends, as the next increment, a fraction
-//! ([`DriveConfig::arm_gain`]) of the way from the pose `arm/state`
-//! reports to it, bounded per cycle ([`DriveConfig::arm_max_step_m`],
-//! [`DriveConfig::arm_max_turn_rad`]). The fraction is below one because
-//! the pose the drive sees lags the increments already on their way (the
-//! status packet of a cycle, `arm/state`'s period, the mapper's own): with
-//! the whole way per cycle the arm would overshoot and ring. Newest wins
-//! at the bridge, and a cycle without an increment gets none: a mapper
-//! that stops stops the arm.
+//! cycle, added by the controller to the location it holds. Each IK step
+//! starts from the measured arm, so what it asks of the arm is a rate: the
+//! [`ArmFollower`] adds up the flange motion (`arm_bridge::puma560`
+//! forward kinematics) of the IK steps of the last path cycle and
+//! [`Drive::arm_follow`] sends [`DriveConfig::arm_follow`] of it as the
+//! next increment, bounded per cycle ([`DriveConfig::arm_max_step_m`],
+//! [`DriveConfig::arm_max_turn_rad`]) — the same increment however many
+//! steps the mapper took in the cycle. The share is below one because the
+//! pose the IK starts from lags the increments already on their way (the
+//! status packet of a cycle, `arm/state`'s period, the mapper's own): the
+//! fingers make up at once for what the arm has not done yet, and the arm
+//! catches up over the next cycles without overshooting. A fixed place to
+//! go (the last configuration checked collision-free, during a collision
+//! hold) is [`Drive::arm`]: [`DriveConfig::arm_gain`] of the way from the
+//! pose `arm/state` reports per cycle. Newest wins at the bridge, and a
+//! cycle without an increment gets none: a mapper that stops stops the
+//! arm.
 //!
 //! The hand's stream holds where the fingers are when it is not refreshed
 //! for 30 ms (hand_ctl's `--stream-stale-ms`, three periods of the 100 Hz
@@ -34,7 +40,7 @@ use dex_runtime::process::EStopWatch;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use kinematics::{ARM_JOINTS, CONVENTIONAL_DOF, JOINTS_PER_FINGER};
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::UnitQuaternion;
 use shm_layout::arm::{ArmCommand, ArmCommandKind, ArmOutcome, ArmState};
 use shm_layout::hand::{FingerJoints, HandCommand, HandCommandKind, HandState};
 use shm_layout::{FINGERS, FingerMask, RequestId, monotonic_ns, services};
@@ -51,8 +57,12 @@ pub const OPEN_TIMEOUT: Duration = Duration::from_millis(1500);
 /// Tuning of the arm's increments.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveConfig {
-    /// Fraction of the remaining way sent per path cycle (0..1].
+    /// Fraction of the remaining way to a fixed arm target sent per path
+    /// cycle ([`Drive::arm`]), (0..1].
     pub arm_gain: f64,
+    /// Fraction of the IK's arm motion over the last path cycle sent as
+    /// the next cycle's increment ([`Drive::arm_follow`]), (0..1].
+    pub arm_follow: f64,
     /// Longest wrist translation of one increment, m (arm_bridge refuses
     /// more than 10 mm).
     pub arm_max_step_m: f64,
@@ -61,16 +71,21 @@ pub struct DriveConfig {
 }
 
 impl Default for DriveConfig {
-    /// 0.3 of the way: stable with up to about three cycles of lag; 4 mm
-    /// (0.14 m/s) and 1° (36°/s) per cycle, within the bridge's bounds.
+    /// 0.3 of the way: stable with up to about three cycles of lag; the
+    /// IK's arm motion followed at ARM_FOLLOW; 4 mm (0.14 m/s) and 1°
+    /// (36°/s) per cycle, within the bridge's bounds.
     fn default() -> Self {
         Self {
             arm_gain: 0.3,
+            arm_follow: ARM_FOLLOW,
             arm_max_step_m: 0.004,
             arm_max_turn_rad: 1f64.to_radians(),
         }
     }
 }
+
+/// The default [`DriveConfig::arm_follow`].
+pub const ARM_FOLLOW: f64 = 0.107;
 
 /// Why the drive did not send what it was asked to.
 #[derive(Debug, thiserror::Error)]
@@ -191,33 +206,35 @@ fn oat_near(r: &UnitQuaternion<f64>, near: [f64; 3]) -> [f64; 3] {
 /// correction packet carries ±32.7°; arm_bridge refuses more than 30°).
 const MAX_ANGLE_STEP_RAD: f64 = 25.0 * std::f64::consts::PI / 180.0;
 
-/// The increment (x, y, z m; O, A, T rad) for the next path cycle that
-/// moves the arm from `actual` toward `target`: `cfg.arm_gain` of the way,
-/// the translation at most `cfg.arm_max_step_m` long; in orientation a
-/// straight step in O, A, T (as the controller integrates them) toward the
-/// target's triple nearest the actual one, shortened until the tool turns
-/// at most `cfg.arm_max_turn_rad` (as arm_bridge measures it) and every
-/// angle fits the correction packet. Near A = 180° (the tool pointing
-/// down) O and T swing together for a small turn: that is cheap in turn
-/// and taken quickly.
-pub fn arm_increment(actual: &ArmPose, target: &ArmPose, cfg: &DriveConfig) -> [f64; 6] {
-    let gain = cfg.arm_gain.clamp(0.0, 1.0);
-    let dp = Vector3::from(target.pos_m) - Vector3::from(actual.pos_m);
-    let mut step = dp * gain;
-    if step.norm() > cfg.arm_max_step_m {
-        step *= cfg.arm_max_step_m / step.norm();
-    }
+/// The whole way from `actual` to `target` as one increment (x, y, z m;
+/// O, A, T rad): the translation, and in orientation the straight step in
+/// O, A, T (as the controller integrates them) to the target's triple
+/// nearest the actual one. Not bounded: [`bounded`] makes it one cycle's.
+fn whole_way(actual: &ArmPose, target: &ArmPose) -> [f64; 6] {
     let n = oat_near(&target.rotation(), actual.oat_rad);
-    let mut inc = [
-        step.x,
-        step.y,
-        step.z,
-        (n[0] - actual.oat_rad[0]) * gain,
-        (n[1] - actual.oat_rad[1]) * gain,
-        (n[2] - actual.oat_rad[2]) * gain,
-    ];
+    [
+        target.pos_m[0] - actual.pos_m[0],
+        target.pos_m[1] - actual.pos_m[1],
+        target.pos_m[2] - actual.pos_m[2],
+        n[0] - actual.oat_rad[0],
+        n[1] - actual.oat_rad[1],
+        n[2] - actual.oat_rad[2],
+    ]
+}
+
+/// `inc` made one path cycle's increment at tool approach angle `a` (rad):
+/// the translation at most `cfg.arm_max_step_m` long, the orientation part
+/// shortened until the tool turns at most `cfg.arm_max_turn_rad` (as
+/// arm_bridge measures it) and every angle fits the correction packet.
+fn bounded(mut inc: [f64; 6], a: f64, cfg: &DriveConfig) -> [f64; 6] {
+    let len = (inc[0] * inc[0] + inc[1] * inc[1] + inc[2] * inc[2]).sqrt();
+    if len > cfg.arm_max_step_m {
+        for d in &mut inc[..3] {
+            *d *= cfg.arm_max_step_m / len;
+        }
+    }
     let biggest = inc[3..].iter().fold(0.0f64, |m, d| m.max(d.abs()));
-    let turn = arm_bridge::process::increment_turn_rad(&inc, actual.oat_rad[1]);
+    let turn = arm_bridge::process::increment_turn_rad(&inc, a);
     let mut scale = 1.0f64;
     if biggest > MAX_ANGLE_STEP_RAD {
         scale = scale.min(MAX_ANGLE_STEP_RAD / biggest);
@@ -229,6 +246,104 @@ pub fn arm_increment(actual: &ArmPose, target: &ArmPose, cfg: &DriveConfig) -> [
         *d *= scale;
     }
     inc
+}
+
+/// The increment (x, y, z m; O, A, T rad) for the next path cycle that
+/// moves the arm from `actual` toward a fixed `target`: `cfg.arm_gain` of
+/// the way, [`bounded`] to one cycle's. Near A = 180° (the tool pointing
+/// down) O and T swing together for a small turn: that is cheap in turn
+/// and taken quickly.
+pub fn arm_increment(actual: &ArmPose, target: &ArmPose, cfg: &DriveConfig) -> [f64; 6] {
+    let gain = cfg.arm_gain.clamp(0.0, 1.0);
+    let way = whole_way(actual, target).map(|d| d * gain);
+    bounded(way, actual.oat_rad[1], cfg)
+}
+
+/// One accepted IK step's arm motion: from the arm joints it started at
+/// (the measured arm) to the ones it reached, over `dt_s` seconds of the
+/// mapper's clock ending at `end_ns`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmStep {
+    /// The arm joints the step started from, rad.
+    pub from: [f64; ARM_JOINTS],
+    /// The arm joints the step reached, rad.
+    pub to: [f64; ARM_JOINTS],
+    /// The time the step integrated, s.
+    pub dt_s: f64,
+    /// When it ended (monotonic ns).
+    pub end_ns: u64,
+}
+
+/// The arm's rate law: the IK's arm motion over the last path cycle.
+///
+/// Every IK step starts from the measured arm, so the arm joints it
+/// reaches are the IK's arm *velocity* times the step's time, not a place
+/// to go. The follower keeps the steps of the last [`PATH_CYCLE_S`] and
+/// sends, as the next cycle's increment, [`DriveConfig::arm_follow`] times
+/// the motion they add up to (the oldest step counted for the part of it
+/// inside the window). The increment is thereby a rate — the same whether
+/// the mapper stepped two, three or five times in the cycle (a frame and a
+/// tick close together, a faster tracker) — where "a share of the one
+/// newest step's way" shrank with every extra step.
+#[derive(Debug, Clone, Default)]
+pub struct ArmFollower {
+    steps: std::collections::VecDeque<(u64, f64, [f64; 6])>,
+}
+
+/// One path cycle of the VAL-II real-time path mode, s.
+pub const PATH_CYCLE_S: f64 = arm_bridge::protocol::ALTER_CYCLE_MS as f64 * 1e-3;
+
+impl ArmFollower {
+    /// An empty follower (the arm's first increment after it is small and
+    /// grows as the window fills).
+    pub fn new() -> Self {
+        Self {
+            steps: std::collections::VecDeque::with_capacity(32),
+        }
+    }
+
+    /// Forgets every step (a new stream, or the arm sent elsewhere).
+    pub fn clear(&mut self) {
+        self.steps.clear();
+    }
+
+    /// Takes step `s` (ignored when its time is not positive and finite).
+    pub fn push(&mut self, s: &ArmStep) {
+        if !(s.dt_s.is_finite() && s.dt_s > 0.0) {
+            return;
+        }
+        let way = whole_way(&ArmPose::of_joints(&s.from), &ArmPose::of_joints(&s.to));
+        self.steps.push_back((s.end_ns, s.dt_s, way));
+    }
+
+    /// The IK's arm motion over the path cycle ending at `now_ns` (x, y, z
+    /// m; O, A, T rad); drops the steps wholly before it.
+    pub fn window(&mut self, now_ns: u64) -> [f64; 6] {
+        let start_ns = now_ns.saturating_sub((PATH_CYCLE_S * 1e9) as u64);
+        while self
+            .steps
+            .front()
+            .is_some_and(|&(end, _, _)| end <= start_ns)
+        {
+            self.steps.pop_front();
+        }
+        let mut sum = [0.0; 6];
+        for &(end, dt, way) in &self.steps {
+            let inside = (end.saturating_sub(start_ns) as f64 * 1e-9 / dt).min(1.0);
+            for (s, w) in sum.iter_mut().zip(way) {
+                *s += w * inside;
+            }
+        }
+        sum
+    }
+
+    /// The next cycle's increment at `now_ns` for an arm whose tool
+    /// approach angle is `a` (rad): `cfg.arm_follow` of [`Self::window`],
+    /// [`bounded`].
+    pub fn increment(&mut self, now_ns: u64, a: f64, cfg: &DriveConfig) -> [f64; 6] {
+        let k = cfg.arm_follow.clamp(0.0, 1.0);
+        bounded(self.window(now_ns).map(|d| d * k), a, cfg)
+    }
 }
 
 /// The devices of a running set as the teleoperation mapper drives them.
@@ -245,6 +360,7 @@ pub struct Drive {
     arm: Option<ArmState>,
     /// The stream_start request of the arm stream this drive runs.
     arm_stream: Option<u64>,
+    follower: ArmFollower,
     publish_failures: u64,
     refused_estop: u64,
 }
@@ -280,6 +396,7 @@ impl Drive {
             hand: None,
             arm: None,
             arm_stream: None,
+            follower: ArmFollower::new(),
             publish_failures: 0,
             refused_estop: 0,
         };
@@ -379,6 +496,7 @@ impl Drive {
             ArmCommandKind::StreamStart,
         ))?;
         self.arm_stream = Some(id);
+        self.follower.clear();
         Ok(id)
     }
 
@@ -397,9 +515,20 @@ impl Drive {
         }
     }
 
-    /// Sends the next path cycle's increment toward arm joints
-    /// `q_arm_target` (rad) from the pose `arm/state` reports; returns it
-    /// (x, y, z m; O, A, T rad). Needs a fresh `arm/state` in the path mode.
+    /// The newest `arm/state` if fresh and in the path mode.
+    fn streaming_arm(&self) -> Result<&ArmState, DriveError> {
+        let s = self.fresh_arm()?;
+        if s.alter_mode != 1 {
+            return Err(DriveError::ArmNotStreaming);
+        }
+        Ok(s)
+    }
+
+    /// Sends the next path cycle's increment toward the fixed arm joints
+    /// `q_arm_target` (rad) from the pose `arm/state` reports
+    /// ([`arm_increment`]); returns it (x, y, z m; O, A, T rad). Needs a
+    /// fresh `arm/state` in the path mode. The follower's steps are
+    /// forgotten: the arm went elsewhere than they said.
     pub fn arm(&mut self, q_arm_target: [f64; ARM_JOINTS]) -> Result<[f64; 6], DriveError> {
         if !q_arm_target.iter().all(|v| v.is_finite()) {
             return Err(DriveError::NotFinite {
@@ -408,15 +537,35 @@ impl Drive {
             });
         }
         self.motion_allowed()?;
-        let s = self.fresh_arm()?;
-        if s.alter_mode != 1 {
-            return Err(DriveError::ArmNotStreaming);
-        }
+        let s = self.streaming_arm()?;
         let actual = ArmPose {
             pos_m: s.wrist_m,
             oat_rad: s.wrist_oat_rad,
         };
         let inc = arm_increment(&actual, &ArmPose::of_joints(&q_arm_target), &self.cfg);
+        self.follower.clear();
+        self.send_increment(inc)
+    }
+
+    /// Takes IK step `step` into the [`ArmFollower`] and sends the next
+    /// path cycle's increment: [`DriveConfig::arm_follow`] of the IK's arm
+    /// motion over the last path cycle; returns it (x, y, z m; O, A, T
+    /// rad). Needs a fresh `arm/state` in the path mode.
+    pub fn arm_follow(&mut self, step: &ArmStep) -> Result<[f64; 6], DriveError> {
+        if !step.from.iter().chain(&step.to).all(|v| v.is_finite()) {
+            return Err(DriveError::NotFinite {
+                what: "arm step",
+                values: step.from.iter().chain(&step.to).copied().collect(),
+            });
+        }
+        self.motion_allowed()?;
+        let a = self.streaming_arm()?.wrist_oat_rad[1];
+        self.follower.push(step);
+        let inc = self.follower.increment(step.end_ns, a, &self.cfg);
+        self.send_increment(inc)
+    }
+
+    fn send_increment(&mut self, inc: [f64; 6]) -> Result<[f64; 6], DriveError> {
         let mut c = ArmCommand::new(RequestId::fresh(), ArmCommandKind::StreamIncrement);
         c.increment = inc;
         self.send_arm(c)?;

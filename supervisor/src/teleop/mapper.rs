@@ -38,6 +38,7 @@ use kinematics::{ARM_JOINTS, FINGERS, Robot};
 use nalgebra::Point3;
 
 use super::config::{StartPose, TeleopConfig};
+use super::drive::ArmStep;
 use super::mapping::{Targets, TouchMapping};
 use super::registration::{Finger, RegEvent, Registration};
 use super::tuio::{Frame, TuioDecoder};
@@ -99,6 +100,9 @@ pub struct Cycle {
     /// When the full step would have collided and a lesser one was taken:
     /// the pair and what was given up (see the module docs).
     pub eased: Option<String>,
+    /// The accepted step's arm motion (when it moved): what the arm
+    /// follows ([`super::drive::ArmFollower`]).
+    pub arm_step: Option<ArmStep>,
 }
 
 /// Why the mapper could not be built.
@@ -255,6 +259,7 @@ impl Mapper {
             hold: Some(hold),
             moved: false,
             eased: None,
+            arm_step: None,
         };
         if estop {
             return held(Hold::EStop);
@@ -276,6 +281,7 @@ impl Mapper {
                 hold: None,
                 moved: false,
                 eased: None,
+                arm_step: None,
             };
         }
         self.step_start.copy_from_slice(&self.q);
@@ -298,6 +304,7 @@ impl Mapper {
                 hold: Some(Hold::Ik(r)),
                 moved: false,
                 eased: None,
+                arm_step: None,
             };
         }
         let mut report = report;
@@ -316,17 +323,25 @@ impl Mapper {
                         hold: Some(Hold::Collision(what)),
                         moved: false,
                         eased: None,
+                        arm_step: None,
                     };
                 }
             }
         }
         self.q.copy_from_slice(&self.trial);
+        let arm_step = ArmStep {
+            from: core::array::from_fn(|i| self.step_start[i]),
+            to: core::array::from_fn(|i| self.q[i]),
+            dt_s: dt,
+            end_ns: now_ns,
+        };
         Cycle {
             targets,
             report: Some(report),
             hold: None,
             moved: true,
             eased,
+            arm_step: Some(arm_step),
         }
     }
 

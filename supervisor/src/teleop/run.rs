@@ -1,8 +1,8 @@
 //! `dexctl teleop`: the mapper loop on a running set. It listens for TUIO
 //! on the configured address, steps the [`Mapper`] as soon as a datagram
-//! applies a frame and on a tick at `rate_hz` when no frame came (for
-//! scrolling, tilt and holding; a frame puts the tick off to
-//! [`TICK_AFTER_FRAME`] periods after it), and streams every accepted step
+//! applies a frame and on a tick at `rate_hz` when no frame came for a
+//! period (for scrolling, tilt and holding; [`TICK_AFTER_FRAME`]), and
+//! streams every accepted step
 //! through the [`Drive`]: the
 //! fingers as a `hand/command` stream, the arm as path-mode increments.
 //! A hold stops both streams once (the hand holds, the arm leaves the path
@@ -50,18 +50,14 @@ const ARM_FRESH: Duration = Duration::from_millis(100);
 const ARM_RESTART: Duration = Duration::from_millis(500);
 
 /// After a cycle on a TUIO frame, the next tick is due this many periods
-/// later (after a tick, one period later). A tracker sending at the
-/// mapper's rate (both 100 Hz) is then stepped once per frame: with the
-/// tick due one period after the frame, a frame a little late would find
-/// a tick just before it and be stepped a few µs after it, two steps where
-/// one serves (and twice the work on a loaded machine). The tick's work —
-/// scrolling, tilt, the stale-input hold, the IK's speed limits — goes by
-/// the time since the cycle before, so a tick a quarter period later moves
-/// nothing differently; idle, the ticks keep the rate. (What does depend on
-/// the number of steps is the arm's share: each step's arm increment is
-/// 0.3 of the way to the arm joints that one step reached, and the newest
-/// wins at the bridge — see the README's Teleoperation notes.)
-const TICK_AFTER_FRAME: f64 = 1.25;
+/// later (after a tick, one period later): the mapper steps on every frame
+/// and at least at `rate_hz` whether frames come or not. A tracker at the
+/// mapper's rate may then be stepped twice per period (a tick just before
+/// a frame a little late); that costs one more step's work and changes no
+/// motion: scrolling, tilt, the stale-input hold and the IK's speed limits
+/// go by the time since the cycle before, and the arm follows the IK's
+/// motion per path cycle, not per step (`drive::ArmFollower`).
+const TICK_AFTER_FRAME: f64 = 1.0;
 
 /// The mapper loop's SCHED_FIFO priority by default: below hand_ctl's
 /// servo (80), so the mapper never delays a servo cycle, above every
@@ -345,9 +341,9 @@ pub fn run(
         let now = Instant::now();
         let tick = now >= next_tick;
         if frame {
-            // A frame's cycle puts the tick off: a tracker sending at about
-            // the mapper's rate is stepped once per frame, and the ticks
-            // fill in when frames stop or come slower (see TICK_AFTER_FRAME).
+            // A frame's cycle puts the tick off: no step is ever more than a
+            // period after the one before, and the ticks fill in when
+            // frames stop or come slower (see TICK_AFTER_FRAME).
             next_tick = now + period.mul_f64(TICK_AFTER_FRAME);
         } else if tick {
             next_tick += period;
@@ -391,8 +387,11 @@ pub fn run(
                 sent = drive.arm_start().map(|_| ());
                 arm_started = Some(Instant::now());
             }
-            if sent.is_ok() && drive.arm_streaming() {
-                sent = drive.arm(core::array::from_fn(|i| q[i])).map(|_| ());
+            if let Some(step) = &cycle.arm_step
+                && sent.is_ok()
+                && drive.arm_streaming()
+            {
+                sent = drive.arm_follow(step).map(|_| ());
             }
             // Failures are counted by the drive; the newest is shown.
             device_error = sent.err().map(|e| e.to_string());

@@ -5,6 +5,7 @@
 //! pointing straight down (where O and T are ill-defined).
 
 use super::*;
+use nalgebra::Vector3;
 
 /// The path mode as the drive meets it: `lag` cycles between the location
 /// the controller holds and the one the drive reads.
@@ -178,4 +179,122 @@ fn the_fingers_of_a_whole_body_target_are_in_finger_joint_order() {
     let f = fingers_of(&q);
     assert_eq!(f[0], [6.0, 7.0, 8.0, 9.0]);
     assert_eq!(f[3][2], (6 + 4 * 3 + 2) as f64);
+}
+
+/// The IK steps of an arm moving at constant joint velocity `qdot` (rad/s)
+/// from `q0`, at the step end times `ends_ms`: each step from where the
+/// one before reached.
+fn steps_at(q0: [f64; 6], qdot: [f64; 6], ends_ms: &[f64]) -> Vec<ArmStep> {
+    let at = |t_ms: f64| core::array::from_fn(|i| q0[i] + qdot[i] * t_ms * 1e-3);
+    let mut prev = 0.0;
+    ends_ms
+        .iter()
+        .map(|&t| {
+            let s = ArmStep {
+                from: at(prev),
+                to: at(t),
+                dt_s: (t - prev) * 1e-3,
+                end_ns: (t * 1e6) as u64 + 1_000_000_000,
+            };
+            prev = t;
+            s
+        })
+        .collect()
+}
+
+#[test]
+fn the_follower_sends_the_same_increment_however_many_steps_the_cycle_had() {
+    let q0 = arm_start();
+    let qdot = [0.05, -0.04, 0.03, 0.1, -0.08, 0.06];
+    let cfg = DriveConfig::default();
+    let increment_after = |ends: &[f64]| {
+        let mut f = ArmFollower::new();
+        for s in steps_at(q0, qdot, ends) {
+            f.push(&s);
+        }
+        let now = (ends[ends.len() - 1] * 1e6) as u64 + 1_000_000_000;
+        f.increment(now, ArmPose::of_joints(&q0).oat_rad[1], &cfg)
+    };
+    // Steps every 10 ms; a tick between every frame; frames 0.3 ms after
+    // ticks; a 250 Hz tracker: 100 ms of the same motion.
+    let grid: Vec<f64> = (1..=10).map(|k| 10.0 * k as f64).collect();
+    let halves: Vec<f64> = (1..=20).map(|k| 5.0 * k as f64).collect();
+    let close: Vec<f64> = (1..=10)
+        .flat_map(|k| [10.0 * k as f64 - 0.3, 10.0 * k as f64])
+        .collect();
+    let fast: Vec<f64> = (1..=25).map(|k| 4.0 * k as f64).collect();
+    let want = increment_after(&grid);
+    // What 28 ms of the motion is, times the share.
+    let expect = whole_way(
+        &ArmPose::of_joints(&steps_at(q0, qdot, &[72.0, 100.0])[1].from),
+        &ArmPose::of_joints(&steps_at(q0, qdot, &[100.0])[0].to),
+    )
+    .map(|d| d * cfg.arm_follow);
+    for (i, (w, e)) in want.iter().zip(expect).enumerate() {
+        assert!(
+            (w - e).abs() < 1e-3 * e.abs().max(1e-6),
+            "{i}: {want:?} vs {expect:?}"
+        );
+    }
+    for ends in [&halves, &close, &fast] {
+        let got = increment_after(ends);
+        for (i, (g, w)) in got.iter().zip(want).enumerate() {
+            assert!(
+                (g - w).abs() < 2e-3 * w.abs().max(1e-6),
+                "{i}: {got:?} vs {want:?} (steps {})",
+                ends.len()
+            );
+        }
+    }
+}
+
+#[test]
+fn the_follower_counts_the_part_of_a_step_inside_the_last_path_cycle() {
+    let q0 = arm_start();
+    let mut q1 = q0;
+    q1[0] += 0.01;
+    let step = |end_ms: u64| ArmStep {
+        from: q0,
+        to: q1,
+        dt_s: 0.010,
+        end_ns: end_ms * 1_000_000,
+    };
+    let whole = whole_way(&ArmPose::of_joints(&q0), &ArmPose::of_joints(&q1));
+    // A step over [65, 75] ms seen at 100 ms: 3 of its 10 ms are inside
+    // the window [72, 100] ms.
+    let mut f = ArmFollower::new();
+    f.push(&step(75));
+    let w = f.window(100_000_000);
+    for i in 0..6 {
+        assert!((w[i] - 0.3 * whole[i]).abs() < 1e-12, "{w:?} vs {whole:?}");
+    }
+    // Wholly before the window: dropped; a bad step is not taken.
+    f.push(&ArmStep {
+        dt_s: f64::NAN,
+        ..step(99)
+    });
+    assert_eq!(f.window(103_000_000), [0.0; 6]);
+    assert!(f.steps.is_empty());
+    // The increment stays within one cycle's bounds however large the
+    // motion.
+    let mut far = q0;
+    far[0] += 0.5;
+    f.push(&ArmStep {
+        to: far,
+        ..step(100)
+    });
+    let inc = f.increment(
+        100_000_000,
+        ArmPose::of_joints(&q0).oat_rad[1],
+        &DriveConfig::default(),
+    );
+    let len = (inc[0] * inc[0] + inc[1] * inc[1] + inc[2] * inc[2]).sqrt();
+    assert!(
+        len <= DriveConfig::default().arm_max_step_m + 1e-12,
+        "{inc:?}"
+    );
+    assert!(
+        arm_bridge::process::check_increment(&inc).is_ok(),
+        "{inc:?}"
+    );
 }
