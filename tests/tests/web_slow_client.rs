@@ -24,7 +24,9 @@ use serde_json::Value;
 use tungstenite::WebSocket;
 use tungstenite::stream::MaybeTlsStream;
 
-/// How long the stalled client is held.
+/// How long the stalled client is held (the set's server closes it after
+/// `--stall-timeout-s`, 15 s by default: longer than the settling and this
+/// hold).
 const HOLD: Duration = Duration::from_secs(8);
 
 type Client = WebSocket<MaybeTlsStream<TcpStream>>;
@@ -322,4 +324,89 @@ fn a_client_that_stops_reading_only_misses_documents_and_slows_nothing() {
         "the server does not count the new client: {}",
         doc["server"]
     );
+}
+
+/// A page that stops reading for longer than `--stall-timeout-s` is closed
+/// by the server, counted as `stalled` and named on its stderr; a page
+/// that reads stays. `dexctl web` alone (no set: it serves documents all
+/// the same), a timeout of 1.5 s.
+#[test]
+fn a_client_stalled_past_the_stall_timeout_is_closed_and_a_reading_one_stays() {
+    let prefix = dex_tests::unique_prefix("webstall");
+    let _guard = dex_tests::PrefixGuard(prefix.clone());
+    let dir = tempfile::tempdir().expect("tmp");
+    let port = dex_tests::free_tcp_port();
+    let web = dex_tests::Proc::spawn(
+        "dexctl",
+        &[
+            "web",
+            "--bind",
+            &format!("127.0.0.1:{port}"),
+            "--stall-timeout-s",
+            "1.5",
+        ],
+        &prefix,
+        dir.path(),
+    );
+    let addr: SocketAddr = format!("127.0.0.1:{port}").parse().expect("addr");
+    assert!(
+        wait_until(Duration::from_secs(20), || ws_connect(addr, "/ws", &[])
+            .is_ok()),
+        "dexctl web did not serve: {}",
+        web.stderr()
+    );
+    let mut normal = normal_client(addr);
+    let stalled = stalled_client(addr);
+    let peer = stalled.get_ref().local_addr().expect("addr").to_string();
+    // Its send blocks once the buffers are full (about a second of
+    // documents), then 1.5 s later the server gives up on it.
+    let mut doc = Value::Null;
+    let started = Instant::now();
+    assert!(
+        wait_until(Duration::from_secs(20), || {
+            doc = next_document(&mut normal).unwrap_or(Value::Null);
+            doc["server"]["stalled"] == 1 && client_figures(&doc, &peer).is_none()
+        }),
+        "the stalled client was not closed: {}\n{}",
+        doc["server"],
+        web.stderr()
+    );
+    let took = started.elapsed();
+    // Not before its send had waited the timeout.
+    assert!(
+        took >= Duration::from_millis(1500),
+        "closed after {took:?}, before the 1.5 s timeout"
+    );
+    assert!(
+        web.stderr()
+            .contains(&format!("closed the connection of {peer}")),
+        "{}",
+        web.stderr()
+    );
+    // The reading client was never blocked for long and stays.
+    assert_eq!(doc["server"]["clients"], 1, "{}", doc["server"]);
+    let later = read_for(&mut normal, Duration::from_secs(2));
+    assert!(
+        later.documents >= 40 && later.last["server"]["stalled"] == 1,
+        "after the close the normal client got {} documents in 2 s: {}",
+        later.documents,
+        later.last["server"]
+    );
+    // The stalled socket sees the close once it reads: what was buffered,
+    // then the end.
+    let mut s = stalled;
+    s.get_mut()
+        .set_read_timeout(Some(Duration::from_secs(2)))
+        .expect("read timeout");
+    let mut ended = false;
+    for _ in 0..10_000 {
+        match s.read() {
+            Ok(tungstenite::Message::Close(_)) | Err(_) => {
+                ended = true;
+                break;
+            }
+            Ok(_) => {}
+        }
+    }
+    assert!(ended, "the stalled socket was not closed by the server");
 }

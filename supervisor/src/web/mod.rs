@@ -69,7 +69,16 @@ pub struct WebArgs {
     /// `_`, `-`; at most 20 bytes).
     #[arg(long, default_value = state::WEB, value_parser = crate::process_name)]
     pub name: String,
+    /// Close a page's connection when one document has waited this long to
+    /// be sent (the page stopped reading: a frozen tab, a tablet gone out
+    /// of range), s: its task and send buffer are freed, and the page, if
+    /// it lives, reconnects.
+    #[arg(long, value_name = "SECS", env = "DEX_WEB_STALL_TIMEOUT_S", default_value_t = DEFAULT_STALL_TIMEOUT_S)]
+    pub stall_timeout_s: f64,
 }
+
+/// The default `--stall-timeout-s`.
+pub const DEFAULT_STALL_TIMEOUT_S: f64 = 15.0;
 
 /// What a server needs, resolved and checked.
 #[derive(Debug, Clone)]
@@ -79,6 +88,9 @@ pub struct WebOptions {
     pub tuio: SocketAddr,
     /// The heartbeat's process name.
     pub name: String,
+    /// How long one document may wait to be sent before the connection is
+    /// closed.
+    pub stall_timeout: Duration,
 }
 
 impl WebArgs {
@@ -114,11 +126,16 @@ impl WebArgs {
                 .map_or(crate::teleop::config::DEFAULT_TUIO, |t| t.tuio),
             (None, None) => crate::teleop::config::DEFAULT_TUIO,
         };
+        let s = self.stall_timeout_s;
+        if !(s.is_finite() && (0.1..=3600.0).contains(&s)) {
+            anyhow::bail!("--stall-timeout-s {s}: expected seconds from 0.1 to 3600, e.g. 15");
+        }
         Ok(WebOptions {
             bind,
             token,
             tuio,
             name: self.name.clone(),
+            stall_timeout: Duration::from_secs_f64(s),
         })
     }
 }
@@ -236,6 +253,7 @@ async fn listen(
         figures,
         udp: Arc::new(udp),
         meta: Arc::new(meta(opts.tuio)),
+        stall_timeout: opts.stall_timeout,
     };
     println!(
         "dexctl web: console {} · touch page {} · touch input to TUIO {}",
@@ -286,6 +304,7 @@ mod tests {
             tuio: tuio.map(Into::into),
             config: None,
             name: state::WEB.into(),
+            stall_timeout_s: DEFAULT_STALL_TIMEOUT_S,
         };
         let e = args("localhost", None).resolve().unwrap_err().to_string();
         assert!(e.starts_with("--bind \"localhost\""), "{e}");

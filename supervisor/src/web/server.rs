@@ -17,6 +17,7 @@
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
+use std::time::Duration;
 
 use axum::Router;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
@@ -65,6 +66,9 @@ pub struct App {
     pub udp: Arc<UdpSocket>,
     /// `/api/meta`, made once.
     pub meta: Arc<Value>,
+    /// How long one document may wait to be sent before the connection
+    /// is closed (`--stall-timeout-s`).
+    pub stall_timeout: Duration,
 }
 
 /// The router of `app`.
@@ -204,15 +208,17 @@ async fn ws(
 /// One page: a task sends it the newest document whenever there is a newer
 /// one than it took (documents replaced meanwhile are missed, counted in
 /// its [`super::state::ClientFigures`]; a send that blocks on a client that
-/// stopped reading holds only that task and one document), while this task
-/// forwards its touch input.
+/// stopped reading holds only that task and one document, and for at most
+/// `app.stall_timeout`: then the connection is closed and counted as
+/// stalled), while this task forwards its touch input.
 async fn client(app: App, peer: SocketAddr, socket: WebSocket) {
     let figures = app.figures.clone();
     let mut rx = app.state.clone();
     let me = figures.join(peer.to_string(), rx.borrow().0);
     let (mut sink, mut stream) = socket.split();
     let (out_figures, out_me) = (figures.clone(), me.clone());
-    let sender = tokio::spawn(async move {
+    let stall = app.stall_timeout;
+    let mut sender = tokio::spawn(async move {
         loop {
             let (seq, doc) = rx.borrow_and_update().clone();
             let last = out_me.last_taken.load(Ordering::Relaxed);
@@ -222,10 +228,20 @@ async fn client(app: App, peer: SocketAddr, socket: WebSocket) {
                 out_me
                     .sending_since_ns
                     .store(monotonic_ns().max(1), Ordering::Relaxed);
-                let sent = sink.send(Message::Text(doc.as_ref().into())).await;
+                let send = sink.send(Message::Text(doc.as_ref().into()));
+                let sent = tokio::time::timeout(stall, send).await;
                 out_me.sending_since_ns.store(0, Ordering::Relaxed);
-                if sent.is_err() {
-                    break;
+                match sent {
+                    Ok(Ok(())) => {}
+                    Ok(Err(_)) => break,
+                    Err(_) => {
+                        out_figures.stalled.fetch_add(1, Ordering::Relaxed);
+                        eprintln!(
+                            "dexctl web: closed the connection of {peer}: a document waited {:.1} s to be sent (the page stopped reading; --stall-timeout-s)",
+                            stall.as_secs_f64()
+                        );
+                        break;
+                    }
                 }
                 out_me.sent.fetch_add(1, Ordering::Relaxed);
                 out_figures.sent.fetch_add(1, Ordering::Relaxed);
@@ -235,12 +251,21 @@ async fn client(app: App, peer: SocketAddr, socket: WebSocket) {
             }
         }
     });
-    while let Some(Ok(msg)) = stream.next().await {
-        match msg {
-            Message::Binary(packet) => forward(&app, &packet).await,
-            Message::Close(_) => break,
-            _ => {}
+    let reader = async {
+        while let Some(Ok(msg)) = stream.next().await {
+            match msg {
+                Message::Binary(packet) => forward(&app, &packet).await,
+                Message::Close(_) => break,
+                _ => {}
+            }
         }
+    };
+    // Either side ends the connection: the page closed it, or the sender
+    // gave up on a page that stopped reading (its half of the socket is
+    // dropped with the task, this one on return).
+    tokio::select! {
+        () = reader => {}
+        _ = &mut sender => {}
     }
     sender.abort();
     figures.leave(&me, app.state.borrow().0);

@@ -259,6 +259,8 @@ pub struct ServerFigures {
     pub sent: AtomicU64,
     /// Documents missed by clients that have gone.
     missed_by_gone: AtomicU64,
+    /// Connections closed because a document waited too long to be sent.
+    pub stalled: AtomicU64,
     /// TUIO packets forwarded to the mapper.
     pub tuio_forwarded: AtomicU64,
     /// TUIO packets refused (not OSC, too large).
@@ -328,6 +330,7 @@ impl ServerFigures {
         json!({
             "clients": g(&self.clients),
             "sent": g(&self.sent),
+            "stalled": g(&self.stalled),
             "coalesced": missed,
             "tuio_forwarded": g(&self.tuio_forwarded),
             "tuio_refused": g(&self.tuio_refused),
