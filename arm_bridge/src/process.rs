@@ -498,8 +498,14 @@ impl Bridge {
                 }
                 self.abort_request = Some(id);
             }
-            Active::Where { .. } | Active::Idle => {
-                // Let a WHERE in flight finish, then send ABORT as a request.
+            idle @ (Active::Where { .. } | Active::Idle) => {
+                // A WHERE in flight goes on (the ABORT is written beside it
+                // and its echo skipped): it stays the active dialogue until
+                // its reply, so nothing else is started on the line before
+                // (that was refused as "already running: WHERE" and took the
+                // link down). With nothing on the line, ABORT goes as a
+                // hidden request.
+                self.active = idle;
                 if let Err(e) = v.abort() {
                     self.link_down(&e.to_string());
                     return;

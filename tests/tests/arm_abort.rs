@@ -78,3 +78,45 @@ fn abort_mid_move_stops_the_arm() {
     assert_eq!(outcome(&s), ArmOutcome::Done, "{}", s.message);
     emu.shutdown();
 }
+
+/// ABORT while nothing runs but the bridge's own WHERE poll (which is in
+/// flight most of the time at 9600 baud): answered, and the link stays up —
+/// the next WHERE and the next request are not refused as "already
+/// running" behind the WHERE the ABORT met (that took the link down).
+#[test]
+fn abort_while_only_the_where_poll_runs_keeps_the_link_up() {
+    let mut setup = Setup::start("armabortidle", |_| vec![]);
+    let Setup {
+        client: c, bridge, ..
+    } = &mut setup;
+    for k in 0..12u64 {
+        // Spread over the poll's cycle: some meet a WHERE on the line,
+        // some none.
+        std::thread::sleep(Duration::from_millis(37 * (k % 5) + 5));
+        let abort = c.send(command(ArmCommandKind::Abort, ""));
+        let s = c
+            .wait_outcome(abort, Duration::from_secs(5))
+            .unwrap_or_else(|| panic!("ABORT {k} has no outcome\n{}", bridge.stderr()));
+        assert_eq!(outcome(&s), ArmOutcome::Done, "ABORT {k}: {}", s.message);
+        // The link stays up over the next WHERE polls.
+        let end = Instant::now() + Duration::from_millis(150);
+        while Instant::now() < end {
+            if let Some(s) = c.poll() {
+                assert_eq!(
+                    s.link_ok,
+                    1,
+                    "the link went down after ABORT {k}\n{}",
+                    bridge.stderr()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+    // And a request after them runs.
+    let s = c.request(
+        command(ArmCommandKind::Monitor, "SPEED 20"),
+        Duration::from_secs(10),
+    );
+    assert_eq!(outcome(&s), ArmOutcome::Done, "{}", s.message);
+    assert_eq!(s.link_ok, 1);
+}
