@@ -84,7 +84,11 @@ impl Default for DriveConfig {
     }
 }
 
-/// The default [`DriveConfig::arm_follow`].
+/// The default [`DriveConfig::arm_follow`]: what the per-step rule before
+/// it gave at one step per 10 ms (0.3 of a 10 ms step per 28 ms cycle).
+/// More rings: at 0.25 the arm overshoots what the fingers already did,
+/// and the gathering slide and the pick and place failed (collision holds,
+/// the block 15-197 mm off).
 pub const ARM_FOLLOW: f64 = 0.107;
 
 /// Why the drive did not send what it was asked to.
