@@ -289,10 +289,18 @@ pub struct ArmStep {
 /// the mapper stepped two, three or five times in the cycle (a frame and a
 /// tick close together, a faster tracker) — where "a share of the one
 /// newest step's way" shrank with every extra step.
+///
+/// Fixed-size (the mapper loop allocates nothing per step): it keeps the
+/// newest [`FOLLOWER_STEPS`] steps, a path cycle's worth for a mapper
+/// stepping up to 2 kHz; beyond that the oldest in the window are dropped
+/// and the arm asked for less.
 #[derive(Debug, Clone, Default)]
 pub struct ArmFollower {
-    steps: std::collections::VecDeque<(u64, f64, [f64; 6])>,
+    steps: heapless::Deque<(u64, f64, [f64; 6]), FOLLOWER_STEPS>,
 }
+
+/// How many steps an [`ArmFollower`] keeps.
+pub const FOLLOWER_STEPS: usize = 64;
 
 /// One path cycle of the VAL-II real-time path mode, s.
 pub const PATH_CYCLE_S: f64 = arm_bridge::protocol::ALTER_CYCLE_MS as f64 * 1e-3;
@@ -301,9 +309,7 @@ impl ArmFollower {
     /// An empty follower (the arm's first increment after it is small and
     /// grows as the window fills).
     pub fn new() -> Self {
-        Self {
-            steps: std::collections::VecDeque::with_capacity(32),
-        }
+        Self::default()
     }
 
     /// Forgets every step (a new stream, or the arm sent elsewhere).
@@ -317,7 +323,11 @@ impl ArmFollower {
             return;
         }
         let way = whole_way(&ArmPose::of_joints(&s.from), &ArmPose::of_joints(&s.to));
-        self.steps.push_back((s.end_ns, s.dt_s, way));
+        if self.steps.is_full() {
+            self.steps.pop_front();
+        }
+        // Not full now: the push cannot fail.
+        let _ = self.steps.push_back((s.end_ns, s.dt_s, way));
     }
 
     /// The IK's arm motion over the path cycle ending at `now_ns` (x, y, z
@@ -332,7 +342,7 @@ impl ArmFollower {
             self.steps.pop_front();
         }
         let mut sum = [0.0; 6];
-        for &(end, dt, way) in &self.steps {
+        for &(end, dt, way) in self.steps.iter() {
             let inside = (end.saturating_sub(start_ns) as f64 * 1e-9 / dt).min(1.0);
             for (s, w) in sum.iter_mut().zip(way) {
                 *s += w * inside;

@@ -298,3 +298,28 @@ fn the_follower_counts_the_part_of_a_step_inside_the_last_path_cycle() {
         "{inc:?}"
     );
 }
+
+#[test]
+fn the_follower_keeps_its_newest_steps_in_fixed_room() {
+    let q0 = arm_start();
+    let mut q1 = q0;
+    q1[1] += 0.001;
+    let whole = whole_way(&ArmPose::of_joints(&q0), &ArmPose::of_joints(&q1));
+    let mut f = ArmFollower::new();
+    // 10 kHz steps: 280 in a path cycle, more than it keeps.
+    let at = |k: u64| 1_000_000_000 + k * 100_000;
+    for k in 1..=300 {
+        f.push(&ArmStep {
+            from: q0,
+            to: q1,
+            dt_s: 1e-4,
+            end_ns: at(k),
+        });
+    }
+    assert_eq!(f.steps.len(), FOLLOWER_STEPS);
+    let w = f.window(at(300));
+    for i in 0..6 {
+        let want = FOLLOWER_STEPS as f64 * whole[i];
+        assert!((w[i] - want).abs() <= 1e-9 * want.abs().max(1.0), "{w:?}");
+    }
+}
