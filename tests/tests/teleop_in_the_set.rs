@@ -67,6 +67,23 @@ fn a_teleop_table_runs_the_mapper_in_the_set_which_drives_the_hand_and_is_restar
     );
 
     let ipc = Ipc::open("teleop_set_test", &prefix).expect("ipc");
+    // Its heartbeat carries its cycle rate (`dexctl status`): idle, the
+    // 100 Hz tick.
+    let health = ipc
+        .subscriber::<Health>(&services::SYSTEM_HEALTH)
+        .expect("system/health");
+    let mut rate = 0.0;
+    assert!(
+        wait_until(Duration::from_secs(10), || {
+            while let Ok(Some(h)) = health.receive() {
+                if h.process.as_str() == "teleop" {
+                    rate = h.loop_rate_hz;
+                }
+            }
+            (90.0..=110.0).contains(&rate)
+        }),
+        "the mapper's heartbeat shows {rate} Hz, not its 100 Hz tick"
+    );
     let hand = ipc
         .subscriber::<HandState>(&services::HAND_STATE)
         .expect("hand/state");

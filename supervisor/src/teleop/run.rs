@@ -29,7 +29,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use dex_runtime::ipc::Ipc;
-use dex_runtime::runner::RunContext;
+use dex_runtime::runner::{RateWindow, RunContext};
 use kinematics::collision::SceneDesc;
 use kinematics::{ARM_JOINTS, CONVENTIONAL_DOF, FINGERS, Robot, Scene};
 use shm_layout::emu::{ObjectState, WorldState};
@@ -329,6 +329,7 @@ pub fn run(
     let mut cycles: u64 = 0;
     let mut device_error: Option<String> = None;
     let mut arm_started: Option<Instant> = None;
+    let mut rate = RateWindow::new(Instant::now(), 0);
     while !stop.load(Ordering::Relaxed) {
         let received = listener.recv_until(next_tick)?;
         // When the loop woke (a datagram, or the tick's deadline): the
@@ -412,6 +413,9 @@ pub fn run(
         }
         let faults = drive.publish_failures() + mapper.decoder().counters().dropped();
         cx.figures(cycles, faults);
+        // Its cycle rate in `dexctl status` (100 Hz idle; more while frames
+        // come between ticks).
+        cx.measured_rate(rate.update(now, cycles));
         match &cycle.hold {
             Some(h) => cx.report(ProcessState::Healthy, &format!("holding: {}", h.why())),
             None => cx.report(ProcessState::Healthy, ""),
