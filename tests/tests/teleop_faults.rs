@@ -270,6 +270,19 @@ fn a_tracker_restarting_its_fseq_from_0_and_from_1_keeps_driving_the_hand() {
     let last = lines.last().expect("lines");
     assert_eq!(counter(last, "late_frames"), 0, "{}", last["tuio"]);
     assert_eq!(source_fseq(last, SRC), Some(50));
+    // The thumb's cursor where the last frame put it.
+    let at = &last["tuio"]["fingers"][0]["at"];
+    let want = [
+        THUMB_AT[0] + 0.12 * (total - 1) as f32 / total as f32,
+        THUMB_AT[1],
+    ];
+    for (k, w) in want.iter().enumerate() {
+        let got = at[k].as_f64().unwrap_or(f64::NAN);
+        assert!(
+            (got - f64::from(*w)).abs() < 1e-6,
+            "the thumb at {at}, sent {want:?}"
+        );
+    }
     // Each phase moved the commanded thumb tip, and the hand's commanded
     // thumb joints followed in each.
     let tip = |l: &serde_json::Value| [0, 1].map(|k| l["tips_m"][THUMB][k].as_f64().expect("tip"));

@@ -20,7 +20,7 @@
 //! region, residuals, condition number, the hold and why, bad input
 //! dropped), or with `--json` one JSON object per cycle on stdout (its
 //! `tuio` member: frames applied, bad input dropped per reason, each
-//! source's current fseq, the cursor each registered finger follows —
+//! source's current fseq, the cursor each registered finger follows and where it is —
 //! what the fault tests and `dexctl latency --path touch-can` read).
 
 use std::net::SocketAddr;
@@ -548,7 +548,8 @@ fn json(
 
 /// The decoder's and the registration's view of the input: frames applied,
 /// bad input dropped (per reason), each source with its current fseq, and
-/// which cursor each registered finger follows.
+/// which cursor each registered finger follows and where it is (normalized
+/// surface position, origin top left).
 fn tuio_json(m: &Mapper) -> serde_json::Value {
     let d = m.decoder();
     let c = d.counters();
@@ -565,6 +566,7 @@ fn tuio_json(m: &Mapper) -> serde_json::Value {
                 "finger": t.finger.name(),
                 "source": d.source_name(t.key.source),
                 "session": t.key.session,
+                "at": [t.x, t.y],
             })
         })
         .collect();
