@@ -118,6 +118,8 @@ pub fn world_state(world: &World, file: &str, step: u64) -> WorldState {
         step,
         sim_time_s: outcome.time_s,
         table_top_m: world.table().top_height,
+        table_centre_m: world.table().centre,
+        table_size_m: world.table().size,
         n_objects: outcome.objects.len().min(MAX_OBJECTS) as u32,
         table_touches: outcome.collisions_with("table").count() as u32,
         world_file: FixedText::new(file),

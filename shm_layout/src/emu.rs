@@ -63,6 +63,10 @@ pub struct WorldState {
     /// Robot links that have touched the table during the run (each link
     /// solid counted once; fingertips pressing on it count too).
     pub table_touches: u32,
+    /// The table top's centre in x and y, base frame, m.
+    pub table_centre_m: [f64; 2],
+    /// The table top's extent along x and y, m.
+    pub table_size_m: [f64; 2],
     /// The world file it was loaded from.
     pub world_file: FixedText<60>,
     /// The objects.
@@ -74,7 +78,7 @@ pub struct WorldState {
     pub joint_rad: [f64; ROBOT_JOINTS],
 }
 const _: () =
-    assert!(core::mem::size_of::<WorldState>() == 32 + 64 + MAX_OBJECTS * 144 + ROBOT_JOINTS * 8);
+    assert!(core::mem::size_of::<WorldState>() == 64 + 64 + MAX_OBJECTS * 144 + ROBOT_JOINTS * 8);
 
 /// Joints of the whole robot in [`WorldState::joint_rad`]: the arm's, then the hand's.
 pub const ROBOT_JOINTS: usize = crate::ARM_JOINTS + crate::FINGERS * crate::JOINTS_PER_FINGER;

@@ -244,6 +244,13 @@ fn grasp_with_force_closes_thumb_and_index_on_the_post_over_threshold_without_mo
     let start = set.hand_state();
     let post0 = set.post();
     assert_eq!(post0.held_by, 0, "held before the grasp: {post0:?}");
+    // emu/world carries the table as guarded.toml places it (the mapper's
+    // scene takes it from there).
+    let w = set.world();
+    assert_eq!(
+        (w.table_top_m, w.table_size_m, w.table_centre_m),
+        (0.10, [0.9, 1.2], [0.55, 0.0])
+    );
     for f in 0..2 {
         assert!(
             pair_n(&start, f, 1).abs() < 1.0,

@@ -46,8 +46,16 @@ pub fn render(w: &WorldState) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "world {}: step {}, t = {:.2} s, table top at z = {:.3} m, robot links that touched the table: {}",
-        w.world_file, w.step, w.sim_time_s, w.table_top_m, w.table_touches
+        "world {}: step {}, t = {:.2} s, table top at z = {:.3} m ({:.2} × {:.2} m about ({:.2}, {:.2}) m), robot links that touched the table: {}",
+        w.world_file,
+        w.step,
+        w.sim_time_s,
+        w.table_top_m,
+        w.table_size_m[0],
+        w.table_size_m[1],
+        w.table_centre_m[0],
+        w.table_centre_m[1],
+        w.table_touches
     );
     let _ = writeln!(
         out,
@@ -130,6 +138,8 @@ mod tests {
             table_top_m: 0.1,
             n_objects: 3,
             table_touches: 2,
+            table_centre_m: [0.55, 0.0],
+            table_size_m: [0.9, 1.2],
             world_file: Default::default(),
             objects: [ObjectState::default(); shm_layout::emu::MAX_OBJECTS],
             joint_rad: [0.0; shm_layout::emu::ROBOT_JOINTS],
@@ -145,6 +155,10 @@ mod tests {
         let text = render(&w);
         assert!(
             text.contains("robot links that touched the table: 2"),
+            "{text}"
+        );
+        assert!(
+            text.contains("table top at z = 0.100 m (0.90 × 1.20 m about (0.55, 0.00) m)"),
             "{text}"
         );
         // The last two columns: ROBOT and TOUCHING.

@@ -73,9 +73,34 @@ pub enum Output {
     Json,
 }
 
-/// The emulated table: a slab under the whole reach.
-const TABLE_CENTRE: [f64; 2] = [0.5, 0.0];
-const TABLE_SIZE: [f64; 2] = [2.0, 2.0];
+/// A table top: height (m), centre in x and y (m), extent along x and y (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct TableTop {
+    z_m: f64,
+    centre_m: [f64; 2],
+    size_m: [f64; 2],
+}
+
+/// The table of an `emu/world` sample, as its world file places it. A
+/// sample without an extent (not positive and finite) gets a slab under
+/// the whole reach: 2 × 2 m about (0.5, 0) m.
+fn table_of(w: &WorldState) -> TableTop {
+    let ok = |v: &[f64; 2]| v.iter().all(|x| x.is_finite());
+    let sized = ok(&w.table_size_m) && w.table_size_m.iter().all(|&s| s > 0.0);
+    if sized && ok(&w.table_centre_m) {
+        TableTop {
+            z_m: w.table_top_m,
+            centre_m: w.table_centre_m,
+            size_m: w.table_size_m,
+        }
+    } else {
+        TableTop {
+            z_m: w.table_top_m,
+            centre_m: [0.5, 0.0],
+            size_m: [2.0, 2.0],
+        }
+    }
+}
 
 /// Fills `scene` from an `emu/world` sample: the table, and every object
 /// no finger holds (a held object moves with the fingers that hold it; it
@@ -83,13 +108,13 @@ const TABLE_SIZE: [f64; 2] = [2.0, 2.0];
 /// its size at its pose.
 fn scene_from_world(w: &WorldState, scene: &mut Scene) {
     let n = (w.n_objects as usize).min(w.objects.len());
-    fill_scene(w.table_top_m, &w.objects[..n], scene);
+    fill_scene(table_of(w), &w.objects[..n], scene);
 }
 
-/// [`scene_from_world`] on the table height and the objects.
-fn fill_scene(table_top_m: f64, objects: &[ObjectState], scene: &mut Scene) {
+/// [`scene_from_world`] on the table and the objects.
+fn fill_scene(table: TableTop, objects: &[ObjectState], scene: &mut Scene) {
     scene.clear();
-    scene.add_table(table_top_m, TABLE_CENTRE, TABLE_SIZE);
+    scene.add_table(table.z_m, table.centre_m, table.size_m);
     for o in objects.iter().filter(|o| o.held_by == 0) {
         let [sx, sy, sz] = o.size_m;
         if !(sx > 0.0 && sy > 0.0 && sz > 0.0) {
@@ -213,9 +238,14 @@ fn choose_scene(cfg: &TeleopConfig, world: Option<&WorldState>) -> anyhow::Resul
         (Some(w), manifest) => {
             let mut scene = Scene::new();
             scene_from_world(w, &mut scene);
+            let t = table_of(w);
             let mut line = format!(
-                "scene: emu/world: table top z = {:.3} m; objects: {}",
-                w.table_top_m,
+                "scene: emu/world: table top z = {:.3} m, {:.2} × {:.2} m about ({:.2}, {:.2}) m; objects: {}",
+                t.z_m,
+                t.size_m[0],
+                t.size_m[1],
+                t.centre_m[0],
+                t.centre_m[1],
                 object_names(&scene)
             );
             let fixed = match manifest {
@@ -622,7 +652,12 @@ mod tests {
             object("ghost", "block", [0.0, 0.0, 0.1], [0.0, 0.0, 0.0], 0),
         ];
         let mut scene = Scene::new();
-        fill_scene(0.1, &objects, &mut scene);
+        let table = TableTop {
+            z_m: 0.1,
+            centre_m: [0.55, 0.0],
+            size_m: [0.9, 1.2],
+        };
+        fill_scene(table, &objects, &mut scene);
         assert_eq!(
             scene.len(),
             2,
@@ -658,6 +693,8 @@ mod tests {
             table_top_m,
             n_objects: objects.len() as u32,
             table_touches: 0,
+            table_centre_m: [0.55, 0.0],
+            table_size_m: [0.9, 1.2],
             world_file: FixedText::new("w.toml"),
             objects: all,
             joint_rad: [0.0; shm_layout::emu::ROBOT_JOINTS],
@@ -719,7 +756,7 @@ mod tests {
         assert_eq!((c.table_z_m, c.follow_world), (0.1, true));
         assert_eq!(
             c.line,
-            "scene: emu/world: table top z = 0.100 m; objects: block; fixed, from [teleop.scene]: wall (its table at 0.080 m is not used: the world's is)"
+            "scene: emu/world: table top z = 0.100 m, 0.90 × 1.20 m about (0.55, 0.00) m; objects: block; fixed, from [teleop.scene]: wall (its table at 0.080 m is not used: the world's is)"
         );
         // A refill from a newer sample keeps the fixed ones.
         let mut scene = c.scene.clone();
@@ -751,7 +788,28 @@ mod tests {
         assert_eq!(c.table_z_m, 0.12);
         assert_eq!(
             c.line,
-            "scene: emu/world: table top z = 0.120 m; objects: none"
+            "scene: emu/world: table top z = 0.120 m, 0.90 × 1.20 m about (0.55, 0.00) m; objects: none"
         );
+    }
+
+    #[test]
+    fn the_table_is_the_worlds_and_a_sample_without_its_extent_gets_the_slab() {
+        let w = world(0.1, &[]);
+        assert_eq!(
+            table_of(&w),
+            TableTop {
+                z_m: 0.1,
+                centre_m: [0.55, 0.0],
+                size_m: [0.9, 1.2],
+            }
+        );
+        for size in [[0.0, 1.0], [f64::NAN, 1.0], [1.0, -2.0]] {
+            let w = WorldState {
+                table_size_m: size,
+                ..world(0.1, &[])
+            };
+            let t = table_of(&w);
+            assert_eq!((t.centre_m, t.size_m), ([0.5, 0.0], [2.0, 2.0]), "{size:?}");
+        }
     }
 }
