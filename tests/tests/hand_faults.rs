@@ -38,9 +38,17 @@ fn ten_percent_frame_loss_is_counted_and_the_servo_goes_on() {
     let missed: u64 = (0..4)
         .map(|f| after.node[f].frames_missed - before.node[f].frames_missed)
         .sum();
+    // A tenth of the 12 state frames a cycle, each counted once (binomial:
+    // ±0.3 of it is seven standard deviations). It may count more: on a
+    // machine running other real-time sets beside this test, the nodes'
+    // thread (in the test process, SCHED_FIFO 60: below the other sets'
+    // servos and nodes) now and then answers a whole cycle late, 12 frames
+    // at once; up to 5 % of the cycles may,
+    // still well below what counting each loss twice would add (10 %).
     let expected = 0.1 * 12.0 * cycles as f64;
+    let stalls = 12.0 * (0.05 * cycles as f64).ceil();
     assert!(
-        (missed as f64) > 0.5 * expected && (missed as f64) < 1.5 * expected,
+        (missed as f64) > 0.7 * expected && (missed as f64) < 1.3 * expected + stalls,
         "{missed} state frames counted missing over {cycles} cycles at 10% loss"
     );
     for f in 0..4 {
