@@ -152,6 +152,17 @@ fn client_figures(doc: &Value, peer: &str) -> Option<Value> {
         .cloned()
 }
 
+/// The web server's pid in a document's status table.
+fn web_pid_in(doc: &Value) -> u64 {
+    doc["health"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .find(|r| r["process"] == "web")
+        .and_then(|r| r["pid"].as_u64())
+        .expect("the web server's pid in the status table")
+}
+
 /// CPU time `pid` has used (user + system), in clock ticks.
 fn cpu_ticks(pid: u64) -> u64 {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).expect("/proc stat");
@@ -181,24 +192,12 @@ fn a_client_that_stops_reading_only_misses_documents_and_slows_nothing() {
     // Settle, then the control window: rates and faults without a stall.
     let first_doc = read_for(&mut normal, Duration::from_secs(2)).last;
     let first = table(&first_doc);
-    let web_pid0 = first_doc["health"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .find(|r| r["process"] == "web")
-        .and_then(|r| r["pid"].as_u64())
-        .expect("the web server's pid in the status table");
+    let web_pid0 = web_pid_in(&first_doc);
     let cpu0 = cpu_ticks(web_pid0);
     let base = read_for(&mut normal, HOLD);
     let cpu_control = cpu_ticks(web_pid0) - cpu0;
     let before = table(&base.last);
-    let web_pid = base.last["health"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .find(|r| r["process"] == "web")
-        .and_then(|r| r["pid"].as_u64())
-        .expect("the web server's pid in the status table");
+    let web_pid = web_pid_in(&base.last);
     assert!(
         base.documents as f64 >= 20.0 * HOLD.as_secs_f64(),
         "before any stall the normal client got {} documents in {HOLD:?}",
