@@ -40,8 +40,8 @@ enum Command {
         /// the set (`web`); see `dexctl web --help`.
         #[arg(long, value_name = "ADDR")]
         web: Option<String>,
-        /// The web front end's access token (required off loopback; one is
-        /// generated and printed when not given).
+        /// The web front end's access token (required on every address; one
+        /// is generated and printed when not given).
         #[arg(
             long,
             value_name = "TOKEN",
@@ -50,6 +50,10 @@ enum Command {
             requires = "web"
         )]
         web_token: Option<String>,
+        /// A fixed token for the web front end: this file's first line
+        /// (refused when group or others may read or write it: chmod 600).
+        #[arg(long, value_name = "FILE", requires = "web")]
+        web_token_file: Option<PathBuf>,
         /// Record every service of the run into this MCAP file (as `dexctl record`), from the set's start until it stops.
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
@@ -121,6 +125,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             world,
             web,
             web_token,
+            web_token_file,
             record,
         } => {
             if print_default {
@@ -140,7 +145,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             dex_runtime::ipc::validate_prefix(&prefix)?;
             let mut plan = plan::plan(&loaded, &prefix)?;
             if let Some(bind) = &web {
-                plan::add_web(&mut plan, &loaded, bind, web_token.as_deref())?;
+                plan::add_web(
+                    &mut plan,
+                    &loaded,
+                    bind,
+                    web_token.as_deref(),
+                    web_token_file.as_deref(),
+                )?;
             }
             up::up(&loaded, plan, record.as_deref()).map(|()| ExitCode::SUCCESS)
         }

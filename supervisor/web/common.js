@@ -1,50 +1,78 @@
-// What both pages share: the access token (from ?token=, kept for the
-// WebSocket and the API calls), the state WebSocket with reconnection,
-// and small drawing helpers.
+// What both pages share: the access token, the state WebSocket with
+// reconnection and its freshness, the e-stop calls, and small drawing
+// helpers.
+//
+// The token: the page was opened with ?token=T; the server answered with
+// the token as an HttpOnly cookie (SameSite=Strict), which the browser
+// sends with every later request of this origin — the API calls, the
+// WebSocket, the links between the pages. So the script never holds it,
+// and it takes it out of the address bar (and history) at once.
 "use strict";
 
 const Dex = (() => {
-  const token = new URLSearchParams(location.search).get("token");
-
-  function withToken(path) {
-    return token ? path + (path.includes("?") ? "&" : "?") + "token=" + encodeURIComponent(token) : path;
+  if (new URLSearchParams(location.search).has("token")) {
+    const u = new URL(location.href);
+    u.searchParams.delete("token");
+    history.replaceState(null, "", u.pathname + u.search + u.hash);
   }
 
-  function api(method, path) {
-    const headers = token ? { Authorization: "Bearer " + token } : {};
-    return fetch(path, { method, headers }).then(async r => {
-      const body = await r.text();
+  // A document older than this (or none) means the link is gone: the
+  // server sends up to 30 a second, and at least its own heartbeat's.
+  const LINK_STALE_MS = 1500;
+
+  function api(method, path, body) {
+    const init = { method, credentials: "same-origin" };
+    if (body !== undefined) {
+      init.headers = { "Content-Type": "application/json" };
+      init.body = JSON.stringify(body);
+    }
+    return fetch(path, init).then(async r => {
+      const text = await r.text();
       let json = null;
-      try { json = JSON.parse(body); } catch (_) { /* not JSON */ }
-      if (!r.ok) throw new Error(json && json.error ? json.error : body || r.statusText);
+      try { json = JSON.parse(text); } catch (_) { /* not JSON */ }
+      if (!r.ok) throw new Error(json && json.error ? json.error : text || r.statusText);
       return json;
     });
   }
 
+  // Latch the stop; clear it (the caller has asked the operator).
+  const latch = () => api("POST", "/api/estop");
+  const clearConfirmed = () => api("POST", "/api/estop/clear", { confirm: true });
+
   // Opens the state socket; onState(doc) for each document, onOpen(ws) on
-  // each (re)connection, onStatus(text) for the connection line.
+  // each (re)connection, onStatus(text) for the connection line. The
+  // returned link says whether it is fresh (open, a document within
+  // LINK_STALE_MS) and since when it has had none.
   function connect({ onState, onOpen, onStatus }) {
     let ws = null;
     let retry = 250;
+    let open_ = false;
+    let lastDocAt = 0;
     function open() {
       const proto = location.protocol === "https:" ? "wss:" : "ws:";
-      ws = new WebSocket(proto + "//" + location.host + withToken("/ws"));
+      ws = new WebSocket(proto + "//" + location.host + "/ws");
       ws.binaryType = "arraybuffer";
-      ws.onopen = () => { retry = 250; onStatus && onStatus("connected"); onOpen && onOpen(ws); };
+      ws.onopen = () => { retry = 250; open_ = true; onStatus && onStatus("connected"); onOpen && onOpen(ws); };
       ws.onmessage = ev => {
         if (typeof ev.data !== "string") return;
         let doc;
         try { doc = JSON.parse(ev.data); } catch (_) { return; }
-        if (doc.type === "state") onState(doc);
+        if (doc.type === "state") { lastDocAt = performance.now(); onState(doc); }
       };
       ws.onclose = () => {
+        open_ = false;
         onStatus && onStatus("disconnected: retrying");
         setTimeout(open, retry);
         retry = Math.min(retry * 2, 4000);
       };
     }
     open();
-    return { send: data => { if (ws && ws.readyState === 1) { ws.send(data); return true; } return false; } };
+    return {
+      send: data => { if (ws && ws.readyState === 1) { ws.send(data); return true; } return false; },
+      fresh: () => open_ && lastDocAt > 0 && performance.now() - lastDocAt < LINK_STALE_MS,
+      // ms since the last document (null: none yet).
+      sinceDoc: () => (lastDocAt > 0 ? performance.now() - lastDocAt : null),
+    };
   }
 
   // A canvas sized to its CSS box in device pixels; returns its 2D context
@@ -62,5 +90,5 @@ const Dex = (() => {
   const FINGERS = ["thumb", "index", "middle", "ring"];
   const FINGER_COLORS = ["#e4572e", "#29a0d6", "#76b041", "#b86bd6"];
 
-  return { token, withToken, api, connect, fit, FINGERS, FINGER_COLORS };
+  return { api, latch, clearConfirmed, connect, fit, FINGERS, FINGER_COLORS };
 })();

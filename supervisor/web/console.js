@@ -2,7 +2,14 @@
 // the hand's joints against their limits and the tendon forces, the four
 // tactile pads with their features, the arm, the world from above and
 // from the side, and during a DIAL run its timeline. The e-stop buttons
-// post to the server, which latches the stop as `dexctl stop` does.
+// post to the server, which latches the stop as `dexctl stop` does (the
+// Esc key anywhere on the page latches too); a clear asks first, in a
+// dialog, and only then posts its confirmation.
+//
+// It never shows more than it knows: without a fresh document (the
+// socket closed, or nothing for 1.5 s) a banner says so, every row shows
+// stale with its age growing and the stop pill says unknown; the server
+// says the same when the set itself is gone (`set.up`, `estop: null`).
 "use strict";
 
 (() => {
@@ -11,32 +18,39 @@
   let doc = null;
   let drawn = true;
 
-  if (Dex.token) $("touchlink").href = Dex.withToken("/touch");
   Dex.api("GET", "/api/meta").then(m => { meta = m; }).catch(() => {});
 
-  Dex.connect({
-    onState: d => { doc = d; if (drawn) { drawn = false; requestAnimationFrame(draw); } },
-    onStatus: s => { $("conn").textContent = s; },
+  const redraw = () => { if (drawn) { drawn = false; requestAnimationFrame(draw); } };
+  const link = Dex.connect({
+    onState: d => { doc = d; redraw(); },
+    onStatus: s => { $("conn").textContent = s; redraw(); },
   });
+  // While no fresh document comes, the ages and the banner still move.
+  setInterval(() => { if (!link.fresh()) status(doc); }, 250);
 
-  function post(path) {
+  function post(call) {
     $("estopmsg").textContent = "…";
-    Dex.api("POST", path)
+    call()
       .then(r => { $("estopmsg").textContent = r.message; $("estopmsg").className = "ok"; })
       .catch(e => { $("estopmsg").textContent = String(e.message || e); $("estopmsg").className = "bad"; });
   }
-  $("estop").addEventListener("click", () => post("/api/estop"));
-  $("clear").addEventListener("click", () => {
-    if (confirm("Clear the emergency stop? The hand and arm may move again.")) post("/api/estop/clear");
+  $("estop").addEventListener("click", () => post(Dex.latch));
+  // Esc latches from anywhere on the page (also while the clear dialog is
+  // open: it closes, and the stop is latched).
+  document.addEventListener("keydown", ev => {
+    if (ev.key === "Escape" && !ev.repeat) { post(Dex.latch); }
   });
+  const dlg = $("cleardlg");
+  $("clear").addEventListener("click", () => { dlg.returnValue = ""; dlg.showModal(); });
+  dlg.addEventListener("close", () => { if (dlg.returnValue === "clear") post(Dex.clearConfirmed); });
 
   const fmt = (v, d = 1) => (v == null || !isFinite(v) ? "–" : Number(v).toFixed(d));
   const esc = s => String(s).replace(/[&<>"]/g, c => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]);
 
   function draw() {
     drawn = true;
-    if (!doc) return;
     status(doc);
+    if (!doc) return;
     hand(doc.hand);
     tactile(doc.tactile);
     arm(doc.arm);
@@ -44,15 +58,43 @@
     timeline(doc.timeline);
   }
 
+  const secs = ms => fmt(ms / 1000, ms < 10000 ? 1 : 0);
+  function banner(id, text) {
+    const b = $(id);
+    b.hidden = !text;
+    if (text && b.textContent !== text) b.textContent = text;
+  }
+
+  // The stop pill, the banners and the status table, as far as they are
+  // known: `d` the newest document (null before the first).
   function status(d) {
+    const fresh = link.fresh();
+    const since = link.sinceDoc();
+    document.body.classList.toggle("stale", !fresh);
+    const known = fresh && d && d.set && d.set.up && typeof d.estop === "boolean";
     const p = $("estopstate");
-    p.textContent = d.estop ? "E-STOP LATCHED" : "e-stop clear";
-    p.className = "pill " + (d.estop ? "latched" : "clear");
+    p.textContent = !known ? "e-stop unknown" : d.estop ? "E-STOP LATCHED" : "e-stop clear";
+    p.className = "pill " + (!known ? "unknown" : d.estop ? "latched" : "clear");
+    banner("banner-link", fresh ? "" : since == null
+      ? "No connection to the web server yet: nothing below is live, and the state of the stop is unknown."
+      : `No connection to the web server for ${secs(since)} s: everything below is from then, and the state of the stop is unknown. Reconnecting…`);
+    const setAge = d && d.set ? d.set.newest_beat_ms : null;
+    banner("banner-set", !fresh || !d || d.set.up ? "" : setAge == null
+      ? "No set is running under this prefix: no process of it has ever beaten here. The state of the stop is unknown."
+      : `The set is gone: none of its processes has beaten for ${secs(setAge)} s. The state of the stop is unknown.`);
+    banner("banner-estop", known && d.estop
+      ? "EMERGENCY STOP LATCHED: the hand holds and the arm is stopped. Clear it with “clear…” (asks to confirm) or dexctl stop --clear."
+      : "");
+    if (!d) return;
+    const extra = fresh ? 0 : Math.round(since || 0);
     const rows = (d.health || []).map(r => {
-      const cls = r.state === "healthy" ? "ok" : r.state === "stale" || r.state === "faulted" ? "bad" : "warn";
-      return `<tr><td>${esc(r.process)}</td><td>${r.pid ?? "–"}</td><td class="${cls}">${esc(r.state)}</td>` +
+      // Without a fresh document every row is old news.
+      const state = !fresh && r.state !== "gone" ? "stale" : r.state;
+      const cls = state === "healthy" ? "ok" : state === "stale" || state === "faulted" || state === "gone" ? "bad" : "warn";
+      const age = r.heartbeat_age_ms == null ? "–" : `${r.heartbeat_age_ms + extra} ms`;
+      return `<tr data-process="${esc(r.process)}" data-state="${esc(state)}"><td>${esc(r.process)}</td><td>${r.pid ?? "–"}</td><td class="${cls}">${esc(state)}</td>` +
         `<td>${r.loop_rate_hz > 0 ? fmt(r.loop_rate_hz) : "–"}</td><td class="${r.faults ? "warn" : ""}">${r.faults}</td>` +
-        `<td>${r.heartbeat_age_ms ?? "–"} ms</td><td>${r.restarts ?? "–"}</td>` +
+        `<td class="${state === "healthy" ? "" : "bad"}">${age}</td><td>${r.restarts ?? "–"}</td>` +
         `<td class="${r.estop ? "bad" : ""}">${r.estop ? "yes" : "no"}</td><td class="note">${esc(r.note || "")}</td></tr>`;
     });
     $("status").tBodies[0].innerHTML = rows.join("");

@@ -7,7 +7,11 @@
 // the browser offers it; elsewhere the height slider stands in for a tilt
 // (up raises, down lowers; it springs back to level on release).
 // What the mapper made of it (registered fingers, scrolling, height, the
-// hold) comes back in the state documents (teleop).
+// hold) comes back in the state documents (teleop). Without a fresh
+// document (the socket closed, or nothing for 1.5 s) the page says it is
+// not connected instead of showing the last hold and finger names.
+// The E-STOP button (top right, above everything) latches the stop with
+// one tap, on the pointer going down.
 "use strict";
 
 (() => {
@@ -36,10 +40,31 @@
   let teleop = null;        // the mapper's state, from the documents
   let dirty = false;
 
+  let stop = null;          // the document's estop: true, false, null (unknown)
   const link = Dex.connect({
-    onState: doc => { teleop = doc.teleop || null; render(); },
-    onStatus: s => { $("conn").textContent = s; },
+    onState: doc => { teleop = doc.teleop || null; stop = doc.estop ?? null; render(); },
+    onStatus: s => { $("conn").textContent = s; render(); },
   });
+
+  // One tap: the pointer going down latches (the page's touch handlers
+  // keep the browser from making a click of a touch); a click (keyboard,
+  // mouse) too, once.
+  let lastStop = -1e9;
+  function estop(ev) {
+    ev.preventDefault();
+    ev.stopPropagation();
+    const now = performance.now();
+    if (now - lastStop < 600) return;
+    lastStop = now;
+    const m = $("estopmsg");
+    m.textContent = "E-STOP: sending…";
+    m.className = "";
+    Dex.latch()
+      .then(r => { m.textContent = "E-STOP: " + r.message; m.className = "bad"; })
+      .catch(e => { m.textContent = "E-STOP NOT SENT: " + String(e.message || e); m.className = "bad"; });
+  }
+  $("estop").addEventListener("pointerdown", estop);
+  $("estop").addEventListener("click", estop);
 
   function norm(ev) {
     const r = canvas.getBoundingClientRect();
@@ -131,7 +156,7 @@
   // The mapper's registered fingers by session: [{session, finger}] when
   // teleop/state names them.
   function fingerOf(session) {
-    const fs = teleop && teleop.fingers;
+    const fs = link.fresh() && teleop && teleop.fingers;
     if (!Array.isArray(fs)) return -1;
     const f = fs.find(f => f && f.session === session);
     return f ? f.finger : -1;
@@ -167,24 +192,39 @@
       g.fillText(f >= 0 ? Dex.FINGERS[f] : "#" + c.id, c.x * w, c.y * h - 46);
     }
     const n = cursors.size;
+    const fresh = link.fresh();
+    $("offline").hidden = fresh;
+    const touches = n + (n === 1 ? " touch" : " touches");
+    const ss = $("stopstate");
+    ss.textContent = !fresh || stop === null ? "stop unknown" : stop ? "STOP LATCHED" : "stop clear";
+    ss.className = fresh && stop === false ? "ok" : "bad";
     // The fingers the mapper registered, named as it named them.
     const named = [...cursors.values()].map(c => fingerOf(c.id)).filter(f => f >= 0).sort().map(f => Dex.FINGERS[f]);
-    $("fingers").textContent = n
-      ? n + (n === 1 ? " touch" : " touches") + (named.length ? ": " + named.join(", ") : "")
-      : "no touches: thumb first";
-    if (teleop) {
-      $("height").textContent = teleop.height_m != null ? "height " + (teleop.height_m * 1000).toFixed(0) + " mm" : "height –";
-      $("hold").textContent = teleop.hold ? "HOLD: " + teleop.hold : "moving";
-      $("hold").className = teleop.hold ? "bad" : "ok";
-    } else {
+    if (!fresh) {
+      $("fingers").textContent = n ? touches + ": not sent, no connection" : "no connection";
       $("height").textContent = "height –";
-      $("hold").textContent = "no mapper state";
-      $("hold").className = "";
+      $("hold").textContent = "not connected to the server";
+      $("hold").className = "bad";
+    } else {
+      $("fingers").textContent = n
+        ? touches + (named.length ? ": " + named.join(", ") : "")
+        : "no touches: thumb first";
+      if (teleop) {
+        $("height").textContent = teleop.height_m != null ? "height " + (teleop.height_m * 1000).toFixed(0) + " mm" : "height –";
+        $("hold").textContent = teleop.hold ? "HOLD: " + teleop.hold : "moving";
+        $("hold").className = teleop.hold ? "bad" : "ok";
+      } else {
+        $("height").textContent = "height –";
+        $("hold").textContent = "no mapper state";
+        $("hold").className = "";
+      }
     }
     $("sliderlabel").textContent = tiltSource === "device" ? "tilt" : "raise";
   }
 
   window.addEventListener("resize", render);
   window.addEventListener("orientationchange", render);
+  // A link that goes quiet shows without waiting for a touch.
+  setInterval(() => { if (!link.fresh()) render(); }, 250);
   render();
 })();

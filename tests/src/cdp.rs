@@ -289,6 +289,26 @@ impl Browser {
         Ok(())
     }
 
+    /// One key pressed and released on `page` (`key` as the DOM names it:
+    /// `Escape`, `Enter`, and its Windows key code, as a keyboard sends it).
+    pub fn key(&mut self, page: &Page, key: &str, code: u32) -> Result<(), String> {
+        for kind in ["rawKeyDown", "keyUp"] {
+            self.call(
+                Some(page),
+                "Input.dispatchKeyEvent",
+                json!({ "type": kind, "key": key, "code": key, "windowsVirtualKeyCode": code, "nativeVirtualKeyCode": code }),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// The browser's cookies for `url` (`Network.getCookies`): name,
+    /// httpOnly, sameSite, ….
+    pub fn cookies(&mut self, page: &Page, url: &str) -> Result<Vec<Value>, String> {
+        let r = self.call(Some(page), "Network.getCookies", json!({ "urls": [url] }))?;
+        Ok(r["cookies"].as_array().cloned().unwrap_or_default())
+    }
+
     /// The centre of the element `selector`, CSS px.
     pub fn centre_of(&mut self, page: &Page, selector: &str) -> Result<(f64, f64), String> {
         let v = self.eval(

@@ -30,16 +30,33 @@ pub fn http(
     host: Option<&str>,
     headers: &[(&str, &str)],
 ) -> std::io::Result<Response> {
+    http_body(addr, method, path, host, headers, "")
+}
+
+/// [`http`] with a body (sent as `application/json` when not empty).
+pub fn http_body(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    host: Option<&str>,
+    headers: &[(&str, &str)],
+    body: &str,
+) -> std::io::Result<Response> {
     let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5))?;
     s.set_read_timeout(Some(Duration::from_secs(10)))?;
     let mut req = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {}\r\nConnection: close\r\nContent-Length: 0\r\n",
-        host.map_or(addr.to_string(), str::to_string)
+        "{method} {path} HTTP/1.1\r\nHost: {}\r\nConnection: close\r\nContent-Length: {}\r\n",
+        host.map_or(addr.to_string(), str::to_string),
+        body.len()
     );
+    if !body.is_empty() {
+        req.push_str("Content-Type: application/json\r\n");
+    }
     for (k, v) in headers {
         req.push_str(&format!("{k}: {v}\r\n"));
     }
     req.push_str("\r\n");
+    req.push_str(body);
     s.write_all(req.as_bytes())?;
     let mut raw = Vec::new();
     s.read_to_end(&mut raw)?;
@@ -93,6 +110,16 @@ pub fn next_document(ws: &mut WebSocket<MaybeTlsStream<TcpStream>>) -> Option<se
     }
 }
 
+/// The token in a line `WHO: console http://ADDR/?token=T · …` that
+/// `dexctl up --web` and `dexctl web` print.
+pub fn printed_token(out: &str) -> Option<String> {
+    out.lines()
+        .filter(|l| l.contains(": console http://"))
+        .find_map(|l| l.split("?token=").nth(1))
+        .and_then(|t| t.split_whitespace().next())
+        .map(str::to_string)
+}
+
 /// The emulated set with the teleoperation mapper (TUIO on a free port)
 /// and the web server (on a free loopback port) in it, healthy.
 pub struct WebSet {
@@ -100,6 +127,8 @@ pub struct WebSet {
     pub up: Proc,
     /// The web server's address.
     pub web: SocketAddr,
+    /// Its access token (the one `dexctl up` generated and printed).
+    pub token: String,
     /// The mapper's TUIO address.
     pub tuio: SocketAddr,
     _dir: tempfile::TempDir,
@@ -153,19 +182,32 @@ impl WebSet {
             up.stdout(),
             up.stderr()
         );
+        let token = printed_token(&up.stdout()).unwrap_or_else(|| {
+            panic!(
+                "dexctl up --web printed no address with a token:\n{}",
+                up.stdout()
+            )
+        });
         WebSet {
             prefix,
             up,
             web,
+            token,
             tuio,
             _dir: dir,
             _guard: guard,
         }
     }
 
-    /// The address of page `path` (`/`, `/touch`).
+    /// The address of page `path` (`/`, `/touch`), with the token (the
+    /// server answers with its cookie).
     pub fn url(&self, path: &str) -> String {
-        format!("http://{}{path}", self.web)
+        format!("http://{}{path}?token={}", self.web, self.token)
+    }
+
+    /// The `Authorization` header's value for this server.
+    pub fn bearer(&self) -> String {
+        format!("Bearer {}", self.token)
     }
 
     /// The set's directory (for the test's own files).

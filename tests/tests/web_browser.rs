@@ -401,7 +401,15 @@ fn the_console_shows_the_dial_timeline_of_a_run_and_highlights_the_failing_event
         "the run's error is not shown: {error:?}"
     );
     // The stretched ticks the server reports are the ones shaded.
-    let api = http(set.web, "GET", "/api/state", None, &[]).expect("/api/state");
+    let bearer = set.bearer();
+    let api = http(
+        set.web,
+        "GET",
+        "/api/state",
+        None,
+        &[("Authorization", &bearer)],
+    )
+    .expect("/api/state");
     let doc: Value = serde_json::from_str(&api.body).expect("the state document");
     let mut reported: Vec<u64> = doc["timeline"]["stretches"]
         .as_array()

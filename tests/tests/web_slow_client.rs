@@ -31,8 +31,13 @@ const HOLD: Duration = Duration::from_secs(8);
 
 type Client = WebSocket<MaybeTlsStream<TcpStream>>;
 
-fn normal_client(addr: SocketAddr) -> Client {
-    let ws = ws_connect(addr, "/ws", &[]).expect("connect the normal client");
+/// The token of the server the second test starts.
+const TOKEN: &str = "slow-client-test-0";
+
+fn normal_client(addr: SocketAddr, token: &str) -> Client {
+    let bearer = format!("Bearer {token}");
+    let ws =
+        ws_connect(addr, "/ws", &[("Authorization", &bearer)]).expect("connect the normal client");
     if let MaybeTlsStream::Plain(s) = ws.get_ref() {
         s.set_read_timeout(Some(Duration::from_secs(2)))
             .expect("read timeout");
@@ -44,7 +49,7 @@ fn normal_client(addr: SocketAddr) -> Client {
 /// buffer of 4 kB, set before it connects (so the window it offers is
 /// small from the start), so the server's sends back up within a few
 /// documents.
-fn stalled_client(addr: SocketAddr) -> WebSocket<TcpStream> {
+fn stalled_client(addr: SocketAddr, token: &str) -> WebSocket<TcpStream> {
     let SocketAddr::V4(v4) = addr else {
         panic!("the test's server is on IPv4 loopback, not {addr}")
     };
@@ -80,8 +85,8 @@ fn stalled_client(addr: SocketAddr) -> WebSocket<TcpStream> {
         assert_eq!(rc, 0, "connect {addr}: {}", std::io::Error::last_os_error());
         tcp
     };
-    let (ws, resp) =
-        tungstenite::client(format!("ws://{addr}/ws"), tcp).expect("the stalled client's upgrade");
+    let (ws, resp) = tungstenite::client(format!("ws://{addr}/ws?token={token}"), tcp)
+        .expect("the stalled client's upgrade");
     assert_eq!(resp.status().as_u16(), 101);
     ws
 }
@@ -188,7 +193,7 @@ fn rss_kb(pid: u64) -> u64 {
 #[test]
 fn a_client_that_stops_reading_only_misses_documents_and_slows_nothing() {
     let set = WebSet::up("webslow", "models/worlds/default.toml", &[]);
-    let mut normal = normal_client(set.web);
+    let mut normal = normal_client(set.web, &set.token);
     // Settle, then the control window: rates and faults without a stall.
     let first_doc = read_for(&mut normal, Duration::from_secs(2)).last;
     let first = table(&first_doc);
@@ -204,7 +209,7 @@ fn a_client_that_stops_reading_only_misses_documents_and_slows_nothing() {
         base.documents
     );
 
-    let stalled = stalled_client(set.web);
+    let stalled = stalled_client(set.web, &set.token);
     let peer = stalled.get_ref().local_addr().expect("addr").to_string();
     // Let the buffers fill, then take the memory and hold.
     let settle = read_for(&mut normal, Duration::from_secs(1));
@@ -313,7 +318,7 @@ fn a_client_that_stops_reading_only_misses_documents_and_slows_nothing() {
         "after the close the normal client got {} documents in 2 s",
         later.documents
     );
-    let mut fresh = normal_client(set.web);
+    let mut fresh = normal_client(set.web, &set.token);
     let mut doc = Value::Null;
     assert!(
         wait_until(Duration::from_secs(5), || {
@@ -343,19 +348,26 @@ fn a_client_stalled_past_the_stall_timeout_is_closed_and_a_reading_one_stays() {
             &format!("127.0.0.1:{port}"),
             "--stall-timeout-s",
             "1.5",
+            "--token",
+            TOKEN,
         ],
         &prefix,
         dir.path(),
     );
     let addr: SocketAddr = format!("127.0.0.1:{port}").parse().expect("addr");
+    let bearer = format!("Bearer {TOKEN}");
     assert!(
-        wait_until(Duration::from_secs(20), || ws_connect(addr, "/ws", &[])
-            .is_ok()),
+        wait_until(Duration::from_secs(20), || ws_connect(
+            addr,
+            "/ws",
+            &[("Authorization", &bearer)]
+        )
+        .is_ok()),
         "dexctl web did not serve: {}",
         web.stderr()
     );
-    let mut normal = normal_client(addr);
-    let stalled = stalled_client(addr);
+    let mut normal = normal_client(addr, TOKEN);
+    let stalled = stalled_client(addr, TOKEN);
     let peer = stalled.get_ref().local_addr().expect("addr").to_string();
     // Its send blocks once the buffers are full (about a second of
     // documents), then 1.5 s later the server gives up on it.

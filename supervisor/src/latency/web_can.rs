@@ -11,7 +11,8 @@
 //! tool starts, the thumb's probes, one frame every 10 ms, the match by
 //! fseq, the losses by cause. The tool also starts the server, this
 //! executable as `dexctl web --bind 127.0.0.1:0 --tuio MAPPER` on the
-//! set's prefix (a port the kernel chose, no token: loopback), so its
+//! set's prefix (a port the kernel chose; a token this tool generates,
+//! handed over in the server's environment, `DEX_WEB_TOKEN`), so its
 //! packets go to this run's mapper and nowhere else; a server the set runs
 //! (`dexctl up --web`) forwards to the set's own TUIO address, not this
 //! mapper's, so it is not the one driven.
@@ -114,6 +115,9 @@ fn page_cursor(at: [f32; 2], prev: Option<SetArgs>) -> SetArgs {
 struct WebProc {
     child: Child,
     addr: SocketAddr,
+    /// Its access token (generated here, given to it in its environment,
+    /// which other users cannot read, unlike a command line).
+    token: String,
     stderr: Arc<Mutex<Vec<String>>>,
 }
 
@@ -122,6 +126,8 @@ impl WebProc {
     /// until it serves.
     fn start(prefix: &str, tuio: SocketAddr) -> anyhow::Result<Self> {
         let exe = std::env::current_exe().context("web-can: find the dexctl executable")?;
+        let token = crate::web::access::generate_token()
+            .context("web-can: generate the server's access token")?;
         let mut cmd = Command::new(&exe);
         // A name of its own: the set may run its own server (`web`).
         cmd.args([
@@ -134,8 +140,7 @@ impl WebProc {
         ])
         .arg(tuio.to_string())
         .env(dex_runtime::ipc::PREFIX_ENV, prefix)
-        // A token of the environment is not wanted on loopback here.
-        .env_remove("DEX_WEB_TOKEN")
+        .env("DEX_WEB_TOKEN", &token)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
@@ -174,6 +179,7 @@ impl WebProc {
         let mut w = Self {
             child,
             addr: SocketAddr::from(([127, 0, 0, 1], 0)),
+            token,
             stderr,
         };
         let deadline = Instant::now() + START_TIMEOUT;
@@ -267,6 +273,12 @@ impl PageLink {
             format!("http://{addr}")
                 .parse()
                 .context("web-can: the Origin header")?,
+        );
+        req.headers_mut().insert(
+            tungstenite::http::header::AUTHORIZATION,
+            format!("Bearer {}", web.token)
+                .parse()
+                .context("web-can: the Authorization header")?,
         );
         let (ws, _) = tungstenite::client(req, stream).map_err(|e| match e {
             tungstenite::HandshakeError::Failure(tungstenite::Error::Http(r)) => anyhow::anyhow!(
@@ -515,7 +527,7 @@ mod tests {
     fn the_servers_address_and_counts_are_read_from_what_it_says() {
         assert_eq!(
             serving_on(
-                "dexctl web: console http://127.0.0.1:41234/ · touch page http://127.0.0.1:41234/touch · touch input to TUIO 127.0.0.1:3333"
+                "dexctl web: console http://127.0.0.1:41234/?token=(the token) · touch page http://127.0.0.1:41234/touch?token=(the token) · touch input to TUIO 127.0.0.1:3333"
             ),
             Some("127.0.0.1:41234".parse().unwrap())
         );

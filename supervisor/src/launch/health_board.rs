@@ -101,6 +101,40 @@ pub fn row_of(h: &Health, stale_ms: u64) -> Row {
     }
 }
 
+/// The note of `dexctl up`'s own heartbeat while nothing failed: the
+/// restarts of its processes, `restarts: web×1 hand_ctl×2` (those never
+/// restarted left out; empty when none was). The web console reads it back
+/// with [`restarts_in_note`], so its restarts column says what `dexctl up`
+/// counted, also for restarts it did not see itself.
+pub fn restart_note<'a>(restarts: impl IntoIterator<Item = (&'a str, u32)>) -> String {
+    let r: Vec<String> = restarts
+        .into_iter()
+        .filter(|&(_, n)| n > 0)
+        .map(|(name, n)| format!("{name}×{n}"))
+        .collect();
+    if r.is_empty() {
+        String::new()
+    } else {
+        format!("restarts: {}", r.join(" "))
+    }
+}
+
+/// The restarts of a [`restart_note`], by process (an empty note: none);
+/// `None` for a note that is something else (an error `dexctl up` reports
+/// in its place).
+pub fn restarts_in_note(note: &str) -> Option<BTreeMap<String, u32>> {
+    if note.is_empty() {
+        return Some(BTreeMap::new());
+    }
+    note.strip_prefix("restarts: ")?
+        .split(' ')
+        .map(|item| {
+            let (name, n) = item.rsplit_once('×')?;
+            Some((name.to_string(), n.parse().ok()?))
+        })
+        .collect()
+}
+
 /// The status table for people.
 pub fn render(rows: &[Row]) -> String {
     let mut out = String::new();
@@ -130,4 +164,26 @@ pub fn render(rows: &[Row]) -> String {
         );
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{restart_note, restarts_in_note};
+
+    #[test]
+    fn the_restart_note_reads_back_as_it_was_written() {
+        assert_eq!(restart_note([("hand_ctl", 0), ("web", 0)]), "");
+        assert_eq!(restarts_in_note(""), Some(Default::default()));
+        let note = restart_note([("hand_ctl", 2), ("arm_bridge", 0), ("web", 1)]);
+        assert_eq!(note, "restarts: hand_ctl×2 web×1");
+        let back = restarts_in_note(&note).unwrap();
+        assert_eq!(back.get("hand_ctl"), Some(&2));
+        assert_eq!(back.get("web"), Some(&1));
+        assert_eq!(back.get("arm_bridge"), None);
+        assert_eq!(
+            restarts_in_note("republish the emergency-stop latch: gone"),
+            None
+        );
+        assert_eq!(restarts_in_note("restarts: web×x"), None);
+    }
 }

@@ -112,47 +112,53 @@ pub fn plan(loaded: &Loaded, prefix: &str) -> anyhow::Result<Plan> {
 pub const WEB: &str = crate::web::state::WEB;
 
 /// Adds the web front end to `plan`, last: `dexctl web --bind BIND` for
-/// the mapper's TUIO address of the manifest. A token (given, or
-/// generated off loopback) is written to the run directory, mode 0600, for
-/// the server (and a restarted one) to read, never put on its command line;
-/// the addresses to open are printed.
+/// the mapper's TUIO address of the manifest. Its token (`token`, the first
+/// line of `token_file`, or a generated one) is written to the run
+/// directory, mode 0600, for the server (and a restarted one) to read: the
+/// server's command line names that file, never the token (other users can
+/// read command lines in /proc). The addresses to open are printed, with
+/// the token, and the touch page's as a QR code on a terminal.
 pub fn add_web(
     plan: &mut Plan,
     loaded: &Loaded,
     bind: &str,
     token: Option<&str>,
+    token_file: Option<&Path>,
 ) -> anyhow::Result<()> {
     use crate::web::access;
-    let addr = access::parse_bind(bind)
-        .map_err(|e| anyhow::anyhow!("{}", e.to_string().replacen("--bind", "--web", 1)))?;
-    let (token, _) = access::token_for(addr, token).map_err(|e| {
-        anyhow::anyhow!("{}", format!("{e:#}").replacen("--token", "--web-token", 1))
-    })?;
+    let web_opt = |e: String| {
+        anyhow::anyhow!(
+            "{}",
+            e.replacen("--bind", "--web", 1)
+                .replacen("--token-file", "--web-token-file", 1)
+                .replacen("--token", "--web-token", 1)
+        )
+    };
+    let addr = access::parse_bind(bind).map_err(|e| web_opt(e.to_string()))?;
+    let given = match token_file {
+        Some(f) => Some(access::read_token_file(f).map_err(|e| web_opt(e.to_string()))?),
+        None => token.map(str::to_string),
+    };
+    let (token, _) = access::token_for(given.as_deref()).map_err(|e| web_opt(format!("{e:#}")))?;
     let tuio = loaded
         .manifest
         .teleop
         .as_ref()
         .map_or(crate::teleop::config::DEFAULT_TUIO, |t| t.tuio);
-    let mut args = vec![
+    let dir = dex_runtime::rundir::ensure_run_dir(&plan.prefix)
+        .with_context(|| format!("create the run directory of prefix {:?}", plan.prefix))?;
+    dex_runtime::rundir::write_atomic(&dir, crate::web::TOKEN_FILE, &format!("{token}\n"))
+        .with_context(|| format!("write the web token into {}", dir.display()))?;
+    let args = vec![
         "web".to_string(),
         "--bind".into(),
         addr.to_string(),
         "--tuio".into(),
         tuio.to_string(),
+        "--token-file".into(),
+        s(&dir.join(crate::web::TOKEN_FILE)),
     ];
-    if let Some(t) = &token {
-        let dir = dex_runtime::rundir::ensure_run_dir(&plan.prefix)
-            .with_context(|| format!("create the run directory of prefix {:?}", plan.prefix))?;
-        dex_runtime::rundir::write_atomic(&dir, crate::web::TOKEN_FILE, &format!("{t}\n"))
-            .with_context(|| format!("write the web token into {}", dir.display()))?;
-        args.push("--token-file".into());
-        args.push(s(&dir.join(crate::web::TOKEN_FILE)));
-    }
-    println!(
-        "dexctl: web front end: console {} · touch page {}",
-        crate::web::url(addr, "/", token.as_deref()),
-        crate::web::url(addr, "/touch", token.as_deref())
-    );
+    crate::web::print_addresses("dexctl: web front end", addr, &token, true, false, "");
     plan.procs.push(ProcSpec {
         name: WEB,
         program: bin_dir().join("dexctl"),

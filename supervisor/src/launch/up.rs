@@ -448,16 +448,7 @@ fn indent(lines: &[String]) -> String {
 }
 
 fn restart_summary(slots: &[Slot]) -> String {
-    let r: Vec<String> = slots
-        .iter()
-        .filter(|s| s.restarts > 0)
-        .map(|s| format!("{}×{}", s.spec.name, s.restarts))
-        .collect();
-    if r.is_empty() {
-        String::new()
-    } else {
-        format!("restarts: {}", r.join(" "))
-    }
+    crate::launch::health_board::restart_note(slots.iter().map(|s| (s.spec.name, s.restarts)))
 }
 
 fn rows(slots: &[Slot], board: &HealthBoard) -> Vec<Row> {

@@ -1,22 +1,28 @@
-//! Who may use the web front end: the bind address policy and the access
-//! token, checked on every request and every WebSocket.
+//! Who may use the web front end: the access token, required on every
+//! bind (loopback included, as Jupyter does: any local user could
+//! otherwise drive the hand or clear an operator's stop), checked on every
+//! request and every WebSocket, and the Origin check.
 //!
-//! - On a loopback address (127.0.0.0/8, ::1) the server needs no token
-//!   (the set's other tools are open to the local user the same way); one
-//!   given with `--token` is checked all the same.
-//! - On any other address a token is required: `--token T` (or
-//!   `DEX_WEB_TOKEN`), or one is generated and printed at start.
+//! - The token is `--token T` (or `DEX_WEB_TOKEN`), the first line of
+//!   `--token-file F` (refused when group or others may read or write F),
+//!   or one is generated and printed at start.
 //! - A request carries it as the query parameter `token=T`, the header
-//!   `Authorization: Bearer T`, or the cookie `dex_token=T` (the server sets
-//!   that cookie when a page is opened with a valid `?token=`).
+//!   `Authorization: Bearer T`, or the cookie `dex_token_PORT=T` (the server sets
+//!   that cookie, HttpOnly and SameSite=Strict, when a page is opened with a
+//!   valid `?token=`, so the page's links, API calls and WebSocket carry it).
 //! - A request with an `Origin` header (a browser) must come from the
 //!   server's own origin: another site open in the same browser can neither
 //!   open the WebSocket nor post an e-stop clear, token or not.
 
 use std::net::{IpAddr, SocketAddr};
+use std::path::Path;
 
-/// The cookie that carries the token after a page was opened with it.
-pub const TOKEN_COOKIE: &str = "dex_token";
+/// The cookie that carries the token of the server on `port` after a page
+/// was opened with it: `dex_token_PORT` (a browser's cookies are kept per
+/// host, not per port, so two servers on one machine need two names).
+pub fn cookie_name(port: u16) -> String {
+    format!("dex_token_{port}")
+}
 /// Length of a generated token, in hex characters (128 bits).
 pub const GENERATED_TOKEN_HEX: usize = 32;
 
@@ -33,6 +39,17 @@ pub enum AccessError {
         "--token: a token must be 8 to 128 characters of A-Z, a-z, 0-9, '-', '_' or '.'; found {len} characters{bad}"
     )]
     BadToken { len: usize, bad: String },
+    /// A token file that other users of the machine may read (or change).
+    #[error(
+        "--token-file {path}: mode {mode:04o} lets group or others read or write it; the token is a password: `chmod 600 {path}`"
+    )]
+    TokenFileOpen { path: String, mode: u32 },
+    /// A token file that cannot be read.
+    #[error("--token-file {path}: {why}")]
+    TokenFileUnreadable { path: String, why: String },
+    /// A token file whose first line is not a token.
+    #[error("--token-file {path}: its first line is not a token: {why}")]
+    TokenFileBad { path: String, why: String },
 }
 
 /// Parses `--bind IP:PORT` (a host name is not taken: the address decides
@@ -79,18 +96,43 @@ pub fn is_loopback(ip: IpAddr) -> bool {
     }
 }
 
-/// The token in force for a server bound to `bind`: the given one, else a
-/// generated one when the address is not loopback, else none. The bool says
-/// whether it was generated (and must be printed).
-pub fn token_for(bind: SocketAddr, given: Option<&str>) -> anyhow::Result<(Option<String>, bool)> {
+/// The token in force: the given one (checked), else a generated one. The
+/// bool says whether it was generated (and must be printed).
+pub fn token_for(given: Option<&str>) -> anyhow::Result<(String, bool)> {
     match given {
         Some(t) => {
             check_token(t)?;
-            Ok((Some(t.to_string()), false))
+            Ok((t.to_string(), false))
         }
-        None if is_loopback(bind.ip()) => Ok((None, false)),
-        None => Ok((Some(generate_token()?), true)),
+        None => Ok((generate_token()?, true)),
     }
+}
+
+/// Reads the token from the first line of `path`: a regular file that
+/// neither group nor others may read or write (the token is a password),
+/// holding a valid token.
+pub fn read_token_file(path: &Path) -> Result<String, AccessError> {
+    use std::os::unix::fs::PermissionsExt;
+    let shown = path.display().to_string();
+    let unreadable = |why: String| AccessError::TokenFileUnreadable {
+        path: shown.clone(),
+        why,
+    };
+    let meta = std::fs::metadata(path).map_err(|e| unreadable(e.to_string()))?;
+    if !meta.is_file() {
+        return Err(unreadable("not a regular file".into()));
+    }
+    let mode = meta.permissions().mode() & 0o7777;
+    if mode & 0o077 != 0 {
+        return Err(AccessError::TokenFileOpen { path: shown, mode });
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| unreadable(e.to_string()))?;
+    let token = text.lines().next().unwrap_or("").trim().to_string();
+    check_token(&token).map_err(|e| AccessError::TokenFileBad {
+        path: shown.clone(),
+        why: e.to_string().trim_start_matches("--token: ").to_string(),
+    })?;
+    Ok(token)
 }
 
 /// What a request offers as its token.
@@ -102,6 +144,8 @@ pub struct Offered<'a> {
     pub authorization: Option<&'a str>,
     /// The `Cookie` header.
     pub cookie: Option<&'a str>,
+    /// The name of the cookie that carries this server's token.
+    pub cookie_name: &'a str,
 }
 
 /// Compares without stopping at the first difference (the time taken does
@@ -133,13 +177,14 @@ fn cookie_value<'a>(header: &'a str, name: &str) -> Option<&'a str> {
 }
 
 /// Whether a request offering `offered` may pass when `token` is in force.
-pub fn allowed(token: Option<&str>, offered: Offered<'_>) -> bool {
-    let Some(token) = token else { return true };
+pub fn allowed(token: &str, offered: Offered<'_>) -> bool {
     let bearer = offered
         .authorization
         .and_then(|h| h.strip_prefix("Bearer "))
         .map(str::trim);
-    let cookie = offered.cookie.and_then(|c| cookie_value(c, TOKEN_COOKIE));
+    let cookie = offered
+        .cookie
+        .and_then(|c| cookie_value(c, offered.cookie_name));
     [offered.query, bearer, cookie]
         .into_iter()
         .flatten()
@@ -156,16 +201,6 @@ pub fn same_origin(origin: Option<&str>, host: Option<&str>) -> bool {
         .strip_prefix("http://")
         .or_else(|| origin.strip_prefix("https://"))
         .is_some_and(|o| o.eq_ignore_ascii_case(host))
-}
-
-/// Whether a `Host` header names this machine by a loopback address or
-/// `localhost` (with or without a port).
-pub fn loopback_host(host: &str) -> bool {
-    let name = match host.strip_prefix('[') {
-        Some(v6) => v6.split(']').next().unwrap_or(""),
-        None => host.rsplit_once(':').map_or(host, |(h, _)| h),
-    };
-    name.eq_ignore_ascii_case("localhost") || name.parse::<IpAddr>().is_ok_and(is_loopback)
 }
 
 #[cfg(test)]
@@ -187,21 +222,17 @@ mod tests {
     }
 
     #[test]
-    fn a_token_is_required_off_loopback_and_generated_when_not_given() {
-        let lo: SocketAddr = "127.0.0.1:1".parse().unwrap();
-        let any: SocketAddr = "0.0.0.0:1".parse().unwrap();
-        assert_eq!(token_for(lo, None).unwrap(), (None, false));
-        let (t, generated) = token_for(any, None).unwrap();
+    fn a_token_is_always_in_force_given_or_generated() {
+        let (t, generated) = token_for(None).unwrap();
         assert!(generated);
-        let t = t.unwrap();
         assert_eq!(t.len(), GENERATED_TOKEN_HEX);
         check_token(&t).unwrap();
-        assert_ne!(token_for(any, None).unwrap().0.unwrap(), t);
+        assert_ne!(token_for(None).unwrap().0, t);
         assert_eq!(
-            token_for(any, Some("lab-tablet-1")).unwrap(),
-            (Some("lab-tablet-1".into()), false)
+            token_for(Some("lab-tablet-1")).unwrap(),
+            ("lab-tablet-1".into(), false)
         );
-        assert!(token_for(lo, Some("short")).is_err());
+        assert!(token_for(Some("short")).is_err());
         let e = check_token("with space and ünï").unwrap_err().to_string();
         assert!(e.contains("\" ü\"") || e.contains("among them"), "{e}");
         assert!(is_loopback("::ffff:127.0.0.1".parse().unwrap()));
@@ -209,10 +240,54 @@ mod tests {
     }
 
     #[test]
+    fn a_token_file_others_may_read_is_refused_naming_it_and_its_mode() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("web-token");
+        std::fs::write(&f, "lab-tablet-0123\nignored\n").unwrap();
+        for (mode, open) in [
+            (0o644, true),
+            (0o640, true),
+            (0o604, true),
+            (0o602, true),
+            (0o600, false),
+            (0o400, false),
+        ] {
+            std::fs::set_permissions(&f, std::fs::Permissions::from_mode(mode)).unwrap();
+            match read_token_file(&f) {
+                Ok(t) => {
+                    assert!(!open, "mode {mode:o} was taken");
+                    assert_eq!(t, "lab-tablet-0123");
+                }
+                Err(e) => {
+                    assert!(open, "mode {mode:o}: {e}");
+                    let e = e.to_string();
+                    assert!(
+                        e.starts_with(&format!("--token-file {}: mode {mode:04o} ", f.display())),
+                        "{e}"
+                    );
+                    assert!(e.contains("chmod 600"), "{e}");
+                }
+            }
+        }
+        std::fs::write(&f, "short\n").unwrap();
+        let e = read_token_file(&f).unwrap_err().to_string();
+        assert!(e.contains("its first line is not a token"), "{e}");
+        let e = read_token_file(&dir.path().join("none"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("--token-file ") && e.contains("none"), "{e}");
+        let e = read_token_file(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+    }
+
+    #[test]
     fn the_token_is_taken_from_query_bearer_header_or_cookie_and_nothing_else() {
-        let t = Some("s3cret-token");
-        let none = Offered::default();
-        assert!(allowed(None, none));
+        let t = "s3cret-token";
+        let none = Offered {
+            cookie_name: "dex_token_8080",
+            ..Offered::default()
+        };
         assert!(!allowed(t, none));
         let q = Offered {
             query: Some("s3cret-token"),
@@ -230,15 +305,18 @@ mod tests {
         };
         assert!(allowed(t, h));
         let c = Offered {
-            cookie: Some("a=b; dex_token=s3cret-token"),
+            cookie: Some("a=b; dex_token_8080=s3cret-token"),
             ..none
         };
         assert!(allowed(t, c));
-        let other_cookie = Offered {
-            cookie: Some("token=s3cret-token"),
-            ..none
-        };
-        assert!(!allowed(t, other_cookie));
+        for other in ["token=s3cret-token", "dex_token_8081=s3cret-token"] {
+            let other_cookie = Offered {
+                cookie: Some(other),
+                ..none
+            };
+            assert!(!allowed(t, other_cookie), "{other}");
+        }
+        assert_eq!(cookie_name(8080), "dex_token_8080");
         assert_eq!(query_param("a=1&token=x", "token"), Some("x"));
         assert_eq!(query_param("tokens=x", "token"), None);
     }
@@ -256,15 +334,5 @@ mod tests {
         ));
         assert!(!same_origin(Some("http://127.0.0.1:8080"), None));
         assert!(!same_origin(Some("null"), Some("127.0.0.1:8080")));
-    }
-
-    #[test]
-    fn loopback_hosts_are_loopback_addresses_and_localhost() {
-        for ok in ["127.0.0.1:8080", "127.0.0.2", "localhost:80", "[::1]:8080"] {
-            assert!(loopback_host(ok), "{ok}");
-        }
-        for no in ["evil.example:8080", "10.0.0.1:80", "[::]:80", ""] {
-            assert!(!loopback_host(no), "{no}");
-        }
     }
 }

@@ -13,14 +13,17 @@
 //!   address, so the page is one more TUIO tracker to the mapper;
 //! - [`timeline`]: the console's view of `dial/timeline` (the run of
 //!   `dexctl run` as bars on their ticks), part of each document;
-//! - [`access`]: loopback without a token, any other address only with
-//!   one, checked on every request and socket;
+//! - [`access`]: the access token on every bind, checked on every request
+//!   and socket;
 //! - [`assets`]: the pages (plain JS, canvas), compiled in.
 //!
 //! In a set (`dexctl up --web`) it is a process like the others: started
-//! last, watched by its heartbeat (`web`), restarted when it dies; its
-//! token is kept in the run directory (`web-token`, mode 0600) so a
-//! restarted server keeps it.
+//! last, watched by its heartbeat (`web`), restarted when it dies. `dexctl
+//! up` generates its token (or takes `--web-token` / `--web-token-file`),
+//! prints the addresses with it, and writes it into the run directory
+//! (`web-token`, mode 0600); the server is started with `--token-file` on
+//! that file — a path on its command line, never the token, which other
+//! users could read in /proc — so a restarted server keeps it.
 
 pub mod access;
 pub mod assets;
@@ -28,6 +31,7 @@ pub mod server;
 pub mod state;
 pub mod timeline;
 
+use std::io::IsTerminal;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -47,16 +51,24 @@ pub const DEFAULT_BIND: &str = "127.0.0.1:8080";
 /// `dexctl web`: serve the console and the touch page for a running set.
 #[derive(Debug, Clone, clap::Args)]
 pub struct WebArgs {
-    /// Address to serve on (IP:PORT). Loopback needs no token; any other
-    /// address requires one (`--token`, or one is generated and printed).
+    /// Address to serve on (IP:PORT). Every address needs the access token
+    /// (`--token`, `--token-file`, or one is generated and printed).
     #[arg(long, default_value = DEFAULT_BIND)]
     pub bind: String,
-    /// The access token (8-128 of A-Z a-z 0-9 - _ .).
+    /// The access token (8-128 of A-Z a-z 0-9 - _ .). A command line is
+    /// readable by every user in /proc: prefer DEX_WEB_TOKEN or --token-file.
     #[arg(long, env = "DEX_WEB_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
-    /// Read the token from this file (its first line) instead.
-    #[arg(long, value_name = "FILE", conflicts_with = "token")]
+    /// Read the token from this file's first line (refused when group or
+    /// others may read or write it: chmod 600); it wins over `--token` and
+    /// DEX_WEB_TOKEN (a set's server gets its token this way whatever the
+    /// environment holds).
+    #[arg(long, value_name = "FILE")]
     pub token_file: Option<PathBuf>,
+    /// Print the touch page's address as a QR code (for a tablet's camera)
+    /// also when stdout is not a terminal (on a terminal it always is).
+    #[arg(long)]
+    pub qr: bool,
     /// Where the touch page's TUIO packets go: the mapper's address
     /// (default: the `[teleop] tuio` of `--config`, else 127.0.0.1:3333).
     #[arg(long, value_name = "ADDR")]
@@ -84,7 +96,14 @@ pub const DEFAULT_STALL_TIMEOUT_S: f64 = 15.0;
 #[derive(Debug, Clone)]
 pub struct WebOptions {
     pub bind: SocketAddr,
-    pub token: Option<String>,
+    /// The access token every request must carry.
+    pub token: String,
+    /// Whether the printed addresses show the token: it was generated here
+    /// (nobody knows it otherwise) or stdout is a terminal; a given one is
+    /// kept out of logs.
+    pub show_token: bool,
+    /// Whether to print the QR code even when stdout is not a terminal.
+    pub qr: bool,
     pub tuio: SocketAddr,
     /// The heartbeat's process name.
     pub name: String,
@@ -95,27 +114,14 @@ pub struct WebOptions {
 
 impl WebArgs {
     /// Checks the arguments: the bind address, the token (read, given or
-    /// generated and printed), the TUIO target.
+    /// generated), the TUIO target.
     pub fn resolve(&self) -> anyhow::Result<WebOptions> {
         let bind = access::parse_bind(&self.bind)?;
         let given = match &self.token_file {
-            Some(f) => Some(
-                std::fs::read_to_string(f)
-                    .with_context(|| format!("--token-file {}: read it", f.display()))?
-                    .lines()
-                    .next()
-                    .unwrap_or("")
-                    .trim()
-                    .to_string(),
-            ),
+            Some(f) => Some(access::read_token_file(f)?),
             None => self.token.clone(),
         };
-        let (token, generated) = access::token_for(bind, given.as_deref())?;
-        if generated && let Some(t) = &token {
-            println!(
-                "dexctl web: {bind} is not a loopback address, so requests need this access token: {t}"
-            );
-        }
+        let (token, generated) = access::token_for(given.as_deref())?;
         let tuio = match (&self.tuio, &self.config) {
             (Some(t), _) => t.parse().map_err(|_| {
                 anyhow::anyhow!("--tuio {t:?}: expected IP:PORT, e.g. 127.0.0.1:3333")
@@ -133,6 +139,8 @@ impl WebArgs {
         Ok(WebOptions {
             bind,
             token,
+            show_token: generated || std::io::stdout().is_terminal(),
+            qr: self.qr,
             tuio,
             name: self.name.clone(),
             stall_timeout: Duration::from_secs_f64(s),
@@ -140,22 +148,106 @@ impl WebArgs {
     }
 }
 
+/// What stands for the token in a printed address that must not show it.
+pub const TOKEN_HIDDEN: &str = "(the token)";
+
 /// The address a browser opens for page `path` (`/`, `/touch`) of a server
-/// on `bind` with `token`.
-pub fn url(bind: SocketAddr, path: &str, token: Option<&str>) -> String {
+/// on `bind` with `token`; `host` names the machine when `bind` is every
+/// interface (`THIS-MACHINE` when not known).
+pub fn url(bind: SocketAddr, path: &str, token: &str, host: Option<&str>) -> String {
     let host = if bind.ip().is_unspecified() {
-        "THIS-MACHINE".to_string()
+        host.unwrap_or("THIS-MACHINE").to_string()
+    } else if bind.is_ipv6() {
+        format!("[{}]", bind.ip())
     } else {
         bind.ip().to_string()
     };
-    let host = if bind.is_ipv6() && !bind.ip().is_unspecified() {
-        format!("[{host}]")
-    } else {
-        host
-    };
-    match token {
-        Some(t) => format!("http://{host}:{}{path}?token={t}", bind.port()),
-        None => format!("http://{host}:{}{path}", bind.port()),
+    format!("http://{host}:{}{path}?token={token}", bind.port())
+}
+
+/// This machine's name as a tablet on its network would reach it: the
+/// first address of an interface that is up and not loopback (IPv4 first),
+/// else none.
+pub fn machine_address() -> Option<String> {
+    let mut v4 = None;
+    let mut v6 = None;
+    // SAFETY: getifaddrs fills a list this function frees with freeifaddrs
+    // before returning; every node and its address are read only while the
+    // list lives, each address by the size its family gives.
+    unsafe {
+        let mut list: *mut libc::ifaddrs = std::ptr::null_mut();
+        if libc::getifaddrs(&raw mut list) != 0 {
+            return None;
+        }
+        let mut at = list;
+        while !at.is_null() {
+            let ifa = &*at;
+            at = ifa.ifa_next;
+            let up = ifa.ifa_flags & (libc::IFF_UP as u32) != 0;
+            let lo = ifa.ifa_flags & (libc::IFF_LOOPBACK as u32) != 0;
+            if ifa.ifa_addr.is_null() || !up || lo {
+                continue;
+            }
+            match i32::from((*ifa.ifa_addr).sa_family) {
+                libc::AF_INET if v4.is_none() => {
+                    let sa = &*ifa.ifa_addr.cast::<libc::sockaddr_in>();
+                    v4 = Some(
+                        std::net::Ipv4Addr::from(u32::from_be(sa.sin_addr.s_addr)).to_string(),
+                    );
+                }
+                libc::AF_INET6 if v6.is_none() => {
+                    let sa = &*ifa.ifa_addr.cast::<libc::sockaddr_in6>();
+                    let ip = std::net::Ipv6Addr::from(sa.sin6_addr.s6_addr);
+                    if !ip.is_unicast_link_local() {
+                        v6 = Some(format!("[{ip}]"));
+                    }
+                }
+                _ => {}
+            }
+        }
+        libc::freeifaddrs(list);
+    }
+    v4.or(v6)
+}
+
+/// `text` as a QR code for a terminal: two rows of modules per line (the
+/// unicode half blocks), light modules drawn, for a dark background, with
+/// the quiet zone.
+pub fn qr_text(text: &str) -> anyhow::Result<String> {
+    use qrcode::render::unicode::Dense1x2;
+    let code = qrcode::QrCode::new(text.as_bytes())
+        .with_context(|| format!("make a QR code of {text:?}"))?;
+    Ok(code
+        .render::<Dense1x2>()
+        .dark_color(Dense1x2::Light)
+        .light_color(Dense1x2::Dark)
+        .quiet_zone(true)
+        .build())
+}
+
+/// Prints the addresses to open (`who` says who prints them: `dexctl web`,
+/// `dexctl: web front end`), with the token when `show_token`, and the
+/// touch page's as a QR code when stdout is a terminal or `qr`.
+pub fn print_addresses(
+    who: &str,
+    bind: SocketAddr,
+    token: &str,
+    show_token: bool,
+    qr: bool,
+    tail: &str,
+) {
+    let shown = if show_token { token } else { TOKEN_HIDDEN };
+    let host = bind.ip().is_unspecified().then(machine_address).flatten();
+    println!(
+        "{who}: console {} · touch page {}{tail}",
+        url(bind, "/", shown, host.as_deref()),
+        url(bind, "/touch", shown, host.as_deref()),
+    );
+    if qr || std::io::stdout().is_terminal() {
+        match qr_text(&url(bind, "/touch", token, host.as_deref())) {
+            Ok(code) => println!("{who}: the touch page, for a tablet's camera:\n{code}"),
+            Err(e) => eprintln!("{who}: no QR code: {e:#}"),
+        }
     }
 }
 
@@ -255,11 +347,13 @@ async fn listen(
         meta: Arc::new(meta(opts.tuio)),
         stall_timeout: opts.stall_timeout,
     };
-    println!(
-        "dexctl web: console {} · touch page {} · touch input to TUIO {}",
-        url(bind, "/", opts.token.as_deref()),
-        url(bind, "/touch", opts.token.as_deref()),
-        opts.tuio
+    print_addresses(
+        "dexctl web",
+        bind,
+        &opts.token,
+        opts.show_token,
+        opts.qr,
+        &format!(" · touch input to TUIO {}", opts.tuio),
     );
     let listener = listener.tap_io(|tcp| {
         if let Err(e) = socket2::SockRef::from(&*tcp).set_send_buffer_size(server::SEND_BUFFER) {
@@ -286,13 +380,42 @@ mod tests {
     #[test]
     fn the_printed_address_carries_the_token_and_names_the_host() {
         let lo: SocketAddr = "127.0.0.1:8080".parse().unwrap();
-        assert_eq!(url(lo, "/", None), "http://127.0.0.1:8080/");
-        assert_eq!(url(lo, "/touch", None), "http://127.0.0.1:8080/touch");
+        assert_eq!(
+            url(lo, "/", "abcdefgh", None),
+            "http://127.0.0.1:8080/?token=abcdefgh"
+        );
         let any: SocketAddr = "0.0.0.0:9000".parse().unwrap();
         assert_eq!(
-            url(any, "/touch", Some("abcdefgh")),
+            url(any, "/touch", "abcdefgh", None),
             "http://THIS-MACHINE:9000/touch?token=abcdefgh"
         );
+        assert_eq!(
+            url(any, "/touch", "abcdefgh", Some("192.0.2.7")),
+            "http://192.0.2.7:9000/touch?token=abcdefgh"
+        );
+        let v6: SocketAddr = "[::1]:80".parse().unwrap();
+        assert_eq!(
+            url(v6, "/", "abcdefgh", None),
+            "http://[::1]:80/?token=abcdefgh"
+        );
+    }
+
+    #[test]
+    fn the_qr_code_is_blocks_with_a_quiet_zone() {
+        let code =
+            qr_text("http://192.0.2.7:8080/touch?token=0123456789abcdef0123456789abcdef").unwrap();
+        let lines: Vec<&str> = code.lines().collect();
+        // Version 4 or so: dozens of modules, two per line, plus the zone.
+        assert!(lines.len() > 15, "{code}");
+        let width = lines[0].chars().count();
+        assert!(lines.iter().all(|l| l.chars().count() == width), "{code}");
+        assert!(
+            code.chars()
+                .all(|c| matches!(c, ' ' | '▀' | '▄' | '█' | '\n')),
+            "{code}"
+        );
+        // The quiet zone is light: drawn as full blocks on the first line.
+        assert!(lines[0].chars().all(|c| c == '█'), "{}", lines[0]);
     }
 
     #[test]
@@ -301,6 +424,7 @@ mod tests {
             bind: bind.into(),
             token: None,
             token_file: None,
+            qr: false,
             tuio: tuio.map(Into::into),
             config: None,
             name: state::WEB.into(),
@@ -317,6 +441,8 @@ mod tests {
             .resolve()
             .unwrap();
         assert_eq!(ok.tuio.port(), 4444);
-        assert!(ok.token.is_none());
+        // Loopback too gets a token, generated (and so shown).
+        assert_eq!(ok.token.len(), access::GENERATED_TOKEN_HEX);
+        assert!(ok.show_token);
     }
 }

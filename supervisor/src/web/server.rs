@@ -10,9 +10,10 @@
 //! | `GET /ws` | WebSocket: state documents to the page (text, JSON, ≤ 30 Hz, latest only); TUIO 1.1 OSC packets from it (binary), each forwarded unchanged as one UDP datagram to the mapper |
 //! | `GET /api/state` | the newest state document |
 //! | `GET /api/meta` | the robot's joint names and limits, the TUIO target |
-//! | `POST /api/estop`, `POST /api/estop/clear` | latch or clear the emergency stop, as `dexctl stop [--clear]` does |
+//! | `POST /api/estop` | latch the emergency stop, as `dexctl stop` does |
+//! | `POST /api/estop/clear` | clear it, as `dexctl stop --clear` does, only with the body `{"confirm": true}` (the console asks first) |
 //!
-//! Every request passes [`guard`] first (token, origin, host).
+//! Every request passes [`guard`] first (token, origin).
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -32,7 +33,7 @@ use shm_layout::monotonic_ns;
 use tokio::net::UdpSocket;
 use tokio::sync::watch;
 
-use super::access::{self, Offered, TOKEN_COOKIE};
+use super::access::{self, Offered};
 use super::assets;
 use super::state::ServerFigures;
 
@@ -54,7 +55,8 @@ pub const SEND_BUFFER: usize = 64 * 1024;
 #[derive(Debug, Clone)]
 pub struct App {
     pub prefix: String,
-    pub token: Option<String>,
+    /// The access token every request must carry.
+    pub token: String,
     /// The address the server is bound to.
     pub bind: SocketAddr,
     /// Where touch input goes (the mapper's TUIO address).
@@ -81,7 +83,7 @@ pub fn router(app: App) -> Router {
         .route("/api/state", get(api_state))
         .route("/api/meta", get(api_meta))
         .route("/api/estop", post(|s| estop(s, false)))
-        .route("/api/estop/clear", post(|s| estop(s, true)))
+        .route("/api/estop/clear", post(estop_clear))
         .layer(middleware::from_fn_with_state(app.clone(), guard))
         .with_state(app)
 }
@@ -108,23 +110,24 @@ fn header_str(h: &HeaderMap, name: header::HeaderName) -> Option<&str> {
     h.get(name).and_then(|v| v.to_str().ok())
 }
 
-/// Refuses a request without the token in force (401), from another
-/// site's page (403), or — with no token — addressed by a name other than
-/// a loopback one (403: DNS rebinding). A page opened with a valid
-/// `?token=` gets it as a cookie for its later requests.
+/// Refuses a request without the token (401) or from another site's page
+/// (403). A page opened with a valid `?token=` gets it as a cookie for its
+/// later requests.
 async fn guard(State(app): State<App>, req: Request, next: Next) -> Response {
     let h = req.headers();
     let query = req
         .uri()
         .query()
         .and_then(|q| access::query_param(q, "token"));
+    let cookie_name = access::cookie_name(app.bind.port());
     let offered = Offered {
         query,
         authorization: header_str(h, header::AUTHORIZATION),
         cookie: header_str(h, header::COOKIE),
+        cookie_name: &cookie_name,
     };
     let host = header_str(h, header::HOST);
-    if !access::allowed(app.token.as_deref(), offered) {
+    if !access::allowed(&app.token, offered) {
         return (
             StatusCode::UNAUTHORIZED,
             "this server needs its access token: open the address dexctl printed (…/?token=TOKEN), or send `Authorization: Bearer TOKEN`\n",
@@ -138,18 +141,12 @@ async fn guard(State(app): State<App>, req: Request, next: Next) -> Response {
         )
             .into_response();
     }
-    if app.token.is_none() && !host.is_some_and(access::loopback_host) {
-        return (
-            StatusCode::FORBIDDEN,
-            "refused: without a token this server answers only to a loopback address (127.0.0.1, localhost, [::1])\n",
+    let set_cookie = query.map(|_| {
+        format!(
+            "{cookie_name}={}; Path=/; HttpOnly; SameSite=Strict",
+            app.token
         )
-            .into_response();
-    }
-    let set_cookie = app
-        .token
-        .as_ref()
-        .filter(|_| query.is_some())
-        .map(|t| format!("{TOKEN_COOKIE}={t}; Path=/; HttpOnly; SameSite=Strict"));
+    });
     let mut resp = next.run(req).await;
     if let Some(c) = set_cookie.and_then(|c| HeaderValue::from_str(&c).ok()) {
         resp.headers_mut().insert(header::SET_COOKIE, c);
@@ -168,6 +165,41 @@ async fn api_state(State(app): State<App>) -> Response {
 
 async fn api_meta(State(app): State<App>) -> Response {
     axum::Json(app.meta.as_ref().clone()).into_response()
+}
+
+/// What a clear must say to be carried out: the body `{"confirm": true}`
+/// (the console sends it once its dialog was confirmed), so nothing clears
+/// an operator's stop by one stray request; `Err` says what was wrong.
+pub fn clear_confirmed(body: &[u8]) -> Result<(), String> {
+    const HOW: &str =
+        "send the body {\"confirm\": true} (the console asks for that confirmation first)";
+    if body.iter().all(u8::is_ascii_whitespace) {
+        return Err(format!(
+            "refused: a clear of the emergency stop must be confirmed: {HOW}"
+        ));
+    }
+    let v: Value = serde_json::from_slice(body)
+        .map_err(|e| format!("refused: the clear's body is not JSON ({e}): {HOW}"))?;
+    match v.get("confirm") {
+        Some(Value::Bool(true)) => Ok(()),
+        other => Err(format!(
+            "refused: the clear's body has confirm = {}, not true: {HOW}",
+            other.map_or("(missing)".to_string(), Value::to_string)
+        )),
+    }
+}
+
+/// `POST /api/estop/clear`: clears only a confirmed request (400 with the
+/// reason otherwise; the latch stays).
+async fn estop_clear(State(app): State<App>, body: axum::body::Bytes) -> Response {
+    if let Err(why) = clear_confirmed(&body) {
+        return (
+            StatusCode::BAD_REQUEST,
+            axum::Json(json!({ "ok": false, "error": why })),
+        )
+            .into_response();
+    }
+    estop(State(app), true).await
 }
 
 /// Latches or clears the stop through `dexctl stop`'s own code (publish,
@@ -281,4 +313,31 @@ async fn forward(app: &App, packet: &[u8]) {
         &app.figures.tuio_refused
     };
     counter.fetch_add(1, Ordering::Relaxed);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::clear_confirmed;
+
+    #[test]
+    fn a_clear_needs_the_body_confirm_true() {
+        assert_eq!(clear_confirmed(br#"{"confirm": true}"#), Ok(()));
+        assert_eq!(
+            clear_confirmed(br#" {"confirm":true, "by": "console"} "#),
+            Ok(())
+        );
+        for (body, says) in [
+            (&b""[..], "must be confirmed"),
+            (b"  \n", "must be confirmed"),
+            (b"yes", "not JSON"),
+            (br#"{"confirm": false}"#, "confirm = false"),
+            (br#"{"confirm": "true"}"#, "confirm = \"true\""),
+            (br#"{}"#, "confirm = (missing)"),
+            (br#"[true]"#, "confirm = (missing)"),
+        ] {
+            let e = clear_confirmed(body).unwrap_err();
+            assert!(e.contains(says), "{body:?}: {e}");
+            assert!(e.contains(r#"{"confirm": true}"#), "{body:?}: {e}");
+        }
+    }
 }

@@ -13,6 +13,12 @@
 //! The thread is also the server's heartbeat (`web` on `system/health`):
 //! its rate is the documents built per second, its faults the failed
 //! receives.
+//!
+//! The document never claims more than it knows: the stop is `estop:
+//! null` (unknown) unless a process of the set has beaten within
+//! [`STALE_MS`] (`set.up`), a row whose process no longer exists is
+//! `gone` rather than `stale`, and the restarts column takes `dexctl up`'s
+//! own count (its heartbeat's note) over the restarts this server saw.
 
 use std::collections::BTreeMap;
 use std::fmt::Debug;
@@ -34,14 +40,29 @@ use shm_layout::{arm, emu, hand, monotonic_ns, tactile};
 use tokio::sync::watch;
 
 use super::timeline::TimelineView;
-use crate::launch::health_board::{HealthBoard, row_of};
+use crate::launch::health_board::{HealthBoard, restarts_in_note, row_of};
 
 /// Documents per second sent to each page, at most.
 pub const STATE_RATE_HZ: u32 = 30;
 /// The process name of the server's heartbeat.
 pub const WEB: &str = "web";
 /// A heartbeat older than this shows as stale in the status table, ms.
-const STALE_MS: u64 = 2000;
+pub const STALE_MS: u64 = 2000;
+/// The processes whose heartbeat says the set is there: `dexctl up` and
+/// the device processes, which act on the stop (another web server or a
+/// tool beside the set does not make it one).
+const SET_PROCESSES: [&str; 5] = ["dexctl", "hw_emu", "hand_ctl", "tactile_ctl", "arm_bridge"];
+
+/// Whether process `pid` still runs (not gone, not a zombie waiting to be
+/// reaped), from /proc.
+fn process_alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|stat| {
+        // The state follows the command name in parentheses.
+        stat.rsplit_once(") ")
+            .and_then(|(_, rest)| rest.chars().next())
+            .is_some_and(|c| !matches!(c, 'Z' | 'X'))
+    })
+}
 /// How often a run that says it runs is checked for its publisher, ns.
 const RUN_ALIVE_CHECK_NS: u64 = 1_000_000_000;
 
@@ -192,14 +213,40 @@ impl Sources {
         failed
     }
 
-    /// The document of this moment.
-    fn document(&mut self, estop: bool, seq: u64, extra: &Value) -> String {
+    /// The document of this moment: `watched` is the latch as this
+    /// server's own watch of `system/estop` sees it.
+    fn document(&mut self, watched: bool, seq: u64, extra: &Value) -> String {
+        let up_note = self
+            .board
+            .get("dexctl")
+            .map(|h| row_of(h, STALE_MS))
+            .filter(|r| r.state != "stale")
+            .and_then(|r| restarts_in_note(&r.note));
+        let mut set_age_ms: Option<u64> = None;
+        let mut set_up = false;
+        let mut latched = watched;
         let rows: Vec<Value> = self
             .board
             .all()
             .map(|h| {
                 let mut row = row_of(h, STALE_MS);
-                row.restarts = Some(self.restarts.see(&row.process, h.epoch));
+                if row.state == "stale" && !process_alive(h.pid) {
+                    row.state = "gone".into();
+                }
+                let fresh = row.state != "stale" && row.state != "gone";
+                latched |= fresh && row.estop;
+                if SET_PROCESSES.contains(&row.process.as_str()) {
+                    set_up |= fresh;
+                    let age = row.heartbeat_age_ms.unwrap_or(u64::MAX);
+                    set_age_ms = Some(set_age_ms.map_or(age, |a| a.min(age)));
+                }
+                let seen = self.restarts.see(&row.process, h.epoch);
+                let counted = up_note
+                    .as_ref()
+                    .and_then(|m| m.get(&row.process))
+                    .copied()
+                    .unwrap_or(0);
+                row.restarts = Some(seen.max(counted));
                 serde_json::to_value(row).unwrap_or(Value::Null)
             })
             .collect();
@@ -207,7 +254,8 @@ impl Sources {
             "type": "state",
             "seq": seq,
             "time_ns": monotonic_ns(),
-            "estop": estop,
+            "estop": set_up.then_some(latched),
+            "set": { "up": set_up, "newest_beat_ms": set_age_ms },
             "health": rows,
             "hand": self.hand.json(),
             "tactile": self.tactile.json(),
@@ -376,11 +424,11 @@ pub fn run(
     let mut window = RateWindow::new(Instant::now(), 0);
     while !stop.load(Ordering::Relaxed) {
         failed += sources.poll(&ipc);
-        // The latch as this thread's watch sees it, or as any process of
-        // the set confirms it in its heartbeat (the status table's column).
-        let estop = cx.estop() | sources.board.all().any(|h| h.estop != 0);
+        // The latch as this thread's watch sees it, or as any live process
+        // of the set confirms it in its heartbeat (the status table's
+        // column); unknown without the set.
         seq += 1;
-        let doc = sources.document(estop, seq, &figures.json(seq - 1, monotonic_ns()));
+        let doc = sources.document(cx.estop(), seq, &figures.json(seq - 1, monotonic_ns()));
         tx.send_replace((seq, Arc::from(doc)));
         cx.figures(seq, failed);
         cx.measured_rate(window.update(Instant::now(), seq));
@@ -398,7 +446,27 @@ pub fn run(
 
 #[cfg(test)]
 mod tests {
-    use super::{Ordering, Restarts, ServerFigures};
+    use super::{Ordering, Restarts, ServerFigures, process_alive};
+
+    #[test]
+    fn a_process_is_alive_until_it_exits_and_is_reaped() {
+        assert!(process_alive(std::process::id()));
+        let mut child = std::process::Command::new("sleep")
+            .arg("30")
+            .spawn()
+            .unwrap();
+        let pid = child.id();
+        assert!(process_alive(pid));
+        child.kill().unwrap();
+        // Killed, not reaped: a zombie is gone too.
+        let end = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        while process_alive(pid) && std::time::Instant::now() < end {
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        assert!(!process_alive(pid), "a killed child still counts as alive");
+        child.wait().unwrap();
+        assert!(!process_alive(pid));
+    }
 
     #[test]
     fn a_client_misses_what_was_replaced_before_it_took_it_also_while_its_send_blocks() {
