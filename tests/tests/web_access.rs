@@ -363,24 +363,27 @@ fn a_token_file_that_others_can_read_is_refused_naming_it_and_its_mode() {
     std::fs::write(&file, "lab-fixed-token-7\n").expect("write");
     std::fs::set_permissions(&file, std::fs::Permissions::from_mode(0o644)).expect("chmod");
     let f = file.display().to_string();
-    let (status, _, stderr) = dex_tests::run(
-        "dexctl",
-        &["web", "--bind", "127.0.0.1:1", "--token-file", &f],
-        &prefix,
-    );
-    assert!(!status.success());
+    // Each must end at once with the error (a server that took the file
+    // would serve: it is stopped after 20 s and the test fails).
+    let refused = |args: &[&str]| {
+        let mut p = Proc::spawn("dexctl", args, &prefix, dir.path());
+        let status = p.wait_exit(Duration::from_secs(20));
+        assert!(
+            status.is_some_and(|s| !s.success()),
+            "dexctl {args:?} took a token file of mode 0644: {status:?}\n{}",
+            p.stdout()
+        );
+        p.stderr()
+    };
+    let free = format!("127.0.0.1:{}", free_tcp_port());
+    let stderr = refused(&["web", "--bind", &free, "--token-file", &f]);
     assert!(
         stderr.contains(&format!(
             "--token-file {f}: mode 0644 lets group or others read"
         )),
         "{stderr}"
     );
-    let (status, _, stderr) = dex_tests::run(
-        "dexctl",
-        &["up", "--web", "127.0.0.1:1", "--web-token-file", &f],
-        &prefix,
-    );
-    assert!(!status.success());
+    let stderr = refused(&["up", "--web", &free, "--web-token-file", &f]);
     assert!(
         stderr.contains(&format!(
             "--web-token-file {f}: mode 0644 lets group or others read"

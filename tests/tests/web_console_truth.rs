@@ -12,9 +12,11 @@
 //!   says 1 as `dexctl up`'s note says `web×1`; and on a server that
 //!   outlives the set, the stopped set's rows are `gone`, a banner says the
 //!   set is gone and the pill says `unknown`, never `clear`;
-//! - the touch page: its E-STOP button, one tap, latches the stop (the
-//!   hand holds: `hand/state.estop`); its server frozen (SIGSTOP), the page
-//!   says it is not connected instead of the last hold and finger names.
+//! - the touch page (on a second server, forwarding to the set's mapper):
+//!   its server frozen (SIGSTOP: the socket stays open, no document comes),
+//!   the page says it is not connected instead of the last hold and finger
+//!   names; thawed, it is connected again, and its E-STOP button, one tap,
+//!   latches the stop (the hand holds: `hand/state.estop`).
 //!
 //! Without Chromium the tests print SKIPPED, unless
 //! `DEX_REQUIRE_CHROMIUM=1` or `CI` makes that a failure.
@@ -76,7 +78,8 @@ fn estop_becomes(
     seen
 }
 
-/// A `dexctl web` beside the set's own, named `name`, with `token`.
+/// A `dexctl web` beside the set's own, named `name`, with `token`,
+/// forwarding touches to the set's mapper.
 fn second_server(set: &WebSet, name: &str, token: &str) -> (Proc, SocketAddr) {
     let addr: SocketAddr = format!("127.0.0.1:{}", free_tcp_port())
         .parse()
@@ -91,6 +94,8 @@ fn second_server(set: &WebSet, name: &str, token: &str) -> (Proc, SocketAddr) {
             &addr.to_string(),
             "--token",
             token,
+            "--tuio",
+            &set.tuio.to_string(),
         ],
         &set.prefix,
         set.dir(),
@@ -401,7 +406,15 @@ fn the_touch_pages_stop_button_latches_and_it_says_when_it_is_not_connected() {
     let hand = ipc
         .subscriber::<HandState>(&services::HAND_STATE)
         .expect("hand/state");
-    let touch = b.open(&set.url("/touch"), 900, 600, true).expect("open");
+    let (web2, addr2) = second_server(&set, "web2", "touch-server-token");
+    let touch = b
+        .open(
+            &format!("http://{addr2}/touch?token=touch-server-token"),
+            900,
+            600,
+            true,
+        )
+        .expect("open");
     assert!(
         b.wait_for(
             &touch,
@@ -436,10 +449,9 @@ fn the_touch_pages_stop_button_latches_and_it_says_when_it_is_not_connected() {
         "!document.getElementById('offline').hidden",
         "{hud: document.getElementById('hud').textContent, stop: document.getElementById('stopstate').textContent}",
     );
-    let pid = web_pid(&set);
-    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), Signal::SIGSTOP);
+    web2.signal(Signal::SIGSTOP);
     assert!(
-        wait_until(Duration::from_secs(10), || seen(&mut b, &touch).len() >= 3),
+        wait_until(Duration::from_secs(10), || seen(&mut b, &touch).len() >= 10),
         "the touch page did not say it is not connected: {}",
         text(&mut b, &touch, "document.getElementById('hud').textContent")
     );
@@ -456,20 +468,19 @@ fn the_touch_pages_stop_button_latches_and_it_says_when_it_is_not_connected() {
         );
         assert_eq!(s["stop"], "stop unknown", "{s}");
     }
-    // dexctl up takes the frozen server for dead and restarts it; the page
-    // reconnects.
-    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), Signal::SIGCONT);
+    // Thawed, its documents come again.
+    web2.signal(Signal::SIGCONT);
     b.touch(&touch, "touchEnd", &[]).expect("lift");
     assert!(
         b.wait_for(
             &touch,
             "document.getElementById('stopstate').textContent === 'stop clear' \
              && document.getElementById('offline').hidden",
-            Duration::from_secs(40)
+            Duration::from_secs(20)
         ),
-        "the touch page did not reconnect: {}\n{}",
+        "the touch page did not come back: {}\n{}",
         text(&mut b, &touch, "document.getElementById('hud').textContent"),
-        set.up.stderr()
+        web2.stderr()
     );
 
     // One tap on E-STOP: latched, the hand holds.
