@@ -199,7 +199,10 @@ fn the_console_latches_by_key_clears_only_when_confirmed_and_says_what_is_gone()
              && document.getElementById('banner-estop').textContent.startsWith('EMERGENCY STOP LATCHED')",
             Duration::from_secs(10)
         ),
-        "no latched pill and banner"
+        "no latched pill and banner: pill {:?}, banners {:?}, {:?}",
+        text(&mut b, &console, "document.getElementById('estopstate').textContent"),
+        text(&mut b, &console, "document.getElementById('banners').textContent"),
+        rows(&mut b, &console)
     );
 
     // clear… asks; keeping it keeps the latch.
