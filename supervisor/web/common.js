@@ -16,9 +16,14 @@ const Dex = (() => {
     history.replaceState(null, "", u.pathname + u.search + u.hash);
   }
 
-  // A document older than this (or none) means the link is gone: the
-  // server sends up to 30 a second, and at least its own heartbeat's.
+  // No timely document for this long means the link is gone: the server
+  // sends up to 30 a second. A document is timely when it is not far
+  // behind the server's clock: a busy browser queues the socket's
+  // messages, and one taken seconds late must not pass for the present.
   const LINK_STALE_MS = 1500;
+  // A document this far behind is not drawn unless nothing was for as
+  // long (the page catches up instead of drawing every late one).
+  const SKIP_LAG_MS = 250;
 
   function api(method, path, body) {
     const init = { method, credentials: "same-origin" };
@@ -39,25 +44,39 @@ const Dex = (() => {
   const latch = () => api("POST", "/api/estop");
   const clearConfirmed = () => api("POST", "/api/estop/clear", { confirm: true });
 
-  // Opens the state socket; onState(doc) for each document, onOpen(ws) on
-  // each (re)connection, onStatus(text) for the connection line. The
-  // returned link says whether it is fresh (open, a document within
-  // LINK_STALE_MS) and since when it has had none.
+  // Opens the state socket; onState(doc) for each document to draw,
+  // onOpen(ws) on each (re)connection, onStatus(text) for the connection
+  // line. The returned link says whether it is fresh (open, a timely
+  // document within LINK_STALE_MS) and since when it has had none.
+  //
+  // How late a document is: its `time_ns` (the server's monotonic clock)
+  // against this page's clock, less the smallest such difference seen on
+  // this connection (the clocks' offset plus the least transit time),
+  // which may creep up by 1 ms a second (clocks of two machines drift).
   function connect({ onState, onOpen, onStatus }) {
     let ws = null;
     let retry = 250;
     let open_ = false;
-    let lastDocAt = 0;
+    let lastDocAt = 0;    // the last timely document's arrival
+    let lastDrawn = 0;
+    let base = null, baseAt = 0;
     function open() {
       const proto = location.protocol === "https:" ? "wss:" : "ws:";
       ws = new WebSocket(proto + "//" + location.host + "/ws");
       ws.binaryType = "arraybuffer";
-      ws.onopen = () => { retry = 250; open_ = true; onStatus && onStatus("connected"); onOpen && onOpen(ws); };
+      ws.onopen = () => { retry = 250; open_ = true; base = null; onStatus && onStatus("connected"); onOpen && onOpen(ws); };
       ws.onmessage = ev => {
         if (typeof ev.data !== "string") return;
         let doc;
         try { doc = JSON.parse(ev.data); } catch (_) { return; }
-        if (doc.type === "state") { lastDocAt = performance.now(); onState(doc); }
+        if (doc.type !== "state") return;
+        const now = performance.now();
+        const d = now - doc.time_ns / 1e6;
+        base = base == null ? d : Math.min(base + (now - baseAt) * 1e-3, d);
+        baseAt = now;
+        const lag = d - base;
+        if (lag < LINK_STALE_MS) lastDocAt = now;
+        if (lag < SKIP_LAG_MS || now - lastDrawn > SKIP_LAG_MS) { lastDrawn = now; onState(doc); }
       };
       ws.onclose = () => {
         open_ = false;
@@ -70,6 +89,7 @@ const Dex = (() => {
     return {
       send: data => { if (ws && ws.readyState === 1) { ws.send(data); return true; } return false; },
       fresh: () => open_ && lastDocAt > 0 && performance.now() - lastDocAt < LINK_STALE_MS,
+      open: () => open_,
       // ms since the last document (null: none yet).
       sinceDoc: () => (lastDocAt > 0 ? performance.now() - lastDocAt : null),
     };

@@ -7,7 +7,8 @@
 // dialog, and only then posts its confirmation.
 //
 // It never shows more than it knows: without a fresh document (the
-// socket closed, or nothing for 1.5 s) a banner says so, every row shows
+// socket closed, nothing for 1.5 s, or only documents that far behind
+// the server, queued by a busy browser) a banner says so, every row shows
 // stale with its age growing and the stop pill says unknown; the server
 // says the same when the set itself is gone (`set.up`, `estop: null`).
 "use strict";
@@ -22,7 +23,10 @@
 
   const redraw = () => { if (drawn) { drawn = false; requestAnimationFrame(draw); } };
   const link = Dex.connect({
-    onState: d => { doc = d; redraw(); },
+    // The stop, the banners and the table at once (not in an animation
+    // frame, which a busy or hidden page may hold back); the drawings in
+    // the next frame.
+    onState: d => { doc = d; status(d); redraw(); },
     onStatus: s => { $("conn").textContent = s; redraw(); },
   });
   // While no fresh document comes, the ages and the banner still move.
@@ -49,8 +53,7 @@
 
   function draw() {
     drawn = true;
-    status(doc);
-    if (!doc) return;
+    if (!doc) { status(doc); return; }
     hand(doc.hand);
     tactile(doc.tactile);
     arm(doc.arm);
@@ -70,14 +73,15 @@
   function status(d) {
     const fresh = link.fresh();
     const since = link.sinceDoc();
-    document.body.classList.toggle("stale", !fresh);
+    // The panels are old news without a fresh document or without the set.
+    document.body.classList.toggle("stale", !fresh || !d || !d.set || !d.set.up);
     const known = fresh && d && d.set && d.set.up && typeof d.estop === "boolean";
     const p = $("estopstate");
     p.textContent = !known ? "e-stop unknown" : d.estop ? "E-STOP LATCHED" : "e-stop clear";
     p.className = "pill " + (!known ? "unknown" : d.estop ? "latched" : "clear");
     banner("banner-link", fresh ? "" : since == null
       ? "No connection to the web server yet: nothing below is live, and the state of the stop is unknown."
-      : `No connection to the web server for ${secs(since)} s: everything below is from then, and the state of the stop is unknown. Reconnecting…`);
+      : `No up-to-date state from the web server for ${secs(since)} s: everything below is from then, and the state of the stop is unknown. Reconnecting…`);
     const setAge = d && d.set ? d.set.newest_beat_ms : null;
     banner("banner-set", !fresh || !d || d.set.up ? "" : setAge == null
       ? "No set is running under this prefix: no process of it has ever beaten here. The state of the stop is unknown."

@@ -43,7 +43,7 @@
   let stop = null;          // the document's estop: true, false, null (unknown)
   const link = Dex.connect({
     onState: doc => { teleop = doc.teleop || null; stop = doc.estop ?? null; render(); },
-    onStatus: s => { $("conn").textContent = s; render(); },
+    onStatus: s => { $("conn").textContent = s; },
   });
 
   // One tap: the pointer going down latches (the page's touch handlers
@@ -201,11 +201,13 @@
     // The fingers the mapper registered, named as it named them.
     const named = [...cursors.values()].map(c => fingerOf(c.id)).filter(f => f >= 0).sort().map(f => Dex.FINGERS[f]);
     if (!fresh) {
-      $("fingers").textContent = n ? touches + ": not sent, no connection" : "no connection";
+      $("conn").textContent = link.open() ? "no up-to-date state from the server" : "disconnected: retrying";
+      $("fingers").textContent = n ? touches + ", unconfirmed: no connection" : "no connection";
       $("height").textContent = "height –";
       $("hold").textContent = "not connected to the server";
       $("hold").className = "bad";
     } else {
+      $("conn").textContent = "connected";
       $("fingers").textContent = n
         ? touches + (named.length ? ": " + named.join(", ") : "")
         : "no touches: thumb first";

@@ -25,7 +25,7 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 use dex_runtime::ipc::Ipc;
-use dex_tests::cdp::{Browser, Page, browser_or_skip};
+use dex_tests::cdp::{Browser, Page, browser_or_skip, screenshot_path};
 use dex_tests::web::{WebSet, http};
 use dex_tests::{Proc, free_tcp_port, wait_until};
 use nix::sys::signal::Signal;
@@ -199,10 +199,26 @@ fn the_console_latches_by_key_clears_only_when_confirmed_and_says_what_is_gone()
              && document.getElementById('banner-estop').textContent.startsWith('EMERGENCY STOP LATCHED')",
             Duration::from_secs(10)
         ),
-        "no latched pill and banner: pill {:?}, banners {:?}, {:?}",
+        "no latched pill and banner: pill {:?}, banners shown {:?}, {:?}; the server says {:?}, on a socket {:?}",
         text(&mut b, &console, "document.getElementById('estopstate').textContent"),
-        text(&mut b, &console, "document.getElementById('banners').textContent"),
-        rows(&mut b, &console)
+        text(
+            &mut b,
+            &console,
+            "[...document.querySelectorAll('.banner')].filter(e => !e.hidden).map(e => e.textContent).join(' | ')"
+        ),
+        rows(&mut b, &console),
+        text(
+            &mut b,
+            &console,
+            "fetch('/api/state').then(r => r.json()).then(d => JSON.stringify({estop: d.estop, set: d.set}))"
+        ),
+        text(
+            &mut b,
+            &console,
+            "new Promise(r => { const w = new WebSocket('ws://' + location.host + '/ws'); \
+             w.onmessage = e => { const d = JSON.parse(e.data); w.close(); \
+             r(JSON.stringify({estop: d.estop, set: d.set, rows: d.health.map(h => [h.process, h.estop, h.state])})); }; })"
+        ),
     );
 
     // clear… asks; keeping it keeps the latch.
@@ -317,7 +333,7 @@ fn the_console_latches_by_key_clears_only_when_confirmed_and_says_what_is_gone()
         assert!(
             s["banner"]
                 .as_str()
-                .is_some_and(|t| t.starts_with("No connection to the web server")),
+                .is_some_and(|t| t.starts_with("No up-to-date state from the web server")),
             "{s}"
         );
         assert!(
@@ -394,6 +410,8 @@ fn the_console_latches_by_key_clears_only_when_confirmed_and_says_what_is_gone()
         text(&mut b, &console2, "document.getElementById('estopstate').textContent"),
         text(&mut b, &console2, "document.getElementById('banner-set').textContent"),
     );
+    let shot = screenshot_path("web-console-set-gone.png", set.dir());
+    b.screenshot(&console2, &shot, false).expect("screenshot");
 }
 
 #[test]
@@ -458,10 +476,12 @@ fn the_touch_pages_stop_button_latches_and_it_says_when_it_is_not_connected() {
         "the touch page did not say it is not connected: {}",
         text(&mut b, &touch, "document.getElementById('hud').textContent")
     );
+    let shot = screenshot_path("web-touch-offline.png", set.dir());
+    b.screenshot(&touch, &shot, false).expect("screenshot");
     for s in seen(&mut b, &touch) {
         let hud = s["hud"].as_str().unwrap_or("");
         assert!(
-            hud.contains("1 touch: not sent, no connection")
+            hud.contains("1 touch, unconfirmed: no connection")
                 && hud.contains("not connected to the server"),
             "{s}"
         );
