@@ -5,7 +5,10 @@
 //!   HttpOnly, SameSite=Strict cookie (not in the address bar, not readable
 //!   by the script); Esc latches the stop (judged on `system/estop`) and a
 //!   page-wide banner says so; *clear…* asks in a dialog, and keeping the
-//!   stop keeps it, confirming clears it; a second server that is killed
+//!   stop keeps it, confirming clears it; a page too busy to read its
+//!   socket for 3 s while the stop is latched never shows the documents
+//!   queued meanwhile as the present (the pill never says `clear` after);
+//!   a second server that is killed
 //!   shows `gone`; the set's own server killed, the page says it has no
 //!   connection, the stop pill says `unknown` and every row is stale with
 //!   its age growing; restarted by `dexctl up`, its row's restarts column
@@ -279,7 +282,73 @@ fn the_console_latches_by_key_clears_only_when_confirmed_and_says_what_is_gone()
              && document.getElementById('banner-estop').hidden",
             Duration::from_secs(10)
         ),
-        "the console still shows the latch"
+        "the console still shows the latch: pill {:?}; the server says {:?}",
+        text(
+            &mut b,
+            &console,
+            "document.getElementById('estopstate').textContent"
+        ),
+        text(
+            &mut b,
+            &console,
+            "fetch('/api/state').then(r => r.json()).then(d => JSON.stringify({estop: d.estop, set: d.set, \
+             rows: d.health.map(h => [h.process, h.estop, h.state, h.heartbeat_age_ms])}))"
+        ),
+    );
+
+    // A page too busy to read its socket for 3 s (a busy loop in its
+    // script), while the stop is latched 1 s into it: the documents queued
+    // meanwhile, from before the latch, never pass for the present — no
+    // write of the pill after the loop says the stop is clear.
+    b.eval(
+        &console,
+        "window.__pill = []; new MutationObserver(() => window.__pill.push([performance.now(), \
+         document.getElementById('estopstate').textContent])).observe(document.getElementById('estopstate'), \
+         {childList: true, characterData: true, subtree: true}); true",
+    )
+    .expect("observe the pill");
+    let latcher = {
+        let (web, bearer) = (set.web, set.bearer());
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_secs(1));
+            http(
+                web,
+                "POST",
+                "/api/estop",
+                None,
+                &[("Authorization", &bearer)],
+            )
+            .map(|r| r.status)
+        })
+    };
+    let loop_end = b
+        .eval(
+            &console,
+            "(() => { const t = performance.now(); while (performance.now() - t < 3000) {} return performance.now(); })()",
+        )
+        .expect("the busy loop")
+        .as_f64()
+        .expect("its end");
+    assert_eq!(latcher.join().expect("the latching thread").ok(), Some(200));
+    assert!(
+        b.wait_for(
+            &console,
+            "document.getElementById('estopstate').textContent === 'E-STOP LATCHED'",
+            Duration::from_secs(10)
+        ),
+        "the busy page did not catch up with the latch"
+    );
+    let writes: Vec<(f64, String)> =
+        serde_json::from_str(&text(&mut b, &console, "JSON.stringify(window.__pill)"))
+            .unwrap_or_default();
+    let after: Vec<&String> = writes
+        .iter()
+        .filter(|w| w.0 >= loop_end)
+        .map(|w| &w.1)
+        .collect();
+    assert!(
+        !after.is_empty() && after.iter().all(|p| p.as_str() != "e-stop clear"),
+        "after the busy loop the pill said: {after:?}"
     );
 
     // A server that stopped for good is gone, not stale forever.
