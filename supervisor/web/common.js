@@ -16,11 +16,11 @@ const Dex = (() => {
     history.replaceState(null, "", u.pathname + u.search + u.hash);
   }
 
-  // No timely document for this long means the link is gone: the server
-  // sends up to 30 a second. A document is timely when it is not far
+  // No timely document for this long means the link is gone (as long as a
+  // heartbeat takes to go stale): the server sends up to 30 a second. A document is timely when it is not far
   // behind the server's clock: a busy browser queues the socket's
   // messages, and one taken seconds late must not pass for the present.
-  const LINK_STALE_MS = 1500;
+  const LINK_STALE_MS = 2000;
   // A document this far behind is not drawn unless nothing was for as
   // long (the page catches up instead of drawing every late one).
   const SKIP_LAG_MS = 250;

@@ -7,7 +7,7 @@
 // dialog, and only then posts its confirmation.
 //
 // It never shows more than it knows: without a fresh document (the
-// socket closed, nothing for 1.5 s, or only documents that far behind
+// socket closed, nothing for 2 s, or only documents that far behind
 // the server, queued by a busy browser) a banner says so, every row shows
 // stale with its age growing and the stop pill says unknown; the server
 // says the same when the set itself is gone (`set.up`, `estop: null`).

@@ -8,7 +8,7 @@
 // (up raises, down lowers; it springs back to level on release).
 // What the mapper made of it (registered fingers, scrolling, height, the
 // hold) comes back in the state documents (teleop). Without a fresh
-// document (the socket closed, or nothing for 1.5 s) the page says it is
+// document (the socket closed, or nothing for 2 s) the page says it is
 // not connected instead of showing the last hold and finger names.
 // The E-STOP button (top right, above everything) latches the stop with
 // one tap, on the pointer going down.

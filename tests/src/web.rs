@@ -121,7 +121,9 @@ pub fn printed_token(out: &str) -> Option<String> {
 }
 
 /// The emulated set with the teleoperation mapper (TUIO on a free port)
-/// and the web server (on a free loopback port) in it, healthy.
+/// and the web server (on a free loopback port) in it, healthy. The set
+/// gets 30 s to start (10 by default): the web server starts last, after
+/// five others, which on a loaded 2-core machine took longer than 10 s.
 pub struct WebSet {
     pub prefix: String,
     pub up: Proc,
@@ -160,7 +162,8 @@ impl WebSet {
         let manifest = format!(
             "[hw_emu]\nworld = {:?}\nmodel = {:?}\nval2_dir = {:?}\n\
              [hand_ctl]\nmodel = {:?}\nposes = {:?}\n\
-             [teleop]\ntuio = \"{tuio}\"\n",
+             [teleop]\ntuio = \"{tuio}\"\n\
+             [supervisor]\nstartup_timeout_s = 30.0\n",
             p(world),
             p("models/dexhand_puma560.urdf"),
             p("models/val2"),
