@@ -250,13 +250,20 @@ fn the_console_latches_by_key_clears_only_when_confirmed_and_says_what_is_gone()
         None,
         "keeping the stop cleared it"
     );
-    assert_eq!(
+    // (Waited for: on a loaded machine the page may be behind for a moment,
+    // and then says `unknown`, not `clear`.)
+    assert!(
+        b.wait_for(
+            &console,
+            "document.getElementById('estopstate').textContent === 'E-STOP LATCHED'",
+            Duration::from_secs(10)
+        ),
+        "after keeping the stop the pill says {:?}",
         text(
             &mut b,
             &console,
             "document.getElementById('estopstate').textContent"
-        ),
-        "E-STOP LATCHED"
+        )
     );
     // Confirmed, it clears.
     click(&mut b, "#clear");
