@@ -6,7 +6,7 @@
 //!   by the script); Esc latches the stop (judged on `system/estop`) and a
 //!   page-wide banner says so; *clear…* asks in a dialog, and keeping the
 //!   stop keeps it, confirming clears it; a page too busy to read its
-//!   socket for 3 s while the stop is latched never shows the documents
+//!   socket for 4 s while the stop is latched never shows the documents
 //!   queued meanwhile as the present (the pill never says `clear` after);
 //!   a second server that is killed
 //!   shows `gone`; the set's own server killed, the page says it has no
@@ -303,9 +303,10 @@ fn the_console_latches_by_key_clears_only_when_confirmed_and_says_what_is_gone()
         ),
     );
 
-    // A page too busy to read its socket for 3 s (a busy loop in its
+    // A page too busy to read its socket for 4 s (a busy loop in its
     // script), while the stop is latched 1 s into it: the documents queued
-    // meanwhile, from before the latch, never pass for the present — no
+    // meanwhile, from before the latch (at least 2 s late, the page's
+    // limit, when it reads them), never pass for the present — no
     // write of the pill after the loop says the stop is clear.
     b.eval(
         &console,
@@ -331,7 +332,7 @@ fn the_console_latches_by_key_clears_only_when_confirmed_and_says_what_is_gone()
     let loop_end = b
         .eval(
             &console,
-            "(() => { const t = performance.now(); while (performance.now() - t < 3000) {} return performance.now(); })()",
+            "(() => { const t = performance.now(); while (performance.now() - t < 4000) {} return performance.now(); })()",
         )
         .expect("the busy loop")
         .as_f64()
