@@ -5,11 +5,19 @@
 //!
 //! Who can reach a set: every iceoryx2 file of a prefix (in `/dev/shm` and
 //! `/tmp/iceoryx2`) is readable and writable only by the user running the
-//! set. iceoryx2 0.10 creates them so, except its per-prefix management
-//! segment (`…global_mgmt`, created 0666 on purpose, with no option to
-//! change it): [`Ipc::open`] refuses a prefix any of whose files belongs to
-//! another user, and closes the management segment to group and others
-//! (0600) before and after creating its node.
+//! set, from the moment it exists. [`Ipc::open`] sets the process's umask
+//! to 077 first ([`private_umask`]), so what iceoryx2 creates through
+//! `open`/`bind` (directories, event sockets) is owner-only. iceoryx2 0.10
+//! makes its per-prefix management segment (`…global_mgmt`) 0666 on
+//! purpose with `fchmod`, which no umask masks, and a local user watching
+//! `/dev/shm` could open it in the moment before the set closed it — and
+//! then break every later node of the prefix. So the set never lets
+//! iceoryx2 create that segment: [`Ipc::open`] creates it first, owner-only
+//! from its creation, as a byte copy of a fresh one iceoryx2 made under a
+//! throw-away prefix ([`ensure_private_management_segment`]). It still
+//! refuses a prefix any of whose files belongs to another user, and closes
+//! any file open to group or others (0600) before and after creating its
+//! node.
 //!
 //! A process that ends with no other process of its prefix alive retires
 //! the prefix at exit (see [`retire_prefix`]), so standalone runs leave no
@@ -210,6 +218,107 @@ pub fn secure_prefix_files(prefix: &str) -> Result<(), IpcError> {
     Ok(())
 }
 
+/// Sets the process's file-creation mask to 077, so every file and
+/// directory it creates from then on is its owner's alone: iceoryx2's
+/// files, and also the run directory, recordings, logs and PTY links.
+/// Called by [`Ipc::open`], the first thing every process of the set does.
+pub fn private_umask() {
+    // SAFETY: umask has no preconditions and cannot fail.
+    unsafe { libc::umask(0o077) };
+}
+
+/// The directory iceoryx2 keeps POSIX shared memory in on Linux.
+const SHM_DIR: &str = "/dev/shm";
+
+/// Whether `path` is a management segment (its name ends with `suffix`).
+fn is_management_segment(path: &std::path::Path, suffix: &str) -> bool {
+    path.file_name()
+        .is_some_and(|n| n.to_string_lossy().ends_with(suffix))
+}
+
+/// A fresh management segment as iceoryx2 makes it: the part of its file
+/// name after the file prefix, and its bytes. Learnt once per process from
+/// a node of a throw-away prefix of this process (`x<pid>`), retired at
+/// once; that segment is 0666 for a moment too, but nothing ever uses it.
+fn management_template(suffix: &str) -> Result<(String, Vec<u8>), IpcError> {
+    static TEMPLATE: std::sync::OnceLock<(String, Vec<u8>)> = std::sync::OnceLock::new();
+    if let Some(t) = TEMPLATE.get() {
+        return Ok(t.clone());
+    }
+    let scratch = format!("x{}", std::process::id());
+    let not_private = |detail: String| IpcError::NotPrivate {
+        prefix: scratch.clone(),
+        detail,
+    };
+    let config = config_for(&scratch)?;
+    let node_name = NodeName::new("mgmt_template").map_err(|e| ice("name node", &scratch, e))?;
+    let node = NodeBuilder::new()
+        .name(&node_name)
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<IpcService>()
+        .map_err(|e| ice("create node", &scratch, e))?;
+    let found = prefix_files(&scratch)
+        .into_iter()
+        .find(|p| p.starts_with(SHM_DIR) && is_management_segment(p, suffix));
+    let template = found
+        .ok_or_else(|| not_private(format!("iceoryx2 made no management segment in {SHM_DIR}")))
+        .and_then(|path| {
+            let bytes = std::fs::read(&path)
+                .map_err(|e| not_private(format!("read {}: {e}", path.display())))?;
+            let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+            let rest = name
+                .as_deref()
+                .and_then(|n| n.strip_prefix(file_prefix(&scratch).as_str()))
+                .map(str::to_string)
+                .ok_or_else(|| not_private(format!("unexpected name {}", path.display())))?;
+            Ok((rest, bytes))
+        });
+    drop(node);
+    let _ = retire_prefix(&scratch);
+    let template = template?;
+    let _ = TEMPLATE.set(template.clone());
+    Ok(template)
+}
+
+/// Creates the management segment of `prefix` owner-only (created 0200
+/// while it is written, then 0600, as iceoryx2 does for its private
+/// segments), unless one is there already (whose owner
+/// [`secure_prefix_files`] checks).
+pub fn ensure_private_management_segment(prefix: &str, config: &Config) -> Result<(), IpcError> {
+    use std::io::Write;
+    use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+    let suffix = config.global.node.global_mgmt_suffix.to_string();
+    let exists = |p: &PathBuf| p.starts_with(SHM_DIR) && is_management_segment(p, &suffix);
+    if prefix_files(prefix).iter().any(exists) {
+        return Ok(());
+    }
+    let (rest, bytes) = management_template(&suffix)?;
+    let path = std::path::Path::new(SHM_DIR).join(format!("{}{rest}", file_prefix(prefix)));
+    let not_private = |detail: String| IpcError::NotPrivate {
+        prefix: prefix.to_string(),
+        detail,
+    };
+    let mut file = match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o200)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+        .open(&path)
+    {
+        Ok(f) => f,
+        // Another process of the set (or a stranger: refused by the owner check) was first.
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => return Ok(()),
+        Err(e) => return Err(not_private(format!("create {}: {e}", path.display()))),
+    };
+    file.write_all(&bytes)
+        .and_then(|()| file.set_permissions(std::fs::Permissions::from_mode(0o600)))
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&path);
+            not_private(format!("write {}: {e}", path.display()))
+        })
+}
+
 static EXIT_PREFIXES: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
 
 extern "C" fn retire_at_exit() {
@@ -250,10 +359,12 @@ impl Ipc {
     /// Signals are left to the process (`SignalHandlingMode::Disabled`): each
     /// binary handles SIGINT and SIGTERM itself and shuts down in order.
     pub fn open(name: &str, prefix: &str) -> Result<Self, IpcError> {
+        private_umask();
         quiet_logging();
         let config = config_for(prefix)?;
         let node_name = NodeName::new(name).map_err(|e| ice("name node", name, e))?;
         secure_prefix_files(prefix)?;
+        ensure_private_management_segment(prefix, &config)?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)
@@ -504,10 +615,7 @@ pub fn retire_prefix(prefix: &str) -> Result<Vec<PathBuf>, IpcError> {
 fn remove_management_segment(prefix: &str, config: &Config) {
     let suffix = config.global.node.global_mgmt_suffix.to_string();
     for path in prefix_files(prefix) {
-        let is_mgmt = path
-            .file_name()
-            .is_some_and(|n| n.to_string_lossy().ends_with(suffix.as_str()));
-        if is_mgmt {
+        if is_management_segment(&path, &suffix) {
             // Gone already (another process retired the prefix) is fine.
             let _ = std::fs::remove_file(&path);
         }

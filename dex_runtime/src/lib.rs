@@ -6,6 +6,8 @@
 //! - [`ipc`]: the iceoryx2 node, per-prefix configuration, typed
 //!   publish/subscribe and event ports, and the file-permission checks of a
 //!   prefix;
+//! - [`peer`]: which user owns the other end of a loopback socket (the
+//!   check every loopback transport makes on each datagram and connection);
 //! - [`process`]: signal handling, start epochs, heartbeats, the e-stop
 //!   publisher and watch;
 //! - [`rundir`]: the per-prefix run directory (`/tmp/dex-<prefix>/`) with
@@ -22,6 +24,7 @@
 
 pub mod client;
 pub mod ipc;
+pub mod peer;
 pub mod process;
 pub mod rundir;
 pub mod runner;
