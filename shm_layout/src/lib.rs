@@ -37,7 +37,7 @@ pub use text::FixedText;
 
 /// Version of every layout in this crate. Bump it on any change of a shared
 /// type; processes refuse to connect to services created by another version.
-pub const LAYOUT_VERSION: u32 = 6;
+pub const LAYOUT_VERSION: u32 = 7;
 
 /// Number of fingers of the hand.
 pub const FINGERS: usize = 4;

@@ -79,7 +79,7 @@ const _: () = assert!(core::mem::size_of::<TeleopFinger>() == 16 + 4 + 4 + 8 + 8
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("dex.TeleopState.v1")]
+#[type_name("dex.TeleopState.v2")]
 pub struct TeleopState {
     /// Mapper cycles since the mapper started (1 for the first).
     pub cycle: u64,
@@ -127,10 +127,13 @@ pub struct TeleopState {
     pub bad_packets: u64,
     /// `hand/command` and `arm/command` publishes that failed since start.
     pub publish_failures: u64,
+    /// TUIO datagrams dropped unread since start: sent by another user's
+    /// socket on loopback, or from an address `teleop.tuio_allow` lacks.
+    pub stranger: u64,
 }
 const _: () = assert!(
     core::mem::size_of::<TeleopState>()
-        == 24 + 4 * 72 + 6 + 94 + 4 + 16 + 16 + 8 + 8 + 16 + 16 + 24
+        == 24 + 4 * 72 + 6 + 94 + 4 + 16 + 16 + 8 + 8 + 16 + 16 + 24 + 8
 );
 
 impl Default for TeleopState {
@@ -158,6 +161,7 @@ impl Default for TeleopState {
             frames: 0,
             bad_packets: 0,
             publish_failures: 0,
+            stranger: 0,
         }
     }
 }

@@ -259,7 +259,13 @@ impl EmulatedSet {
     /// Starts the set on `world` (a path in the project) and waits until
     /// every process is healthy (20 s at most).
     pub fn up(tag: &str, world: &str) -> EmulatedSet {
-        let prefix = unique_prefix(tag);
+        Self::up_as(&unique_prefix(tag), world)
+    }
+
+    /// As [`EmulatedSet::up`] under a prefix the caller chose (from
+    /// [`unique_prefix`]).
+    pub fn up_as(prefix: &str, world: &str) -> EmulatedSet {
+        let prefix = prefix.to_string();
         let guard = PrefixGuard(prefix.clone());
         let dir = tempfile::tempdir().expect("tmp");
         let world = project_path(world).display().to_string();
@@ -316,4 +322,60 @@ pub fn skip_unless_required(require_var: &str, why: &str) {
         panic!("{why}; {require_var} or CI is set, so this test must run here");
     }
     println!("SKIPPED: {why} (set {require_var}=1 to make this a failure)");
+}
+
+/// The uid the tests play a stranger as (`nobody`).
+pub const STRANGER_UID: u32 = 65534;
+
+/// `python3 -c script args…` as another local user ([`STRANGER_UID`], no
+/// groups) through `setpriv`; `None` (after [`skip_unless_required`] with
+/// `DEX_REQUIRE_OTHER_UID`) where this process cannot play another user
+/// (only root can).
+pub fn as_stranger(script: &str, args: &[&str]) -> Option<Command> {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    if unsafe { libc::geteuid() } != 0 {
+        skip_unless_required(
+            "DEX_REQUIRE_OTHER_UID",
+            "playing another user (setpriv --reuid) needs root",
+        );
+        return None;
+    }
+    let mut c = Command::new("setpriv");
+    c.args([
+        format!("--reuid={STRANGER_UID}"),
+        format!("--regid={STRANGER_UID}"),
+        "--clear-groups".into(),
+    ])
+    // The system's Python: root's own (pyenv and the like) is often in a
+    // home directory another user cannot enter.
+    .args(["/usr/bin/python3", "-c", script])
+    .args(args);
+    Some(c)
+}
+
+/// A stranger's UDP sender for [`as_stranger`]: binds `127.0.0.1:PORT`
+/// (argv[1], 0 for any), prints `bound PORT`, then sends each hex datagram
+/// of file argv[3] to `127.0.0.1:argv[2]`, `argv[4]` ms apart, `argv[5]`
+/// rounds, and prints `sent N`.
+pub const STRANGER_UDP_SENDER: &str = r#"
+import socket, sys, time
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", int(sys.argv[1])))
+print("bound", s.getsockname()[1], flush=True)
+to = ("127.0.0.1", int(sys.argv[2]))
+grams = [bytes.fromhex(l) for l in open(sys.argv[3]).read().split()]
+gap, rounds, n = float(sys.argv[4]) / 1000, int(sys.argv[5]), 0
+for _ in range(rounds):
+    for g in grams:
+        try:
+            s.sendto(g, to); n += 1
+        except OSError:
+            pass
+        time.sleep(gap)
+print("sent", n, flush=True)
+"#;
+
+/// Bytes as the lower-case hex [`STRANGER_UDP_SENDER`] reads.
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }

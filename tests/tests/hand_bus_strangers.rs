@@ -3,7 +3,11 @@
 //! nodes' port and spoofed JOINT_STATE to hand_ctl's port. Nothing moves,
 //! hand_ctl never publishes the spoofed angles, and both sides count what
 //! they dropped (the emulator in its handle, hand_ctl in its heartbeat's
-//! fault count and its exit report).
+//! fault count and its exit report). And another user who binds hand_ctl's
+//! port while hand_ctl restarts, and sends from it — the peer's very
+//! address — moves nothing either: the nodes ask the kernel who owns the
+//! sending socket; and the restarted hand_ctl refuses to start beside the
+//! squatter, naming the port and its owner.
 #![allow(clippy::needless_range_loop)]
 
 mod hand_support;
@@ -12,7 +16,7 @@ use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
 use hand_ctl::bus::CanBus;
-use hand_ctl::bus::udp::CannelloniUdp;
+use hand_ctl::bus::udp::{self, CannelloniUdp};
 use hand_ctl::protocol::{self, Message, NodeMode};
 use hand_support::{HandRig, world};
 use shm_layout::health::Health;
@@ -119,4 +123,100 @@ fn a_stranger_on_the_loopback_bus_moves_nothing_and_is_counted_on_both_sides() {
         })
         .unwrap_or_else(|| panic!("no stranger count in hand_ctl's report:\n{err}"));
     assert!(n >= sent * 9 / 10, "hand_ctl counted {n} of {sent}: {err}");
+}
+
+#[test]
+fn a_stranger_squatting_hand_ctls_port_during_its_restart_moves_nothing_and_is_named() {
+    let mut rig = HandRig::start(world("default.toml"), START, &[]);
+    let drive = [
+        protocol::encode(&Message::Control {
+            finger: 1,
+            mode: NodeMode::Servo,
+            clear_faults: true,
+        })
+        .frame,
+        protocol::encode(&Message::PositionCmd {
+            finger: 1,
+            target_rad: SPOOFED,
+        })
+        .frame,
+        protocol::encode(&Message::Sync { counter: 7 }).frame,
+    ];
+    let grams: Vec<String> = (0..8u8)
+        .map(|seq| {
+            let mut buf = [0u8; udp::MAX_DATAGRAM_BYTES];
+            let n = udp::encode_datagram(seq, &drive, &mut buf);
+            dex_tests::hex(&buf[..n])
+        })
+        .collect();
+    let file = rig.dir.path().join("squat.hex");
+    std::fs::write(&file, grams.join("\n")).expect("datagrams");
+    let before = rig.emu()[1].q_rad;
+    // hand_ctl dies; its port is free until it comes back.
+    let mut hand = rig.hand.take().expect("hand_ctl");
+    hand.signal(nix::sys::signal::Signal::SIGKILL);
+    assert!(hand.wait_exit(Duration::from_secs(5)).is_some());
+    let (host, nodes) = (rig.host_port.to_string(), rig.node_port.to_string());
+    let Some(mut cmd) = dex_tests::as_stranger(
+        dex_tests::STRANGER_UDP_SENDER,
+        &[&host, &nodes, &file.display().to_string(), "1", "150"],
+    ) else {
+        return;
+    };
+    let out = rig.dir.path().join("squatter.out");
+    let mut squatter = cmd
+        .stdout(std::fs::File::create(&out).expect("out"))
+        .stderr(std::process::Stdio::inherit())
+        .spawn()
+        .expect("run the squatter");
+    let said = || std::fs::read_to_string(&out).unwrap_or_default();
+    assert!(
+        dex_tests::wait_until(Duration::from_secs(5), || said().starts_with("bound")),
+        "the squatter did not bind hand_ctl's port {host}: {}",
+        said()
+    );
+    // hand_ctl comes back while the stranger holds its port: refused,
+    // naming the port and its owner.
+    rig.restart_hand();
+    let mut hand = rig.hand.take().expect("hand_ctl");
+    let status = hand.wait_exit(Duration::from_secs(10));
+    let err = hand.stderr();
+    assert!(
+        status.is_some_and(|s| !s.success()),
+        "hand_ctl started beside a stranger on its port ({status:?}): {err}"
+    );
+    assert!(
+        err.contains(&format!("127.0.0.1:{host}"))
+            && err.contains(&format!("uid {}", dex_tests::STRANGER_UID)),
+        "hand_ctl's refusal does not name the port and its owner: {err}"
+    );
+    let mut worst_move = 0.0f64;
+    let t0 = Instant::now();
+    while matches!(squatter.try_wait(), Ok(None)) && t0.elapsed() < Duration::from_secs(30) {
+        let q = rig.emu()[1].q_rad;
+        for j in 0..4 {
+            worst_move = worst_move.max((q[j] - before[j]).abs());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let _ = squatter.kill();
+    let _ = squatter.wait();
+    let sent: u64 = said()
+        .lines()
+        .find_map(|l| l.strip_prefix("sent ").and_then(|n| n.trim().parse().ok()))
+        .unwrap_or_else(|| panic!("the squatter did not finish: {}", said()));
+    assert!(sent > 100, "the squatter sent only {sent} datagrams");
+    let q = rig.emu()[1].q_rad;
+    for j in 0..4 {
+        worst_move = worst_move.max((q[j] - before[j]).abs());
+    }
+    assert!(
+        worst_move < 1e-3,
+        "finger 1 moved {worst_move:.3} rad on the frames of a stranger on hand_ctl's port"
+    );
+    assert!(
+        rig.nodes.foreign_datagrams() >= sent * 9 / 10,
+        "the nodes counted {} of the squatter's {sent} datagrams",
+        rig.nodes.foreign_datagrams()
+    );
 }

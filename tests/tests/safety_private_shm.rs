@@ -3,14 +3,16 @@
 //! when the prefix's shared memory is damaged (its management segment
 //! overwritten, as a stranger could when it was world-writable), `dexctl
 //! stop` still stops the set (by signals), after which `dexctl clean`
-//! removes what is left.
+//! removes what is left; and a local user who opens each new file of a
+//! starting set's prefix the instant it appears (inotify on `/dev/shm` and
+//! `/tmp/iceoryx2`) is refused every one (EACCES), and the set comes up.
 
 use std::io::Write;
 use std::os::unix::fs::MetadataExt;
 use std::time::Duration;
 
 use dex_runtime::rundir;
-use dex_tests::{EmulatedSet, run, wait_until};
+use dex_tests::{EmulatedSet, bin, run, wait_until};
 
 #[test]
 fn every_file_of_a_running_set_is_private_to_its_user() {
@@ -81,4 +83,49 @@ fn dexctl_stop_stops_a_set_whose_shared_memory_is_damaged_and_clean_removes_the_
     let left = dex_runtime::ipc::prefix_files(&prefix);
     assert!(left.is_empty(), "left behind: {left:?}");
     assert!(out.contains("kept"), "the latched stop is kept: {out}");
+}
+
+#[test]
+fn a_stranger_racing_for_a_starting_sets_files_is_refused_every_one() {
+    if dex_runtime::peer::my_uid() != 0 {
+        dex_tests::skip_unless_required(
+            "DEX_REQUIRE_OTHER_UID",
+            "playing another user (setpriv --reuid) needs root",
+        );
+        return;
+    }
+    // The prefix the set will get: the racer needs it before the set starts.
+    let prefix = dex_tests::unique_prefix("race");
+    let file_prefix = dex_runtime::ipc::file_prefix(&prefix);
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("racer.out");
+    let mut racer = std::process::Command::new("setpriv")
+        .args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+        .arg(bin("shm_racer"))
+        .args([file_prefix.as_str(), "40"])
+        .stdout(std::fs::File::create(&out).expect("racer out"))
+        .spawn()
+        .expect("run the racer with setpriv");
+    let said = || std::fs::read_to_string(&out).unwrap_or_default();
+    assert!(
+        wait_until(Duration::from_secs(5), || said().starts_with("ready")),
+        "the racer did not start: {}",
+        said()
+    );
+    let set = EmulatedSet::up_as(&prefix, "models/worlds/default.toml");
+    let (st, status_out, err) = run("dexctl", &["status"], &set.prefix);
+    assert!(st.success(), "the set is not up beside the racer: {status_out}{err}");
+    drop(set);
+    let _ = racer.kill();
+    let _ = racer.wait();
+    let lines = said();
+    let opened: Vec<&str> = lines.lines().skip(1).collect();
+    assert!(
+        opened.iter().any(|l| l.contains("global_mgmt")),
+        "the racer saw no management segment appear: {lines}"
+    );
+    let eacces = format!("errno {}", libc::EACCES);
+    for l in &opened {
+        assert!(l.ends_with(&eacces), "a stranger opened a file of the set: {l}\n{lines}");
+    }
 }

@@ -56,7 +56,7 @@ fn python_osc_tuio_bundles_decode_into_the_cursors_sent() {
         dex_tests::skip_unless_required("DEX_REQUIRE_PYTHON_OSC", &why);
         return;
     }
-    let mut listener = TuioListener::bind(SocketAddr::from(([127, 0, 0, 1], 0))).unwrap();
+    let mut listener = TuioListener::bind(SocketAddr::from(([127, 0, 0, 1], 0)), &[]).unwrap();
     let port = listener.local_addr().unwrap().port();
     let out = Command::new("python3")
         .args(["-c", SENDER_PY, &port.to_string()])

@@ -115,9 +115,10 @@ pub struct BusStats {
     pub tx_dropped: u64,
     /// Peers that connected (stream transports).
     pub connects: u64,
-    /// Datagrams from an address other than the configured peer (cannelloni
-    /// UDP), or connections refused while a peer is connected or that never
-    /// sent their banner (cannelloni TCP server): dropped unread.
+    /// Datagrams from an address other than the configured peer or sent by
+    /// another user's socket (cannelloni UDP), or connections of another
+    /// user, refused while a peer is connected, or that never sent their
+    /// banner (cannelloni TCP): dropped unread.
     pub foreign: u64,
 }
 
@@ -141,6 +142,14 @@ pub enum BusError {
     NoSocketCan {
         /// The URI given.
         uri: String,
+    },
+    /// The kernel could not say who sent a datagram or holds a connection.
+    #[error("CAN bus {uri}: {source}")]
+    Peer {
+        /// The URI of the bus.
+        uri: String,
+        /// What failed.
+        source: dex_runtime::peer::PeerError,
     },
     /// An operating-system call on the transport failed.
     #[error("CAN bus {uri}: {what}: {source}")]

@@ -14,11 +14,22 @@
 //! [`BusStats::foreign`]) and the next one taken. While a peer is connected,
 //! a second connection is accepted and closed at once (counted the same
 //! way) rather than left waiting in the listen queue: the bus has one peer.
+//!
+//! On loopback, the other end of every connection is looked up in the
+//! kernel's socket table ([`dex_runtime::peer`]) before a byte of it is
+//! read: a connection another user's socket holds (a stranger connecting
+//! to the server, or a stranger's server on the port the client dials) is
+//! closed and counted in [`BusStats::foreign`]; a client's first connection
+//! reaching one fails, naming its owner. A socket's owner cannot change, so
+//! one lookup per connection covers all of its bytes. A server whose port
+//! another user holds fails to start, naming the holder.
 
 use std::io::{ErrorKind, Read, Write};
-use std::net::{TcpListener, TcpStream, ToSocketAddrs};
+use std::net::{SocketAddr, TcpListener, TcpStream, ToSocketAddrs};
 use std::os::fd::AsRawFd;
 use std::time::{Duration, Instant};
+
+use dex_runtime::peer::{self, Peer as PeerKind, PeerCheck, Transport};
 
 use super::codec::{self, Record};
 use super::{BusError, BusStats, CanBus, CanFrame, wait};
@@ -69,6 +80,27 @@ pub struct CannelloniTcp {
     stats: BusStats,
     /// When the server last looked for connections to refuse.
     refused_at: Option<Instant>,
+    /// Who holds the other end of each new connection.
+    check: PeerCheck,
+}
+
+/// The owner of the other end of `stream` (`Remote` off loopback).
+fn other_end(check: &mut PeerCheck, uri: &str, stream: &TcpStream) -> Result<PeerKind, BusError> {
+    let (remote, local) = stream
+        .peer_addr()
+        .and_then(|r| stream.local_addr().map(|l| (r, l)))
+        .map_err(|e| BusError::io(uri, "read the connection's addresses", e))?;
+    check.tcp_peer(remote, local).map_err(|source| BusError::Peer {
+        uri: uri.to_string(),
+        source,
+    })
+}
+
+fn peer_check(uri: &str) -> Result<PeerCheck, BusError> {
+    PeerCheck::new().map_err(|source| BusError::Peer {
+        uri: uri.to_string(),
+        source,
+    })
 }
 
 fn prepare(uri: &str, stream: TcpStream) -> Result<Box<Peer>, BusError> {
@@ -90,6 +122,23 @@ fn prepare(uri: &str, stream: TcpStream) -> Result<Box<Peer>, BusError> {
     });
     write_all(&mut peer.stream, BANNER).map_err(|e| BusError::io(uri, "send banner", e))?;
     Ok(peer)
+}
+
+/// The error of a client whose first connection reached another user's server.
+fn stranger_server(uri: &str, target: SocketAddr) -> BusError {
+    let who = peer::holder(Transport::Tcp, target)
+        .map(|h| h.to_string())
+        .unwrap_or_else(|| "a socket already closed".into());
+    BusError::io(
+        uri,
+        "connect",
+        std::io::Error::new(
+            ErrorKind::PermissionDenied,
+            format!(
+                "the server at TCP {target} is not this user's: it is held by {who}; refusing to talk to it"
+            ),
+        ),
+    )
 }
 
 fn write_all(stream: &mut TcpStream, mut bytes: &[u8]) -> std::io::Result<()> {
@@ -121,6 +170,7 @@ impl CannelloniTcp {
             peer: None,
             stats: BusStats::default(),
             refused_at: None,
+            check: peer_check(uri)?,
         };
         bus.try_connect()?;
         Ok(bus)
@@ -128,7 +178,21 @@ impl CannelloniTcp {
 
     /// Listens on `addr` (`HOST:PORT`) for one peer at a time.
     pub fn listen(uri: &str, addr: &str) -> Result<Self, BusError> {
-        let listener = TcpListener::bind(addr).map_err(|e| BusError::io(uri, "listen", e))?;
+        let at = addr
+            .to_socket_addrs()
+            .map_err(|e| BusError::io(uri, "resolve the listen address", e))?
+            .next()
+            .ok_or_else(|| BusError::BadUri {
+                uri: uri.to_string(),
+                why: "the listen address resolves to nothing".into(),
+            })?;
+        let listener = TcpListener::bind(at).map_err(|e| {
+            BusError::io(
+                uri,
+                "listen",
+                peer::bind_error(Transport::Tcp, at, "the CAN bus", e),
+            )
+        })?;
         listener
             .set_nonblocking(true)
             .map_err(|e| BusError::io(uri, "set non-blocking", e))?;
@@ -138,6 +202,7 @@ impl CannelloniTcp {
             peer: None,
             stats: BusStats::default(),
             refused_at: None,
+            check: peer_check(uri)?,
         })
     }
 
@@ -178,6 +243,16 @@ impl CannelloniTcp {
             })?;
         match TcpStream::connect_timeout(&target, Duration::from_millis(200)) {
             Ok(s) => {
+                if let PeerKind::Stranger { .. } | PeerKind::Gone =
+                    other_end(&mut self.check, &self.uri, &s)?
+                {
+                    drop(s);
+                    self.stats.foreign += 1;
+                    if self.stats.connects == 0 {
+                        return Err(stranger_server(&self.uri, target));
+                    }
+                    return Ok(());
+                }
                 self.peer = Some(prepare(&self.uri, s)?);
                 self.stats.connects += 1;
                 Ok(())
@@ -194,6 +269,12 @@ impl CannelloniTcp {
         };
         match listener.accept() {
             Ok((s, _)) => {
+                if !other_end(&mut self.check, &self.uri, &s)?.admitted() {
+                    // Closed before a byte of it is read.
+                    drop(s);
+                    self.stats.foreign += 1;
+                    return Ok(false);
+                }
                 self.peer = Some(prepare(&self.uri, s)?);
                 self.stats.connects += 1;
                 Ok(true)
@@ -430,6 +511,70 @@ mod tests {
             cli.recv_timeout(Duration::from_secs(2)).expect("rx"),
             Some(CanFrame::new(0x701, &[1, 0, 30, 4]))
         );
+    }
+
+    /// Runs `script` as another user (uid nobody) with `args`; `None` where
+    /// this process cannot (only root can).
+    fn as_stranger(script: &str, args: &[String]) -> Option<std::process::Child> {
+        if dex_runtime::peer::my_uid() != 0 {
+            eprintln!("skipped: playing another user (setpriv) needs root");
+            return None;
+        }
+        let child = std::process::Command::new("setpriv")
+            .args(["--reuid=65534", "--regid=65534", "--clear-groups", "/usr/bin/python3", "-c", script])
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .expect("setpriv");
+        Some(child)
+    }
+
+    #[test]
+    fn another_users_connection_is_closed_unread_and_ours_is_served() {
+        let (mut srv, addr) = server();
+        let port = srv.local_addr().expect("addr").port();
+        // A stranger connects, sends a valid banner and frame, and waits.
+        let mut frame = [0u8; 16];
+        let n = codec::put(&CanFrame::new(0x80, &[3, 0]), &mut frame);
+        let bytes: String = BANNER.iter().chain(&frame[..n]).map(|b| format!("{b:02x}")).collect();
+        let script = "import socket,sys,time\ns=socket.create_connection(('127.0.0.1',int(sys.argv[1])))\ns.sendall(bytes.fromhex(sys.argv[2]))\ntime.sleep(1.0)";
+        let Some(mut stranger) = as_stranger(script, &[port.to_string(), bytes]) else {
+            return;
+        };
+        let t0 = Instant::now();
+        while srv.stats().foreign == 0 && t0.elapsed() < Duration::from_secs(5) {
+            assert_eq!(srv.recv_timeout(Duration::from_millis(20)).expect("rx"), None);
+        }
+        let _ = stranger.wait();
+        assert_eq!(srv.stats().foreign, 1, "the stranger's connection was not refused");
+        assert_eq!((srv.stats().connects, srv.stats().rx_frames), (0, 0));
+        let mut ours = CannelloniTcp::connect("cli", &addr).expect("connect");
+        ours.send(&CanFrame::new(0x80, &[4, 0])).expect("send");
+        assert_eq!(
+            srv.recv_timeout(Duration::from_secs(2)).expect("rx"),
+            Some(CanFrame::new(0x80, &[4, 0]))
+        );
+    }
+
+    #[test]
+    fn a_client_whose_server_port_another_user_holds_refuses_naming_it() {
+        let port = TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .expect("a free port")
+            .port();
+        let script = "import socket,sys,time\nl=socket.socket()\nl.bind(('127.0.0.1',int(sys.argv[1])))\nl.listen()\nprint('up',flush=True)\nc,_=l.accept()\nc.sendall(b'CANNELLONIv1')\ntime.sleep(1.0)";
+        let Some(mut stranger) = as_stranger(script, &[port.to_string()]) else {
+            return;
+        };
+        let addr = format!("127.0.0.1:{port}");
+        let mut up = [0u8; 3];
+        let said = stranger.stdout.as_mut().map(|o| o.read_exact(&mut up));
+        assert!(matches!(said, Some(Ok(()))), "the stranger's server did not start");
+        let e = CannelloniTcp::connect("cli", &addr).expect_err("a stranger's server");
+        let _ = stranger.kill();
+        let _ = stranger.wait();
+        let text = e.to_string();
+        assert!(text.contains("uid 65534") && text.contains(&addr), "{text}");
     }
 
     #[test]

@@ -10,12 +10,20 @@
 //! Only the configured peer is heard: a datagram whose source address and
 //! port are not exactly `REMOTE_IP:PORT` is dropped unread and counted in
 //! [`BusStats::foreign`] (any local user can send to a loopback port; none
-//! but the peer may drive the hand or speak for its nodes).
+//! but the peer may drive the hand or speak for its nodes). On loopback the
+//! address is not enough — while the peer restarts, another user can bind
+//! its port — so every datagram's sender is also looked up in the kernel's
+//! socket table ([`dex_runtime::peer`]) and one sent by another user's
+//! socket (or by a socket already closed) is dropped and counted the same
+//! way, before any of its frames is read. A non-loopback peer (a CAN
+//! gateway) is governed by its configured address alone. Binding a port
+//! that another user's socket holds fails, naming the holder.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::os::fd::AsRawFd;
 use std::time::{Duration, Instant};
 
+use dex_runtime::peer::{self, PeerCheck, Transport};
 use heapless::Deque;
 
 use super::codec::{self, Record};
@@ -34,7 +42,11 @@ const RX_QUEUE: usize = 512;
 pub struct CannelloniUdp {
     uri: String,
     socket: UdpSocket,
+    /// The address bound, for the sender lookups.
+    local: SocketAddr,
     remote: SocketAddr,
+    /// Who sent each loopback datagram.
+    check: PeerCheck,
     tx_seq: u8,
     rx_seq: Option<u8>,
     rx: Deque<CanFrame, RX_QUEUE>,
@@ -46,7 +58,7 @@ pub struct CannelloniUdp {
 impl CannelloniUdp {
     /// Binds `local` and sends to `remote`.
     pub fn open(uri: &str, local: SocketAddr, remote: SocketAddr) -> Result<Self, BusError> {
-        let socket = UdpSocket::bind(local).map_err(|e| BusError::io(uri, "bind UDP socket", e))?;
+        let socket = bind(uri, local)?;
         Self::from_socket(uri, socket, remote)
     }
 
@@ -56,10 +68,19 @@ impl CannelloniUdp {
         socket
             .set_nonblocking(true)
             .map_err(|e| BusError::io(uri, "set non-blocking", e))?;
+        let local = socket
+            .local_addr()
+            .map_err(|e| BusError::io(uri, "read the bound address", e))?;
+        let check = PeerCheck::new().map_err(|source| BusError::Peer {
+            uri: uri.to_string(),
+            source,
+        })?;
         Ok(Self {
             uri: uri.to_string(),
             socket,
+            local,
             remote,
+            check,
             tx_seq: 0,
             rx_seq: None,
             rx: Deque::new(),
@@ -137,12 +158,27 @@ impl CannelloniUdp {
         true
     }
 
+    /// Whether the socket that sends from `from` is this user's (always
+    /// true for a non-loopback peer, which the kernel cannot name).
+    fn sent_by_us(&mut self, from: SocketAddr) -> Result<bool, BusError> {
+        self.check
+            .udp_sender(from, self.local)
+            .map(|p| p.admitted())
+            .map_err(|source| BusError::Peer {
+                uri: self.uri.clone(),
+                source,
+            })
+    }
+
     /// Reads every datagram waiting on the socket; true if any arrived.
     fn drain_socket(&mut self) -> Result<bool, BusError> {
         let mut any = false;
         loop {
             match self.socket.recv_from(&mut self.rx_buf) {
                 Ok((_, from)) if from != self.remote => {
+                    self.stats.foreign += 1;
+                }
+                Ok((_, from)) if !self.sent_by_us(from)? => {
                     self.stats.foreign += 1;
                 }
                 Ok((len, _)) => {
@@ -161,6 +197,18 @@ impl CannelloniUdp {
             }
         }
     }
+}
+
+/// Binds the bus's UDP socket at `local`; when the port is taken, the
+/// error names who holds it (another user's socket in particular).
+pub fn bind(uri: &str, local: SocketAddr) -> Result<UdpSocket, BusError> {
+    UdpSocket::bind(local).map_err(|e| {
+        BusError::io(
+            uri,
+            "bind UDP socket",
+            peer::bind_error(Transport::Udp, local, "the CAN bus", e),
+        )
+    })
 }
 
 /// The largest datagram [`encode_datagram`] writes for `send_batch`, bytes.
@@ -326,6 +374,47 @@ mod tests {
         assert_eq!(b.stats().foreign, 5);
         assert_eq!(b.stats().rx_frames, 1);
         assert_eq!(b.stats().corrupt, 0);
+    }
+
+    #[test]
+    fn a_datagram_from_the_peers_address_sent_by_another_users_socket_is_dropped() {
+        if dex_runtime::peer::my_uid() != 0 {
+            eprintln!("skipped: playing another user (setpriv) needs root");
+            return;
+        }
+        let peer_port = UdpSocket::bind("127.0.0.1:0")
+            .and_then(|s| s.local_addr())
+            .expect("a free port")
+            .port();
+        let peer: SocketAddr = format!("127.0.0.1:{peer_port}").parse().expect("addr");
+        let mut bus =
+            CannelloniUdp::open("host", "127.0.0.1:0".parse().expect("addr"), peer).expect("bus");
+        let to = bus.local_addr().expect("addr");
+        let mut raw = [0u8; 32];
+        let n = encode_datagram(0, &[CanFrame::new(0x80, &[1, 0])], &mut raw);
+        // Another user binds the peer's port (the peer is restarting) and
+        // sends a valid datagram from it, then keeps its socket open a moment.
+        let script = "import socket,sys,time\ns=socket.socket(socket.AF_INET,socket.SOCK_DGRAM)\ns.bind(('127.0.0.1',int(sys.argv[1])))\ns.sendto(bytes.fromhex(sys.argv[3]),('127.0.0.1',int(sys.argv[2])))\ntime.sleep(1.0)";
+        let hex: String = raw[..n].iter().map(|b| format!("{b:02x}")).collect();
+        let mut stranger = std::process::Command::new("setpriv")
+            .args(["--reuid=65534", "--regid=65534", "--clear-groups", "/usr/bin/python3", "-c", script])
+            .args([peer_port.to_string(), to.port().to_string(), hex])
+            .spawn()
+            .expect("setpriv");
+        let t0 = Instant::now();
+        while bus.stats().foreign == 0 && t0.elapsed() < Duration::from_secs(5) {
+            assert_eq!(bus.recv_timeout(Duration::from_millis(20)).expect("recv"), None);
+        }
+        let _ = stranger.wait();
+        assert_eq!(bus.stats().foreign, 1, "the stranger's datagram was not refused");
+        assert_eq!(bus.stats().rx_frames, 0);
+        // The peer back on its port is heard.
+        let back = UdpSocket::bind(peer).expect("the peer rebinds");
+        back.send_to(&raw[..n], to).expect("send");
+        assert_eq!(
+            bus.recv_timeout(Duration::from_secs(2)).expect("recv"),
+            Some(CanFrame::new(0x80, &[1, 0]))
+        );
     }
 
     #[test]

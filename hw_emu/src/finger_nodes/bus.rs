@@ -52,7 +52,7 @@ impl NodeBus {
     pub fn open(uri: &str) -> Result<Self, BusError> {
         match BusUri::parse(uri)? {
             BusUri::CannelloniUdp { local, remote } => {
-                let socket = UdpSocket::bind(local).map_err(|e| io(uri, "bind UDP socket", e))?;
+                let socket = udp::bind(uri, local)?;
                 let raw = socket
                     .try_clone()
                     .map_err(|e| io(uri, "clone the UDP socket", e))?;

@@ -24,6 +24,11 @@ pub struct TeleopArgs {
     /// (default 127.0.0.1:3333; another address only when given here).
     #[arg(long, value_name = "ADDR:PORT")]
     pub tuio: Option<SocketAddr>,
+    /// A tracker address or network (`192.0.2.7`, `192.0.2.0/24`) whose
+    /// TUIO a non-loopback --tuio takes, besides the manifest's
+    /// `teleop.tuio_allow` (repeatable).
+    #[arg(long, value_name = "IP[/LEN]")]
+    pub tuio_allow: Vec<super::config::AllowNet>,
     /// Record the TUIO datagrams arriving on --tuio into FILE (until Ctrl-C or --count).
     #[arg(long, value_name = "FILE", conflicts_with = "replay")]
     pub record: Option<PathBuf>,
@@ -64,12 +69,12 @@ impl TeleopArgs {
 /// `--record` / `--replay` a touch trace.
 pub fn run(args: &TeleopArgs, prefix: &str) -> anyhow::Result<()> {
     if let Some(path) = &args.record {
-        return record_cmd(args.addr(), path, args.count);
+        return record_cmd(args.addr(), &args.tuio_allow, path, args.count);
     }
     if let Some(path) = &args.replay {
         return replay_cmd(args.addr(), path);
     }
-    let cfg = match &args.config {
+    let mut cfg = match &args.config {
         Some(path) => crate::launch::manifest::load(path)?
             .manifest
             .teleop
@@ -81,13 +86,19 @@ pub fn run(args: &TeleopArgs, prefix: &str) -> anyhow::Result<()> {
     } else {
         super::run::Output::Status
     };
+    cfg.tuio_allow.extend_from_slice(&args.tuio_allow);
     let realtime = (!args.no_realtime).then_some(args.rt_priority);
     super::run::run(prefix, &args.name, cfg, args.tuio, output, realtime)
 }
 
-fn record_cmd(addr: SocketAddr, path: &Path, count: Option<u64>) -> anyhow::Result<()> {
+fn record_cmd(
+    addr: SocketAddr,
+    allow: &[super::config::AllowNet],
+    path: &Path,
+    count: Option<u64>,
+) -> anyhow::Result<()> {
     let stop = dex_runtime::process::install_termination_handler();
-    let mut listener = TuioListener::bind(addr)?;
+    let mut listener = TuioListener::bind(addr, allow)?;
     let file =
         File::create(path).with_context(|| format!("--record: create {}", path.display()))?;
     let mut writer = TraceWriter::new(BufWriter::new(file))

@@ -8,6 +8,8 @@
 //! | key | default | meaning |
 //! | --- | --- | --- |
 //! | `tuio` | `"127.0.0.1:3333"` | UDP address the TUIO listener binds (another than loopback only when given here or with `--tuio`) |
+//! | `tuio_allow` | `[]` | addresses (`"192.0.2.7"`) or networks (`"192.0.2.0/24"`) whose TUIO is taken on a non-loopback `tuio`; such a `tuio` without it is refused (loopback senders are taken when their socket is this user's) |
+//! | `source_timeout_s` | 2.0 | a TUIO source silent for this long is forgotten when a new one needs its place (the decoder keeps 16) |
 //! | `rate_hz` | 100 | mapper rate when no frame arrives (scrolling, tilt, holding) |
 //! | `stale_s` | 0.1 | no TUIO frame (or attitude) for this long: hold |
 //! | `reacquire_s` | 0.5 | a lifted finger can be re-identified for this long |
@@ -116,6 +118,11 @@ impl StartPose {
 pub struct TeleopConfig {
     #[serde(deserialize_with = "socket_addr")]
     pub tuio: SocketAddr,
+    /// Non-loopback TUIO senders admitted.
+    pub tuio_allow: Vec<AllowNet>,
+    /// A silent TUIO source may be forgotten after this long, s.
+    #[serde(deserialize_with = "positive_s")]
+    pub source_timeout_s: f64,
     #[serde(deserialize_with = "rate")]
     pub rate_hz: u32,
     #[serde(deserialize_with = "positive_s")]
@@ -166,6 +173,8 @@ impl Default for TeleopConfig {
         // are f32); the f64 defaults here are the same decimal numbers.
         Self {
             tuio: DEFAULT_TUIO,
+            tuio_allow: Vec::new(),
+            source_timeout_s: super::tuio::DEFAULT_SOURCE_TIMEOUT_S,
             rate_hz: 100,
             stale_s: m.stale_s,
             reacquire_s: r.reacquire_s,
@@ -212,6 +221,15 @@ impl TeleopConfig {
 
     /// Checks what one key alone cannot (each key's range is checked as it is read).
     pub fn validate(&self) -> Result<(), ConfigError> {
+        if !dex_runtime::peer::is_loopback(self.tuio.ip()) && self.tuio_allow.is_empty() {
+            return Err(ConfigError {
+                key: "tuio".into(),
+                message: format!(
+                    "{} is not a loopback address and `teleop.tuio_allow` is empty: any host that reaches it could drive the robot; name the tablets that may, e.g. tuio_allow = [\"192.0.2.7\", \"192.0.2.0/24\"], or listen on 127.0.0.1",
+                    self.tuio
+                ),
+            });
+        }
         if let Some(max) = self.height_max_m
             && max <= self.height_min_m
         {
@@ -299,6 +317,69 @@ impl TeleopConfig {
             start_targets: (self.first_touch == FirstTouch::Fingertip).then_some(start.tips_m),
         };
         (params, placement)
+    }
+}
+
+/// An address or network whose TUIO a non-loopback listener takes
+/// (`"192.0.2.7"`, `"192.0.2.0/24"`, `"2001:db8::/32"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AllowNet {
+    /// The network's address.
+    pub addr: IpAddr,
+    /// Leading bits that must match (32 or 128 for one address).
+    pub prefix_len: u8,
+}
+
+impl AllowNet {
+    /// Whether `ip` is in the network (an IPv4-mapped IPv6 address counts
+    /// as its IPv4 address).
+    pub fn contains(&self, ip: IpAddr) -> bool {
+        let ip = match ip {
+            IpAddr::V6(v6) => v6.to_ipv4_mapped().map_or(ip, IpAddr::V4),
+            v4 => v4,
+        };
+        let bits = |a: IpAddr| match a {
+            IpAddr::V4(v4) => (u128::from(u32::from(v4)) << 96, 32u32),
+            IpAddr::V6(v6) => (u128::from(v6), 128),
+        };
+        let ((net, width), (got, got_width)) = (bits(self.addr), bits(ip));
+        if width != got_width {
+            return false;
+        }
+        let n = u32::from(self.prefix_len);
+        let mask = if n == 0 { 0 } else { u128::MAX << (128 - n) };
+        net & mask == got & mask
+    }
+}
+
+impl std::str::FromStr for AllowNet {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("expected an IP address like \"192.0.2.7\" or a network like \"192.0.2.0/24\", found {s:?}");
+        let (ip, len) = match s.split_once('/') {
+            Some((ip, len)) => (ip, Some(len)),
+            None => (s, None),
+        };
+        let addr: IpAddr = ip.trim().parse().map_err(|_| bad())?;
+        let max = if addr.is_ipv4() { 32 } else { 128 };
+        let prefix_len = match len {
+            None => max,
+            Some(l) => l.trim().parse::<u8>().ok().filter(|l| *l <= max).ok_or_else(bad)?,
+        };
+        Ok(Self { addr, prefix_len })
+    }
+}
+
+impl std::fmt::Display for AllowNet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.addr, self.prefix_len)
+    }
+}
+
+impl<'de> Deserialize<'de> for AllowNet {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        String::deserialize(d)?.parse().map_err(D::Error::custom)
     }
 }
 
@@ -411,8 +492,8 @@ mod tests {
     #[test]
     fn given_keys_override_the_defaults() {
         let cfg = TeleopConfig::from_toml(
-            "tuio = \"0.0.0.0:4444\"\nrate_hz = 200\nregion_size_m = [0.4, 0.3]\n\
-             region_origin_m = [0.5, -0.1]\nheight_m = 0.1\n",
+            "tuio = \"0.0.0.0:4444\"\ntuio_allow = [\"192.0.2.7\"]\nrate_hz = 200\n\
+             region_size_m = [0.4, 0.3]\nregion_origin_m = [0.5, -0.1]\nheight_m = 0.1\n",
         )
         .unwrap();
         assert_eq!(cfg.tuio.port(), 4444);
@@ -469,6 +550,27 @@ mod tests {
         assert_eq!(p.start_targets, None);
         let e = TeleopConfig::from_toml("first_touch = \"nearest\"").unwrap_err();
         assert!(e.contains("fingertip") && e.contains("absolute"), "{e}");
+    }
+
+    #[test]
+    fn a_lan_listener_needs_an_allow_list() {
+        let e = TeleopConfig::from_toml("tuio = \"0.0.0.0:4444\"\n").unwrap_err();
+        assert!(e.contains("teleop.tuio") && e.contains("tuio_allow = ["), "{e}");
+        let cfg = TeleopConfig::from_toml(
+            "tuio = \"0.0.0.0:4444\"\ntuio_allow = [\"192.0.2.7\", \"198.51.100.0/24\", \"2001:db8::/32\"]\n",
+        )
+        .unwrap();
+        let ip = |s: &str| s.parse::<IpAddr>().unwrap();
+        let admits = |s: &str| cfg.tuio_allow.iter().any(|n| n.contains(ip(s)));
+        assert!(admits("192.0.2.7") && !admits("192.0.2.8"));
+        assert!(admits("198.51.100.200") && !admits("198.51.101.1"));
+        assert!(admits("::ffff:192.0.2.7"), "an IPv4-mapped sender");
+        assert!(admits("2001:db8:1::5") && !admits("2001:db9::1"));
+        for bad in ["\"192.0.2.0/33\"", "\"tablet\"", "\"192.0.2.7/\""] {
+            let e = TeleopConfig::from_toml(&format!("tuio_allow = [{bad}]")).unwrap_err();
+            assert!(e.contains("expected an IP address"), "{bad}: {e}");
+        }
+        assert_eq!(TeleopConfig::default().source_timeout_s, 2.0);
     }
 
     #[test]

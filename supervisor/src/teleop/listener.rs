@@ -1,6 +1,15 @@
 //! The UDP socket TUIO arrives on. It binds loopback by default
 //! ([`super::config::DEFAULT_TUIO_ADDR`]); another address only when the
-//! caller passes one (`--tuio`, the manifest's `teleop.tuio`).
+//! caller passes one (`--tuio`, the manifest's `teleop.tuio`) together with
+//! an allow-list of the trackers' addresses (`teleop.tuio_allow`).
+//!
+//! Who may drive: a datagram from a loopback address is taken only when
+//! the socket that sent it belongs to this user (the kernel's socket table,
+//! [`dex_runtime::peer`]; the web server forwarding a touch page runs as
+//! this user); one from any other address only when the allow-list holds
+//! it. Everything else is dropped before it is decoded and counted
+//! ([`TuioListener::strangers`], `stranger` in `teleop/state` and
+//! `dexctl teleop`).
 //!
 //! The mapper loop waits on "a datagram arrived or the next tick is due":
 //! [`TuioListener::recv_until`] returns the next datagram, or `None` once the
@@ -17,6 +26,10 @@ use std::net::{SocketAddr, UdpSocket};
 use std::os::fd::{AsRawFd, RawFd};
 use std::time::{Duration, Instant};
 
+use dex_runtime::peer::{self, PeerCheck, Transport};
+
+use super::config::AllowNet;
+
 /// Largest datagram accepted (the UDP maximum); longer ones are truncated
 /// by the kernel and then fail to decode, which the decoder counts.
 pub const MAX_DATAGRAM: usize = 65_536;
@@ -25,6 +38,12 @@ pub const MAX_DATAGRAM: usize = 65_536;
 #[derive(Debug)]
 pub struct TuioListener {
     socket: UdpSocket,
+    local: SocketAddr,
+    /// Who sent each loopback datagram.
+    check: PeerCheck,
+    /// The non-loopback senders admitted (empty on a loopback bind).
+    allow: Vec<AllowNet>,
+    strangers: u64,
     buf: Vec<u8>,
 }
 
@@ -38,16 +57,49 @@ pub struct Datagram<'a> {
 }
 
 impl TuioListener {
-    /// Binds `addr` (port 0: an ephemeral port, see [`Self::local_addr`]).
-    pub fn bind(addr: SocketAddr) -> io::Result<Self> {
-        let socket = UdpSocket::bind(addr).map_err(|e| {
-            io::Error::new(e.kind(), format!("cannot bind the TUIO socket {addr}: {e}"))
-        })?;
+    /// Binds `addr` (port 0: an ephemeral port, see [`Self::local_addr`]),
+    /// admitting non-loopback senders in `allow`. A non-loopback `addr`
+    /// without an allow-list is refused: any host of the network could
+    /// drive the robot.
+    pub fn bind(addr: SocketAddr, allow: &[AllowNet]) -> io::Result<Self> {
+        if !peer::is_loopback(addr.ip()) && allow.is_empty() {
+            return Err(io::Error::new(
+                io::ErrorKind::PermissionDenied,
+                format!(
+                    "refusing to listen for TUIO on {addr} with no allow-list: any host that reaches it could drive the robot; name the tablets that may, e.g. `[teleop] tuio_allow = [\"192.0.2.7\", \"192.0.2.0/24\"]` in the manifest (or --tuio-allow 192.0.2.7), or listen on loopback"
+                ),
+            ));
+        }
+        let socket = UdpSocket::bind(addr)
+            .map_err(|e| peer::bind_error(Transport::Udp, addr, "the TUIO socket", e))?;
         socket.set_nonblocking(true)?;
+        let local = socket.local_addr()?;
+        let check = PeerCheck::new().map_err(|e| io::Error::other(e.to_string()))?;
         Ok(Self {
             socket,
+            local,
+            check,
+            allow: allow.to_vec(),
+            strangers: 0,
             buf: vec![0; MAX_DATAGRAM],
         })
+    }
+
+    /// Datagrams dropped unread: sent by another user's socket (or one
+    /// already closed) on loopback, or from an address not allowed.
+    pub fn strangers(&self) -> u64 {
+        self.strangers
+    }
+
+    /// Whether a datagram from `from` may be decoded.
+    fn admitted(&mut self, from: SocketAddr) -> io::Result<bool> {
+        if !peer::is_loopback(from.ip()) {
+            return Ok(self.allow.iter().any(|n| n.contains(from.ip())));
+        }
+        self.check
+            .udp_sender(from, self.local)
+            .map(|p| p.admitted())
+            .map_err(|e| io::Error::other(e.to_string()))
     }
 
     /// The address actually bound.
@@ -61,6 +113,10 @@ impl TuioListener {
     pub fn recv_until(&mut self, deadline: Instant) -> io::Result<Option<Datagram<'_>>> {
         loop {
             match self.socket.recv_from(&mut self.buf) {
+                Ok((_, from)) if !self.admitted(from)? => {
+                    self.strangers += 1;
+                    continue;
+                }
                 Ok((n, from)) => {
                     return Ok(Some(Datagram {
                         bytes: &self.buf[..n],
@@ -121,7 +177,7 @@ mod tests {
     use crate::teleop::tuio::{CursorEvent, TuioDecoder};
 
     fn loopback() -> TuioListener {
-        TuioListener::bind(SocketAddr::from(([127, 0, 0, 1], 0))).unwrap()
+        TuioListener::bind(SocketAddr::from(([127, 0, 0, 1], 0)), &[]).unwrap()
     }
 
     #[test]

@@ -207,7 +207,7 @@ impl Mapper {
             ik,
             checker,
             scene,
-            decoder: TuioDecoder::new(),
+            decoder: TuioDecoder::with_source_timeout(cfg.source_timeout_s),
             registration: Registration::new(cfg.registration()),
             mapping,
             frames: Vec::new(),

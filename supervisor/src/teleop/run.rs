@@ -331,7 +331,7 @@ pub fn run(
     start[..CONVENTIONAL_DOF].copy_from_slice(&actual.q);
     let mut mapper = Mapper::new(robot, &cfg, &start, choice.table_z_m, choice.scene)?;
     let mut listener =
-        TuioListener::bind(cfg.tuio).with_context(|| format!("listen for TUIO on {}", cfg.tuio))?;
+        TuioListener::bind(cfg.tuio, &cfg.tuio_allow).with_context(|| format!("listen for TUIO on {}", cfg.tuio))?;
     eprintln!(
         "dexctl teleop: TUIO on {} ({} Hz); place the thumb first, then index, middle, ring",
         listener.local_addr()?,
@@ -451,7 +451,7 @@ pub fn run(
             None => cx.report(ProcessState::Healthy, ""),
         }
         cx.beat();
-        state.publish(&mapper, &cycle, cycles, drive.publish_failures());
+        state.publish(&mapper, &cycle, cycles, drive.publish_failures(), listener.strangers());
         match output {
             Output::Json => {
                 let woke = Woke {
@@ -461,7 +461,7 @@ pub fn run(
                 };
                 println!(
                     "{}",
-                    json(&mapper, &cycle, cycles, woke, device_error.as_deref())
+                    json(&mapper, &cycle, cycles, woke, device_error.as_deref(), listener.strangers())
                 );
             }
             Output::Status if last_status.elapsed() > Duration::from_millis(200) => {
@@ -470,6 +470,10 @@ pub fn run(
                 let dropped = mapper.decoder().counters().dropped();
                 if dropped > 0 {
                     line.push_str(&format!(" | {dropped} bad TUIO input dropped"));
+                }
+                let strangers = listener.strangers();
+                if strangers > 0 {
+                    line.push_str(&format!(" | {strangers} TUIO datagrams of strangers dropped"));
                 }
                 if let Some(e) = &device_error {
                     line.push_str(&format!(" | device: {e}"));
@@ -487,9 +491,10 @@ pub fn run(
     }
     let c = mapper.decoder().counters();
     eprintln!(
-        "dexctl teleop: {cycles} cycles, {} TUIO frames, {} bad packets dropped, {} publish failures",
+        "dexctl teleop: {cycles} cycles, {} TUIO frames, {} bad packets dropped, {} datagrams of strangers dropped, {} publish failures",
         mapper.decoder().frames_applied(),
         c.dropped(),
+        listener.strangers(),
         drive.publish_failures()
     );
     Ok(())
@@ -546,6 +551,7 @@ fn json(
     n: u64,
     woke: Woke,
     device_error: Option<&str>,
+    strangers: u64,
 ) -> serde_json::Value {
     let tips: Vec<[f64; 3]> = (0..FINGERS)
         .map(|f| {
@@ -572,15 +578,17 @@ fn json(
         "eased": c.eased,
         "device_error": device_error,
         "q": m.q(),
-        "tuio": tuio_json(m),
+        "tuio": tuio_json(m, strangers),
     })
 }
 
 /// The decoder's and the registration's view of the input: frames applied,
-/// bad input dropped (per reason), each source with its current fseq, and
+/// bad input dropped (per reason), datagrams of strangers dropped unread
+/// (`stranger`), sources forgotten to make room, each source with its
+/// current fseq, and
 /// which cursor each registered finger follows and where it is (normalized
 /// surface position, origin top left).
-fn tuio_json(m: &Mapper) -> serde_json::Value {
+fn tuio_json(m: &Mapper, strangers: u64) -> serde_json::Value {
     let d = m.decoder();
     let c = d.counters();
     let sources: Vec<serde_json::Value> = (0..=u16::MAX)
@@ -603,6 +611,8 @@ fn tuio_json(m: &Mapper) -> serde_json::Value {
     serde_json::json!({
         "frames": d.frames_applied(),
         "dropped": c.dropped(),
+        "stranger": strangers,
+        "sources_forgotten": d.sources_forgotten(),
         "counters": {
             "not_osc": c.not_osc,
             "unknown_address": c.unknown_address,

@@ -49,10 +49,18 @@ impl StatePublisher {
     }
 
     /// Publishes cycle number `n` that returned `cycle`; `publish_failures`
-    /// is the drive's count. A failed publish is counted, not fatal (the
+    /// is the drive's count, `strangers` the listener's. A failed publish is counted, not fatal (the
     /// robot does not depend on it).
-    pub fn publish(&mut self, mapper: &Mapper, cycle: &Cycle, n: u64, publish_failures: u64) {
+    pub fn publish(
+        &mut self,
+        mapper: &Mapper,
+        cycle: &Cycle,
+        n: u64,
+        publish_failures: u64,
+        strangers: u64,
+    ) {
         fill(&mut self.sample, mapper, cycle, n, publish_failures);
+        self.sample.stranger = strangers;
         let sent = self
             .publisher
             .loan_uninit()

@@ -200,9 +200,15 @@ pub struct ReplayStats {
     pub max_late: Duration,
 }
 
+/// How long [`replay`] keeps its socket after the last datagram: the
+/// mapper takes a loopback datagram only while the socket that sent it
+/// still exists (`dex_runtime::peer`), so a sender must not close it before
+/// its datagrams are read.
+pub const REPLAY_LINGER: Duration = Duration::from_millis(250);
+
 /// Sends every datagram of `records` to `to` at its recorded time after
 /// the start (real time; waits until each deadline on the monotonic clock,
-/// never sends early).
+/// never sends early), then keeps the socket for [`REPLAY_LINGER`].
 pub fn replay(records: &[TraceRecord], to: SocketAddr) -> io::Result<ReplayStats> {
     let any: std::net::IpAddr = if to.is_ipv4() {
         std::net::Ipv4Addr::UNSPECIFIED.into()
@@ -227,6 +233,7 @@ pub fn replay(records: &[TraceRecord], to: SocketAddr) -> io::Result<ReplayStats
             Err(e) => return Err(io::Error::new(e.kind(), format!("sending to {to}: {e}"))),
         }
     }
+    std::thread::sleep(REPLAY_LINGER);
     Ok(stats)
 }
 

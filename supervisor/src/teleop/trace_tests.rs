@@ -95,7 +95,7 @@ fn the_writer_never_writes_time_backwards() {
 
 #[test]
 fn replay_sends_every_datagram_no_earlier_than_its_time_and_record_keeps_the_spacing() {
-    let mut rx = TuioListener::bind(SocketAddr::from(([127, 0, 0, 1], 0))).unwrap();
+    let mut rx = TuioListener::bind(SocketAddr::from(([127, 0, 0, 1], 0)), &[]).unwrap();
     let to = rx.local_addr().unwrap();
     let trace: Vec<TraceRecord> = (0..5u8)
         .map(|i| TraceRecord {

@@ -25,6 +25,13 @@
 //!   profiles (`/tuio/2Dobj`, `/tuio/2Dblb`, ...) are counted and ignored.
 //! - Memory is bounded: at most [`MAX_SOURCES`] sources and
 //!   [`MAX_CURSORS_PER_SOURCE`] cursors each; the excess is counted.
+//!   A full table never locks a tracker out: a new source takes the place
+//!   of one silent for longer than the source timeout (`teleop.
+//!   source_timeout_s`, default [`DEFAULT_SOURCE_TIMEOUT_S`]; its cursors
+//!   end, as `Removed` events in a frame of their own), or else of the
+//!   longest-silent source that holds no cursor (it loses nothing: its
+//!   next datagram registers it again). Only while every other place holds
+//!   a cursor heard within the timeout is a new source refused.
 //!
 //! `/dexctl/accel fx fy fz` (in g, device axes) is not framed: it updates
 //! [`TuioDecoder::attitude`] as soon as it arrives.
@@ -34,8 +41,11 @@ use rosc::{OscMessage, OscPacket, OscType};
 /// A frame this far (or less) behind the current one is late; farther back
 /// is taken as a restarted tracker.
 pub const LATE_JUMP_BACK: i64 = 100;
-/// Sources kept at once; datagrams of further sources are dropped.
+/// Sources kept at once (the default source included); see the module
+/// documentation for which gives its place to a new one.
 pub const MAX_SOURCES: usize = 16;
+/// How long a source may be silent before it can be forgotten, s.
+pub const DEFAULT_SOURCE_TIMEOUT_S: f64 = 2.0;
 /// Live cursors kept per source.
 pub const MAX_CURSORS_PER_SOURCE: usize = 32;
 /// How far outside 0..1 a coordinate is still clamped rather than rejected.
@@ -217,6 +227,8 @@ struct SourceState {
     pending_alive: Option<Vec<i32>>,
     pending_sets: Vec<PendingSet>,
     cursors: Vec<Cursor>,
+    /// When a message of it last arrived, ns.
+    heard_ns: u64,
 }
 
 /// The decoder: feed it datagrams, read the frames it applies.
@@ -226,6 +238,8 @@ pub struct TuioDecoder {
     attitude: Option<Attitude>,
     counters: DropCounters,
     frames_applied: u64,
+    source_timeout_ns: u64,
+    forgotten: u64,
 }
 
 impl Default for TuioDecoder {
@@ -237,12 +251,24 @@ impl Default for TuioDecoder {
 impl TuioDecoder {
     /// A decoder that has seen nothing (only the default source exists).
     pub fn new() -> Self {
+        Self::with_source_timeout(DEFAULT_SOURCE_TIMEOUT_S)
+    }
+
+    /// A decoder that may forget a source silent for `timeout_s` seconds.
+    pub fn with_source_timeout(timeout_s: f64) -> Self {
         Self {
             sources: vec![SourceState::default()],
             attitude: None,
             counters: DropCounters::default(),
             frames_applied: 0,
+            source_timeout_ns: (timeout_s.max(0.0) * 1e9) as u64,
+            forgotten: 0,
         }
+    }
+
+    /// Sources forgotten so far to make room for new ones.
+    pub fn sources_forgotten(&self) -> u64 {
+        self.forgotten
     }
 
     /// Decodes one datagram that arrived at `now_ns` and appends the frames
@@ -303,7 +329,7 @@ impl TuioDecoder {
         match cmd.as_str() {
             "source" => match args {
                 [OscType::String(name)] => {
-                    *source = self.source_id(name);
+                    *source = self.source_id(name, now_ns, frames);
                     if source.is_none() {
                         self.counters.count(DropReason::TooManySources);
                     }
@@ -326,6 +352,7 @@ impl TuioDecoder {
         now_ns: u64,
         frames: &mut Vec<Frame>,
     ) {
+        self.state(src).heard_ns = now_ns;
         match cmd {
             "alive" => self.alive(src, args),
             "set" => self.set(src, args),
@@ -340,19 +367,53 @@ impl TuioDecoder {
         }
     }
 
-    /// The id of source `name`, registering it if there is room.
-    fn source_id(&mut self, name: &str) -> Option<SourceId> {
+    /// The id of source `name`, registering it if there is room or a
+    /// place can be freed (see the module documentation).
+    fn source_id(&mut self, name: &str, now_ns: u64, frames: &mut Vec<Frame>) -> Option<SourceId> {
         if let Some(i) = self.sources.iter().position(|s| s.name == name) {
+            self.sources[i].heard_ns = now_ns;
             return u16::try_from(i).ok().map(SourceId);
         }
-        if self.sources.len() >= MAX_SOURCES {
-            return None;
-        }
-        self.sources.push(SourceState {
+        let fresh = SourceState {
             name: name.to_string(),
+            heard_ns: now_ns,
             ..SourceState::default()
-        });
-        u16::try_from(self.sources.len() - 1).ok().map(SourceId)
+        };
+        if self.sources.len() < MAX_SOURCES {
+            self.sources.push(fresh);
+            return u16::try_from(self.sources.len() - 1).ok().map(SourceId);
+        }
+        let i = self.place_to_free(now_ns)?;
+        let id = SourceId(u16::try_from(i).ok()?);
+        let old = std::mem::replace(&mut self.sources[i], fresh);
+        self.forgotten += 1;
+        if !old.cursors.is_empty() {
+            frames.push(Frame {
+                source: id,
+                fseq: old.current_frame.unwrap_or(0),
+                now_ns,
+                events: old.cursors.into_iter().map(CursorEvent::Removed).collect(),
+            });
+        }
+        Some(id)
+    }
+
+    /// The place a new source may take: the longest-silent source silent
+    /// past the timeout, else the longest-silent one without a cursor
+    /// (never the default source, whose id bundles without a `source`
+    /// message use).
+    fn place_to_free(&self, now_ns: u64) -> Option<usize> {
+        let silent = |s: &SourceState| now_ns.saturating_sub(s.heard_ns);
+        let oldest = |pick: &dyn Fn(&SourceState) -> bool| {
+            self.sources
+                .iter()
+                .enumerate()
+                .skip(1)
+                .filter(|(_, s)| pick(s))
+                .max_by_key(|(_, s)| silent(s))
+                .map(|(i, _)| i)
+        };
+        oldest(&|s| silent(s) > self.source_timeout_ns).or_else(|| oldest(&|s| s.cursors.is_empty()))
     }
 
     fn state(&mut self, source: SourceId) -> &mut SourceState {

@@ -390,6 +390,64 @@ fn sources_beyond_the_limit_are_dropped_and_counted() {
     assert_eq!(dec.frames_applied(), (MAX_SOURCES - 1) as u64);
 }
 
+/// One frame of `source` with `sets` (alive = their sessions) at `at_ns`.
+fn frame_at(dec: &mut TuioDecoder, source: &str, sets: &[SetArgs], at_ns: u64) -> Vec<Frame> {
+    let alive: Vec<i32> = sets.iter().map(|s| s.session).collect();
+    let mut frames = Vec::new();
+    dec.feed(&cursor_bundle(Some(source), &alive, sets, 1), at_ns, &mut frames);
+    frames
+}
+
+const S: u64 = 1_000_000_000;
+
+#[test]
+fn a_source_silent_past_the_timeout_gives_its_place_and_its_cursors_end() {
+    let mut dec = TuioDecoder::with_source_timeout(2.0);
+    // 15 named sources (the default source holds the 16th place), each
+    // with a cursor; the first is heard last at 0 s, the others keep on.
+    for i in 0..MAX_SOURCES - 1 {
+        frame_at(&mut dec, &format!("spoof{i}@x"), &[SetArgs::at(1, 0.5, 0.5)], 0);
+    }
+    for i in 1..MAX_SOURCES - 1 {
+        frame_at(&mut dec, &format!("spoof{i}@x"), &[SetArgs::at(1, 0.5, 0.5)], S);
+    }
+    let tracker = [SetArgs::at(7, 0.2, 0.3)];
+    // Within the timeout every place holds a live cursor: refused.
+    assert!(frame_at(&mut dec, "pad@10.0.0.2", &tracker, 19 * S / 10).is_empty());
+    assert_eq!(dec.counters().too_many_sources, 1);
+    // Past it, the silent source is forgotten: its cursor ends first, then
+    // the tracker's frame applies in the same datagram.
+    let frames = frame_at(&mut dec, "pad@10.0.0.2", &tracker, 21 * S / 10);
+    assert_eq!(frames.len(), 2, "{frames:?}");
+    assert!(matches!(frames[0].events[..], [CursorEvent::Removed(c)] if c.key.session == 1));
+    assert!(matches!(frames[1].events[..], [CursorEvent::Added(c)] if c.key.session == 7));
+    assert_eq!(frames[0].source, frames[1].source, "the tracker took the freed place");
+    assert_eq!(dec.source_name(frames[1].source), Some("pad@10.0.0.2"));
+    assert_eq!(dec.sources_forgotten(), 1);
+    assert_eq!(dec.cursors().count(), MAX_SOURCES - 1);
+}
+
+#[test]
+fn sources_holding_no_cursor_never_lock_a_tracker_out() {
+    let mut dec = TuioDecoder::with_source_timeout(2.0);
+    // 64 sources each sending one datagram (a source, an empty alive, an
+    // fseq), as a probe or a stranger's flood would, all at once.
+    for i in 0..64 {
+        frame_at(&mut dec, &format!("spoof{i}@x"), &[], 1_000 + i);
+    }
+    assert_eq!(dec.counters().too_many_sources, 0, "each took a cursor-less place");
+    // A real tracker right after, with no time passing, gets a place.
+    let frames = frame_at(&mut dec, "pad@10.0.0.2", &[SetArgs::at(7, 0.2, 0.3)], 1_100);
+    assert!(matches!(frames[..], [ref f] if matches!(f.events[..], [CursorEvent::Added(_)])), "{frames:?}");
+    // And keeps it while it holds a cursor: 64 more sources do not take it.
+    for i in 64..128 {
+        frame_at(&mut dec, &format!("spoof{i}@x"), &[], 1_200 + i);
+    }
+    assert!(dec.cursors().any(|c| c.key.session == 7));
+    let pad = dec.cursors().find(|c| c.key.session == 7).map(|c| c.key.source);
+    assert_eq!(pad.and_then(|s| dec.source_name(s)), Some("pad@10.0.0.2"));
+}
+
 #[test]
 fn accel_updates_the_attitude_at_once() {
     let mut dec = TuioDecoder::new();
