@@ -354,17 +354,18 @@ pub fn as_stranger(script: &str, args: &[&str]) -> Option<Command> {
 }
 
 /// A stranger's UDP sender for [`as_stranger`]: binds `127.0.0.1:PORT`
-/// (argv[1], 0 for any), prints `bound PORT`, then sends each hex datagram
-/// of file argv[3] to `127.0.0.1:argv[2]`, `argv[4]` ms apart, `argv[5]`
-/// rounds, and prints `sent N`.
+/// (argv[1], 0 for any), prints `bound PORT`, then sends the hex datagrams
+/// argv[5…] (arguments: a test's files are not the stranger's to read) to
+/// `127.0.0.1:argv[2]`, `argv[3]` ms apart, `argv[4]` rounds, prints
+/// `sent N`, and keeps its socket a moment.
 pub const STRANGER_UDP_SENDER: &str = r#"
 import socket, sys, time
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.bind(("127.0.0.1", int(sys.argv[1])))
 print("bound", s.getsockname()[1], flush=True)
 to = ("127.0.0.1", int(sys.argv[2]))
-grams = [bytes.fromhex(l) for l in open(sys.argv[3]).read().split()]
-gap, rounds, n = float(sys.argv[4]) / 1000, int(sys.argv[5]), 0
+gap, rounds, n = float(sys.argv[3]) / 1000, int(sys.argv[4]), 0
+grams = [bytes.fromhex(g) for g in sys.argv[5:]]
 for _ in range(rounds):
     for g in grams:
         try:
@@ -373,6 +374,7 @@ for _ in range(rounds):
             pass
         time.sleep(gap)
 print("sent", n, flush=True)
+time.sleep(0.3)
 "#;
 
 /// Bytes as the lower-case hex [`STRANGER_UDP_SENDER`] reads.

@@ -149,18 +149,16 @@ fn a_stranger_squatting_hand_ctls_port_during_its_restart_moves_nothing_and_is_n
             dex_tests::hex(&buf[..n])
         })
         .collect();
-    let file = rig.dir.path().join("squat.hex");
-    std::fs::write(&file, grams.join("\n")).expect("datagrams");
     let before = rig.emu()[1].q_rad;
     // hand_ctl dies; its port is free until it comes back.
     let mut hand = rig.hand.take().expect("hand_ctl");
     hand.signal(nix::sys::signal::Signal::SIGKILL);
     assert!(hand.wait_exit(Duration::from_secs(5)).is_some());
     let (host, nodes) = (rig.host_port.to_string(), rig.node_port.to_string());
-    let Some(mut cmd) = dex_tests::as_stranger(
-        dex_tests::STRANGER_UDP_SENDER,
-        &[&host, &nodes, &file.display().to_string(), "1", "150"],
-    ) else {
+    let mut args = vec![host.clone(), nodes, "1".into(), "150".into()];
+    args.extend(grams);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let Some(mut cmd) = dex_tests::as_stranger(dex_tests::STRANGER_UDP_SENDER, &args) else {
         return;
     };
     let out = rig.dir.path().join("squatter.out");

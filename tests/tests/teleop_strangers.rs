@@ -49,14 +49,10 @@ fn another_users_tuio_moves_nothing_and_is_counted_as_stranger() {
     let teleop = Teleop::start(&set, dir.path());
     let mut hand = HandWatch::open(&set.prefix);
     let before = hand.desired(THUMB);
-    let file = dir.path().join("stroke.hex");
-    let grams: Vec<String> = (1..=100).map(|i| hex(&stroke(SRC, i))).collect();
-    std::fs::write(&file, grams.join("\n")).expect("datagrams");
-    let port = teleop.addr.port().to_string();
-    let Some(mut cmd) = dex_tests::as_stranger(
-        dex_tests::STRANGER_UDP_SENDER,
-        &["0", &port, &file.display().to_string(), "10", "1"],
-    ) else {
+    let mut args = vec!["0".to_string(), teleop.addr.port().to_string(), "10".into(), "1".into()];
+    args.extend((1..=100).map(|i| hex(&stroke(SRC, i))));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let Some(mut cmd) = dex_tests::as_stranger(dex_tests::STRANGER_UDP_SENDER, &args) else {
         return;
     };
     let out = cmd.output().expect("run the stranger");
