@@ -47,7 +47,10 @@ fn main() {
     let mut check = PeerCheck::new().expect("the kernel's socket diagnostics");
     let tx = UdpSocket::bind("127.0.0.1:0").expect("tx");
     let rx = UdpSocket::bind("127.0.0.1:0").expect("rx");
-    let (from, to) = (tx.local_addr().expect("addr"), rx.local_addr().expect("addr"));
+    let (from, to) = (
+        tx.local_addr().expect("addr"),
+        rx.local_addr().expect("addr"),
+    );
     report(
         "UDP sender, ours",
         time(calls, || {

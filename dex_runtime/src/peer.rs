@@ -137,7 +137,9 @@ pub enum PeerError {
 pub fn is_loopback(ip: IpAddr) -> bool {
     match ip {
         IpAddr::V4(v4) => v4.is_loopback(),
-        IpAddr::V6(v6) => v6.is_loopback() || v6.to_ipv4_mapped().is_some_and(|v4| v4.is_loopback()),
+        IpAddr::V6(v6) => {
+            v6.is_loopback() || v6.to_ipv4_mapped().is_some_and(|v4| v4.is_loopback())
+        }
     }
 }
 
@@ -239,7 +241,12 @@ impl PeerCheck {
         self.judge(Transport::Tcp, remote, local)
     }
 
-    fn judge(&mut self, t: Transport, at: SocketAddr, other: SocketAddr) -> Result<Peer, PeerError> {
+    fn judge(
+        &mut self,
+        t: Transport,
+        at: SocketAddr,
+        other: SocketAddr,
+    ) -> Result<Peer, PeerError> {
         if !is_loopback(at.ip()) {
             return Ok(Peer::Remote);
         }
@@ -448,7 +455,11 @@ pub fn holder(t: Transport, at: SocketAddr) -> Option<Holder> {
 fn process_with_socket(inode: u32) -> Option<(u32, String)> {
     let needle = format!("socket:[{inode}]");
     for entry in std::fs::read_dir("/proc").ok()?.flatten() {
-        let Some(pid) = entry.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+        let Some(pid) = entry
+            .file_name()
+            .to_str()
+            .and_then(|s| s.parse::<u32>().ok())
+        else {
             continue;
         };
         let Ok(fds) = std::fs::read_dir(entry.path().join("fd")) else {
@@ -471,7 +482,10 @@ fn process_with_socket(inode: u32) -> Option<(u32, String)> {
 /// role (`the hand bus`, `the TUIO socket`).
 pub fn bind_error(t: Transport, at: SocketAddr, what: &str, e: io::Error) -> io::Error {
     if e.kind() != io::ErrorKind::AddrInUse {
-        return io::Error::new(e.kind(), format!("cannot bind {what} to {} {at}: {e}", t.name()));
+        return io::Error::new(
+            e.kind(),
+            format!("cannot bind {what} to {} {at}: {e}", t.name()),
+        );
     }
     let msg = match holder(t, at) {
         Some(h) if h.uid != my_uid() => format!(
@@ -509,7 +523,11 @@ mod tests {
             .lookup(Transport::Udp, from, to)
             .expect("lookup")
             .expect("found");
-        assert_eq!(owner.inode, inode_of(&tx), "the sender's socket, not the receiver's");
+        assert_eq!(
+            owner.inode,
+            inode_of(&tx),
+            "the sender's socket, not the receiver's"
+        );
         assert_eq!(owner.uid, my_uid());
         assert_eq!(check.udp_sender(from, to).expect("judge"), Peer::Ours);
         drop(tx);

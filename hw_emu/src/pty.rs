@@ -110,10 +110,16 @@ fn make_private(slave: &TTYPort, device: &Path) -> Result<(), String> {
     let meta = std::fs::metadata(device).map_err(|e| format!("stat: {e}"))?;
     let me = dex_runtime::peer::my_uid();
     if meta.uid() != me {
-        return Err(format!("owned by uid {}, not by this user (uid {me})", meta.uid()));
+        return Err(format!(
+            "owned by uid {}, not by this user (uid {me})",
+            meta.uid()
+        ));
     }
     if meta.mode() & 0o077 != 0 {
-        return Err(format!("mode {:o}, open to group or others", meta.mode() & 0o7777));
+        return Err(format!(
+            "mode {:o}, open to group or others",
+            meta.mode() & 0o7777
+        ));
     }
     Ok(())
 }

@@ -114,7 +114,10 @@ fn a_stranger_racing_for_a_starting_sets_files_is_refused_every_one() {
     );
     let set = EmulatedSet::up_as(&prefix, "models/worlds/default.toml");
     let (st, status_out, err) = run("dexctl", &["status"], &set.prefix);
-    assert!(st.success(), "the set is not up beside the racer: {status_out}{err}");
+    assert!(
+        st.success(),
+        "the set is not up beside the racer: {status_out}{err}"
+    );
     drop(set);
     let _ = racer.kill();
     let _ = racer.wait();
@@ -126,6 +129,9 @@ fn a_stranger_racing_for_a_starting_sets_files_is_refused_every_one() {
     );
     let eacces = format!("errno {}", libc::EACCES);
     for l in &opened {
-        assert!(l.ends_with(&eacces), "a stranger opened a file of the set: {l}\n{lines}");
+        assert!(
+            l.ends_with(&eacces),
+            "a stranger opened a file of the set: {l}\n{lines}"
+        );
     }
 }

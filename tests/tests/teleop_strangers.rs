@@ -49,7 +49,12 @@ fn another_users_tuio_moves_nothing_and_is_counted_as_stranger() {
     let teleop = Teleop::start(&set, dir.path());
     let mut hand = HandWatch::open(&set.prefix);
     let before = hand.desired(THUMB);
-    let mut args = vec!["0".to_string(), teleop.addr.port().to_string(), "10".into(), "1".into()];
+    let mut args = vec![
+        "0".to_string(),
+        teleop.addr.port().to_string(),
+        "10".into(),
+        "1".into(),
+    ];
     args.extend((1..=100).map(|i| hex(&stroke(SRC, i))));
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let Some(mut cmd) = dex_tests::as_stranger(dex_tests::STRANGER_UDP_SENDER, &args) else {
@@ -57,18 +62,37 @@ fn another_users_tuio_moves_nothing_and_is_counted_as_stranger() {
     };
     let out = cmd.output().expect("run the stranger");
     let said = String::from_utf8_lossy(&out.stdout);
-    assert!(said.contains("sent 100"), "the stranger: {said}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        said.contains("sent 100"),
+        "the stranger: {said}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let counted = wait_until(Duration::from_secs(5), || {
         teleop
             .last()
             .is_some_and(|l| l["tuio"]["stranger"].as_u64() == Some(100))
     });
     let last = teleop.last().expect("a line");
-    assert!(counted, "the mapper counted {} of 100 strangers' datagrams", last["tuio"]);
-    assert_eq!(last["tuio"]["frames"], 0, "a stranger's frame was applied: {}", last["tuio"]);
-    assert!(fingers(&last).is_empty(), "a stranger's touch registered: {}", last["tuio"]);
+    assert!(
+        counted,
+        "the mapper counted {} of 100 strangers' datagrams",
+        last["tuio"]
+    );
+    assert_eq!(
+        last["tuio"]["frames"], 0,
+        "a stranger's frame was applied: {}",
+        last["tuio"]
+    );
+    assert!(
+        fingers(&last).is_empty(),
+        "a stranger's touch registered: {}",
+        last["tuio"]
+    );
     let c = change(before, hand.desired(THUMB));
-    assert!(c < 1e-6, "the thumb's target moved {c} rad on a stranger's TUIO");
+    assert!(
+        c < 1e-6,
+        "the thumb's target moved {c} rad on a stranger's TUIO"
+    );
 
     // The same stroke from this user drives the thumb.
     replay(&records("ours@127.0.0.1"), teleop.addr).expect("replay");
@@ -90,7 +114,10 @@ fn a_lan_tuio_address_without_an_allow_list_is_refused_saying_how_to_allow_a_tab
     let prefix = dex_tests::unique_prefix("tlan");
     let _guard = dex_tests::PrefixGuard(prefix.clone());
     let (st, out, err) = dex_tests::run("dexctl", &["teleop", "--tuio", "0.0.0.0:0"], &prefix);
-    assert!(!st.success(), "a LAN listener without an allow-list started: {out}{err}");
+    assert!(
+        !st.success(),
+        "a LAN listener without an allow-list started: {out}{err}"
+    );
     assert!(
         err.contains("tuio_allow = [\"192.0.2.7\"") && err.contains("0.0.0.0:0"),
         "the refusal does not say how to allow a tablet: {err}"
@@ -120,16 +147,26 @@ fn sixty_four_sources_do_not_lock_out_a_tracker_that_drives_within_2_s() {
     std::thread::sleep(Duration::from_millis(300));
     let after = hand.desired(THUMB);
     let (lines, _) = teleop.stop();
-    let drove = lines.iter().find(|l| {
-        l["moved"] == true && fingers(l).iter().any(|(_, source, _)| source == TRACKER)
-    });
+    let drove = lines
+        .iter()
+        .find(|l| l["moved"] == true && fingers(l).iter().any(|(_, source, _)| source == TRACKER));
     let last = lines.last().expect("lines");
     let Some(drove) = drove else {
         panic!("the tracker never drove: {}", last["tuio"]);
     };
     let after_s = (drove["t_ns"].as_u64().expect("t_ns") - t0) as f64 * 1e-9;
-    assert!(after_s < 2.0, "the tracker drove {after_s:.2} s after it started");
+    assert!(
+        after_s < 2.0,
+        "the tracker drove {after_s:.2} s after it started"
+    );
     let c = change(before, after);
-    assert!(c > 0.005, "the tracker's stroke moved the thumb's target {c} rad");
-    assert_eq!(last["tuio"]["counters"]["too_many_sources"], 0, "{}", last["tuio"]);
+    assert!(
+        c > 0.005,
+        "the tracker's stroke moved the thumb's target {c} rad"
+    );
+    assert_eq!(
+        last["tuio"]["counters"]["too_many_sources"], 0,
+        "{}",
+        last["tuio"]
+    );
 }

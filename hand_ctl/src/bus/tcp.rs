@@ -90,10 +90,12 @@ fn other_end(check: &mut PeerCheck, uri: &str, stream: &TcpStream) -> Result<Pee
         .peer_addr()
         .and_then(|r| stream.local_addr().map(|l| (r, l)))
         .map_err(|e| BusError::io(uri, "read the connection's addresses", e))?;
-    check.tcp_peer(remote, local).map_err(|source| BusError::Peer {
-        uri: uri.to_string(),
-        source,
-    })
+    check
+        .tcp_peer(remote, local)
+        .map_err(|source| BusError::Peer {
+            uri: uri.to_string(),
+            source,
+        })
 }
 
 fn peer_check(uri: &str) -> Result<PeerCheck, BusError> {
@@ -521,7 +523,14 @@ mod tests {
             return None;
         }
         let child = std::process::Command::new("setpriv")
-            .args(["--reuid=65534", "--regid=65534", "--clear-groups", "/usr/bin/python3", "-c", script])
+            .args([
+                "--reuid=65534",
+                "--regid=65534",
+                "--clear-groups",
+                "/usr/bin/python3",
+                "-c",
+                script,
+            ])
             .args(args)
             .stdout(std::process::Stdio::piped())
             .spawn()
@@ -536,17 +545,28 @@ mod tests {
         // A stranger connects, sends a valid banner and frame, and waits.
         let mut frame = [0u8; 16];
         let n = codec::put(&CanFrame::new(0x80, &[3, 0]), &mut frame);
-        let bytes: String = BANNER.iter().chain(&frame[..n]).map(|b| format!("{b:02x}")).collect();
+        let bytes: String = BANNER
+            .iter()
+            .chain(&frame[..n])
+            .map(|b| format!("{b:02x}"))
+            .collect();
         let script = "import socket,sys,time\ns=socket.create_connection(('127.0.0.1',int(sys.argv[1])))\ns.sendall(bytes.fromhex(sys.argv[2]))\ntime.sleep(1.0)";
         let Some(mut stranger) = as_stranger(script, &[port.to_string(), bytes]) else {
             return;
         };
         let t0 = Instant::now();
         while srv.stats().foreign == 0 && t0.elapsed() < Duration::from_secs(5) {
-            assert_eq!(srv.recv_timeout(Duration::from_millis(20)).expect("rx"), None);
+            assert_eq!(
+                srv.recv_timeout(Duration::from_millis(20)).expect("rx"),
+                None
+            );
         }
         let _ = stranger.wait();
-        assert_eq!(srv.stats().foreign, 1, "the stranger's connection was not refused");
+        assert_eq!(
+            srv.stats().foreign,
+            1,
+            "the stranger's connection was not refused"
+        );
         assert_eq!((srv.stats().connects, srv.stats().rx_frames), (0, 0));
         let mut ours = CannelloniTcp::connect("cli", &addr).expect("connect");
         ours.send(&CanFrame::new(0x80, &[4, 0])).expect("send");
@@ -569,7 +589,10 @@ mod tests {
         let addr = format!("127.0.0.1:{port}");
         let mut up = [0u8; 3];
         let said = stranger.stdout.as_mut().map(|o| o.read_exact(&mut up));
-        assert!(matches!(said, Some(Ok(()))), "the stranger's server did not start");
+        assert!(
+            matches!(said, Some(Ok(()))),
+            "the stranger's server did not start"
+        );
         let e = CannelloniTcp::connect("cli", &addr).expect_err("a stranger's server");
         let _ = stranger.kill();
         let _ = stranger.wait();

@@ -397,16 +397,30 @@ mod tests {
         let script = "import socket,sys,time\ns=socket.socket(socket.AF_INET,socket.SOCK_DGRAM)\ns.bind(('127.0.0.1',int(sys.argv[1])))\ns.sendto(bytes.fromhex(sys.argv[3]),('127.0.0.1',int(sys.argv[2])))\ntime.sleep(1.0)";
         let hex: String = raw[..n].iter().map(|b| format!("{b:02x}")).collect();
         let mut stranger = std::process::Command::new("setpriv")
-            .args(["--reuid=65534", "--regid=65534", "--clear-groups", "/usr/bin/python3", "-c", script])
+            .args([
+                "--reuid=65534",
+                "--regid=65534",
+                "--clear-groups",
+                "/usr/bin/python3",
+                "-c",
+                script,
+            ])
             .args([peer_port.to_string(), to.port().to_string(), hex])
             .spawn()
             .expect("setpriv");
         let t0 = Instant::now();
         while bus.stats().foreign == 0 && t0.elapsed() < Duration::from_secs(5) {
-            assert_eq!(bus.recv_timeout(Duration::from_millis(20)).expect("recv"), None);
+            assert_eq!(
+                bus.recv_timeout(Duration::from_millis(20)).expect("recv"),
+                None
+            );
         }
         let _ = stranger.wait();
-        assert_eq!(bus.stats().foreign, 1, "the stranger's datagram was not refused");
+        assert_eq!(
+            bus.stats().foreign,
+            1,
+            "the stranger's datagram was not refused"
+        );
         assert_eq!(bus.stats().rx_frames, 0);
         // The peer back on its port is heard.
         let back = UdpSocket::bind(peer).expect("the peer rebinds");

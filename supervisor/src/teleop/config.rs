@@ -356,7 +356,11 @@ impl std::str::FromStr for AllowNet {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("expected an IP address like \"192.0.2.7\" or a network like \"192.0.2.0/24\", found {s:?}");
+        let bad = || {
+            format!(
+                "expected an IP address like \"192.0.2.7\" or a network like \"192.0.2.0/24\", found {s:?}"
+            )
+        };
         let (ip, len) = match s.split_once('/') {
             Some((ip, len)) => (ip, Some(len)),
             None => (s, None),
@@ -365,7 +369,12 @@ impl std::str::FromStr for AllowNet {
         let max = if addr.is_ipv4() { 32 } else { 128 };
         let prefix_len = match len {
             None => max,
-            Some(l) => l.trim().parse::<u8>().ok().filter(|l| *l <= max).ok_or_else(bad)?,
+            Some(l) => l
+                .trim()
+                .parse::<u8>()
+                .ok()
+                .filter(|l| *l <= max)
+                .ok_or_else(bad)?,
         };
         Ok(Self { addr, prefix_len })
     }
@@ -555,7 +564,10 @@ mod tests {
     #[test]
     fn a_lan_listener_needs_an_allow_list() {
         let e = TeleopConfig::from_toml("tuio = \"0.0.0.0:4444\"\n").unwrap_err();
-        assert!(e.contains("teleop.tuio") && e.contains("tuio_allow = ["), "{e}");
+        assert!(
+            e.contains("teleop.tuio") && e.contains("tuio_allow = ["),
+            "{e}"
+        );
         let cfg = TeleopConfig::from_toml(
             "tuio = \"0.0.0.0:4444\"\ntuio_allow = [\"192.0.2.7\", \"198.51.100.0/24\", \"2001:db8::/32\"]\n",
         )

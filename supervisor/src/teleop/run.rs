@@ -330,8 +330,8 @@ pub fn run(
     let mut start = vec![0.0; robot.dof()];
     start[..CONVENTIONAL_DOF].copy_from_slice(&actual.q);
     let mut mapper = Mapper::new(robot, &cfg, &start, choice.table_z_m, choice.scene)?;
-    let mut listener =
-        TuioListener::bind(cfg.tuio, &cfg.tuio_allow).with_context(|| format!("listen for TUIO on {}", cfg.tuio))?;
+    let mut listener = TuioListener::bind(cfg.tuio, &cfg.tuio_allow)
+        .with_context(|| format!("listen for TUIO on {}", cfg.tuio))?;
     eprintln!(
         "dexctl teleop: TUIO on {} ({} Hz); place the thumb first, then index, middle, ring",
         listener.local_addr()?,
@@ -451,7 +451,13 @@ pub fn run(
             None => cx.report(ProcessState::Healthy, ""),
         }
         cx.beat();
-        state.publish(&mapper, &cycle, cycles, drive.publish_failures(), listener.strangers());
+        state.publish(
+            &mapper,
+            &cycle,
+            cycles,
+            drive.publish_failures(),
+            listener.strangers(),
+        );
         match output {
             Output::Json => {
                 let woke = Woke {
@@ -461,7 +467,14 @@ pub fn run(
                 };
                 println!(
                     "{}",
-                    json(&mapper, &cycle, cycles, woke, device_error.as_deref(), listener.strangers())
+                    json(
+                        &mapper,
+                        &cycle,
+                        cycles,
+                        woke,
+                        device_error.as_deref(),
+                        listener.strangers()
+                    )
                 );
             }
             Output::Status if last_status.elapsed() > Duration::from_millis(200) => {
@@ -473,7 +486,9 @@ pub fn run(
                 }
                 let strangers = listener.strangers();
                 if strangers > 0 {
-                    line.push_str(&format!(" | {strangers} TUIO datagrams of strangers dropped"));
+                    line.push_str(&format!(
+                        " | {strangers} TUIO datagrams of strangers dropped"
+                    ));
                 }
                 if let Some(e) = &device_error {
                     line.push_str(&format!(" | device: {e}"));

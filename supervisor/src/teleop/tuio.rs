@@ -413,7 +413,8 @@ impl TuioDecoder {
                 .max_by_key(|(_, s)| silent(s))
                 .map(|(i, _)| i)
         };
-        oldest(&|s| silent(s) > self.source_timeout_ns).or_else(|| oldest(&|s| s.cursors.is_empty()))
+        oldest(&|s| silent(s) > self.source_timeout_ns)
+            .or_else(|| oldest(&|s| s.cursors.is_empty()))
     }
 
     fn state(&mut self, source: SourceId) -> &mut SourceState {

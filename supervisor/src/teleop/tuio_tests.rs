@@ -394,7 +394,11 @@ fn sources_beyond_the_limit_are_dropped_and_counted() {
 fn frame_at(dec: &mut TuioDecoder, source: &str, sets: &[SetArgs], at_ns: u64) -> Vec<Frame> {
     let alive: Vec<i32> = sets.iter().map(|s| s.session).collect();
     let mut frames = Vec::new();
-    dec.feed(&cursor_bundle(Some(source), &alive, sets, 1), at_ns, &mut frames);
+    dec.feed(
+        &cursor_bundle(Some(source), &alive, sets, 1),
+        at_ns,
+        &mut frames,
+    );
     frames
 }
 
@@ -406,10 +410,20 @@ fn a_source_silent_past_the_timeout_gives_its_place_and_its_cursors_end() {
     // 15 named sources (the default source holds the 16th place), each
     // with a cursor; the first is heard last at 0 s, the others keep on.
     for i in 0..MAX_SOURCES - 1 {
-        frame_at(&mut dec, &format!("spoof{i}@x"), &[SetArgs::at(1, 0.5, 0.5)], 0);
+        frame_at(
+            &mut dec,
+            &format!("spoof{i}@x"),
+            &[SetArgs::at(1, 0.5, 0.5)],
+            0,
+        );
     }
     for i in 1..MAX_SOURCES - 1 {
-        frame_at(&mut dec, &format!("spoof{i}@x"), &[SetArgs::at(1, 0.5, 0.5)], S);
+        frame_at(
+            &mut dec,
+            &format!("spoof{i}@x"),
+            &[SetArgs::at(1, 0.5, 0.5)],
+            S,
+        );
     }
     let tracker = [SetArgs::at(7, 0.2, 0.3)];
     // Within the timeout every place holds a live cursor: refused.
@@ -421,7 +435,10 @@ fn a_source_silent_past_the_timeout_gives_its_place_and_its_cursors_end() {
     assert_eq!(frames.len(), 2, "{frames:?}");
     assert!(matches!(frames[0].events[..], [CursorEvent::Removed(c)] if c.key.session == 1));
     assert!(matches!(frames[1].events[..], [CursorEvent::Added(c)] if c.key.session == 7));
-    assert_eq!(frames[0].source, frames[1].source, "the tracker took the freed place");
+    assert_eq!(
+        frames[0].source, frames[1].source,
+        "the tracker took the freed place"
+    );
     assert_eq!(dec.source_name(frames[1].source), Some("pad@10.0.0.2"));
     assert_eq!(dec.sources_forgotten(), 1);
     assert_eq!(dec.cursors().count(), MAX_SOURCES - 1);
@@ -435,16 +452,26 @@ fn sources_holding_no_cursor_never_lock_a_tracker_out() {
     for i in 0..64 {
         frame_at(&mut dec, &format!("spoof{i}@x"), &[], 1_000 + i);
     }
-    assert_eq!(dec.counters().too_many_sources, 0, "each took a cursor-less place");
+    assert_eq!(
+        dec.counters().too_many_sources,
+        0,
+        "each took a cursor-less place"
+    );
     // A real tracker right after, with no time passing, gets a place.
     let frames = frame_at(&mut dec, "pad@10.0.0.2", &[SetArgs::at(7, 0.2, 0.3)], 1_100);
-    assert!(matches!(frames[..], [ref f] if matches!(f.events[..], [CursorEvent::Added(_)])), "{frames:?}");
+    assert!(
+        matches!(frames[..], [ref f] if matches!(f.events[..], [CursorEvent::Added(_)])),
+        "{frames:?}"
+    );
     // And keeps it while it holds a cursor: 64 more sources do not take it.
     for i in 64..128 {
         frame_at(&mut dec, &format!("spoof{i}@x"), &[], 1_200 + i);
     }
     assert!(dec.cursors().any(|c| c.key.session == 7));
-    let pad = dec.cursors().find(|c| c.key.session == 7).map(|c| c.key.source);
+    let pad = dec
+        .cursors()
+        .find(|c| c.key.session == 7)
+        .map(|c| c.key.source);
     assert_eq!(pad.and_then(|s| dec.source_name(s)), Some("pad@10.0.0.2"));
 }
 

@@ -18,9 +18,8 @@ fn watch(fd: i32, dir: &Path, dirs: &mut Vec<(i32, PathBuf)>) {
         return;
     };
     // SAFETY: a valid inotify descriptor and NUL-terminated path.
-    let wd = unsafe {
-        libc::inotify_add_watch(fd, c.as_ptr(), libc::IN_CREATE | libc::IN_MOVED_TO)
-    };
+    let wd =
+        unsafe { libc::inotify_add_watch(fd, c.as_ptr(), libc::IN_CREATE | libc::IN_MOVED_TO) };
     if wd >= 0 {
         dirs.push((wd, dir.to_path_buf()));
         // Directories already there (iceoryx2's per-kind subdirectories).
@@ -103,7 +102,10 @@ fn main() {
             let verdict = if r >= 0 {
                 "ok".to_string()
             } else {
-                format!("errno {}", std::io::Error::last_os_error().raw_os_error().unwrap_or(0))
+                format!(
+                    "errno {}",
+                    std::io::Error::last_os_error().raw_os_error().unwrap_or(0)
+                )
             };
             let _ = writeln!(out, "{} {verdict}", path.display());
             let _ = out.flush();
