@@ -137,7 +137,7 @@ fn check_channels(doc: &Value) {
         ("arm/state", "dex.ArmState.v2"),
         ("system/health", "dex.Health.v2"),
         ("emu/world", "dex.WorldState.v3"),
-        ("teleop/state", "dex.TeleopState.v1"),
+        ("teleop/state", "dex.TeleopState.v2"),
         ("dial/timeline", "dex.DialTimeline.v1"),
     ];
     for (topic, schema) in names {
