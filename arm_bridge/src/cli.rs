@@ -37,8 +37,8 @@ pub struct ArmArgs {
     pub json: bool,
     /// Longest wait for the request to end, s; the request is then
     /// cancelled (ABORT) unless --detach.
-    #[arg(long, global = true, default_value_t = 120.0)]
-    pub timeout_s: f64,
+    #[arg(long, global = true, default_value = "120", allow_negative_numbers = true, value_parser = dex_runtime::duration::seconds)]
+    pub timeout_s: Duration,
     /// On the timeout (or Ctrl-C), leave the request running instead of
     /// cancelling it with ABORT.
     #[arg(long, global = true)]
@@ -274,7 +274,7 @@ pub fn run(args: &ArmArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     let ipc = Ipc::open("dexctl", prefix).context("open shared memory")?;
     let states = ipc.subscriber::<ArmState>(&services::ARM_STATE)?;
     let started = Instant::now();
-    let timeout = Duration::from_secs_f64(args.timeout_s.max(0.1));
+    let timeout = args.timeout_s;
     let deadline = started + timeout;
     let id = shm_layout::RequestId::fresh();
     let Some(cmd) = request(args, id)? else {

@@ -41,12 +41,12 @@ pub struct Args {
     /// `arm/state` publication rate, Hz.
     #[arg(long, default_value_t = 50.0)]
     pub state_hz: f64,
-    /// `WHERE` polling period when the arm is idle, ms.
-    #[arg(long, default_value_t = 200)]
-    pub where_ms: u64,
+    /// `WHERE` polling period when the arm is idle, ms (at most 60000; less than 20 polls every 20).
+    #[arg(long, default_value = "200", value_parser = |s: &str| dex_runtime::duration::Spec::MILLIS.at_most_s(60.0).parse(s))]
+    pub where_ms: Duration,
     /// Longest a motion or program may take before it counts as lost, s.
-    #[arg(long, default_value_t = 300.0)]
-    pub motion_timeout_s: f64,
+    #[arg(long, default_value = "300", value_parser = |s: &str| dex_runtime::duration::Spec::SECONDS.at_most_s(86_400.0).parse(s))]
+    pub motion_timeout_s: Duration,
 }
 
 /// Runs the bridge process until SIGINT/SIGTERM.
@@ -55,8 +55,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         port: args.port,
         baud: args.baud,
         state_hz: args.state_hz,
-        where_period: Duration::from_millis(args.where_ms.max(20)),
-        motion_timeout: Duration::from_secs_f64(args.motion_timeout_s.clamp(1.0, 86_400.0)),
+        where_period: args.where_ms.max(Duration::from_millis(20)),
+        motion_timeout: args.motion_timeout_s.max(Duration::from_secs(1)),
         command_timeout: Duration::from_secs(3),
     };
     process::run(cfg, &args.prefix)

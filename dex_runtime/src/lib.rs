@@ -3,6 +3,8 @@
 //!
 //! - [`client`]: what a one-shot client watches while its request is
 //!   pending (the device restarting or falling silent, signals, its timeout);
+//! - [`duration`]: the one parser of durations given on a command line or
+//!   in a manifest (finite, above 0 or from 0, bounded);
 //! - [`ipc`]: the iceoryx2 node, per-prefix configuration, typed
 //!   publish/subscribe and event ports, and the file-permission checks of a
 //!   prefix;
@@ -21,6 +23,7 @@
 //! that is the same in every process lives here, once.
 
 pub mod client;
+pub mod duration;
 pub mod ipc;
 pub mod process;
 pub mod rundir;

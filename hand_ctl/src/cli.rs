@@ -31,8 +31,8 @@ pub struct HandArgs {
     pub json: bool,
     /// Give up waiting for the outcome after this long, s; the primitive is
     /// then cancelled (the hand holds) unless --detach.
-    #[arg(long, global = true, default_value_t = 30.0)]
-    pub timeout_s: f64,
+    #[arg(long, global = true, default_value = "30", allow_negative_numbers = true, value_parser = dex_runtime::duration::seconds)]
+    pub timeout_s: Duration,
     /// On the timeout (or Ctrl-C), leave the primitive running instead of
     /// cancelling it.
     #[arg(long, global = true)]
@@ -48,7 +48,7 @@ pub enum HandCmd {
         /// Pose name (`open_hand`, `3_fing_preshape`, …).
         name: String,
         /// Trajectory duration, s (0: GOTO).
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        #[arg(long, default_value = "0", allow_negative_numbers = true, value_parser = request_duration)]
         duration_s: f64,
     },
     /// GOTO MOVE of finger F to joint angles in centidegrees.
@@ -63,7 +63,7 @@ pub enum HandCmd {
         #[arg(allow_negative_numbers = true)]
         j3: i32,
         /// Trajectory duration, s (0: GOTO, the target at once).
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        #[arg(long, default_value = "0", allow_negative_numbers = true, value_parser = request_duration)]
         duration_s: f64,
     },
     /// GRASP WITH FORCE: close JMASK until every tendon pair of TMASK is over THRESHOLD (cN).
@@ -74,7 +74,7 @@ pub enum HandCmd {
         threshold: f64,
         /// Fail if the grasp has not completed after this long, s (0: the
         /// servo's limit, 10 s).
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        #[arg(long, default_value = "0", allow_negative_numbers = true, value_parser = request_duration)]
         duration_s: f64,
     },
     /// GUARDED MOVE of finger F that stops on KIND contact (position, force, tactile).
@@ -90,7 +90,7 @@ pub enum HandCmd {
         #[arg(allow_negative_numbers = true)]
         j3: i32,
         /// Duration of the move, s.
-        #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+        #[arg(long, default_value = "2", allow_negative_numbers = true, value_parser = request_duration)]
         duration_s: f64,
         /// Contact threshold (mm for position, cN for force; default: the servo's).
         #[arg(long, allow_negative_numbers = true)]
@@ -100,7 +100,7 @@ pub enum HandCmd {
     Limp {
         mask: String,
         /// How long, s (0: until the next request).
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        #[arg(long, default_value = "0", allow_negative_numbers = true, value_parser = request_duration)]
         duration_s: f64,
     },
     /// Hold the measured position (the nodes hold it themselves, CONTROL mode 2).
@@ -121,16 +121,14 @@ fn num(x: f64) -> String {
     }
 }
 
-/// `value` as a duration option: a finite number of seconds, 0 up to the servo's limit.
-fn check_duration(name: &str, value: f64) -> anyhow::Result<()> {
-    let max = crate::servo::MAX_DURATION_S;
-    if !value.is_finite() || !(0.0..=max).contains(&value) {
-        bail!(
-            "{name} {}: expected a number of seconds from 0 to {max}",
-            num(value)
-        );
-    }
-    Ok(())
+/// A request's `--duration-s`: seconds from 0 (what 0 means is the
+/// primitive's) up to the servo's limit, as a number for the request.
+fn request_duration(text: &str) -> Result<f64, dex_runtime::duration::DurationError> {
+    dex_runtime::duration::Spec::SECONDS
+        .or_zero()
+        .at_most_s(crate::servo::MAX_DURATION_S)
+        .parse(text)
+        .map(|d| d.as_secs_f64())
 }
 
 /// `value` as a threshold in `unit`: a finite number over 0, at most `max`.
@@ -168,7 +166,6 @@ pub fn build(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
 fn build_unchecked(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
     Ok(match cmd {
         HandCmd::Pose { name, duration_s } => {
-            check_duration("--duration-s", *duration_s)?;
             let kind = if *duration_s > 0.0 {
                 HandCommandKind::TrajectoryPose
             } else {
@@ -193,7 +190,6 @@ fn build_unchecked(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
             if *finger > 3 {
                 bail!("finger {finger}: fingers are 0 (thumb) to 3 (ring)");
             }
-            check_duration("--duration-s", *duration_s)?;
             let kind = if *duration_s > 0.0 {
                 HandCommandKind::TrajectoryJoint
             } else {
@@ -213,7 +209,6 @@ fn build_unchecked(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
         } => {
             let max_cn = crate::servo::MAX_FORCE_THRESHOLD_N * 100.0;
             check_threshold("threshold", *threshold, "cN", max_cn)?;
-            check_duration("--duration-s", *duration_s)?;
             let mut c = HandCommand::new(0, HandCommandKind::Grasp);
             c.joint_mask = parse_mask(jmask)?;
             c.tendon_mask = parse_mask(tmask)?;
@@ -237,7 +232,6 @@ fn build_unchecked(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
             let contact = ContactKind::from_name(kind).with_context(|| {
                 format!("contact kind {kind:?}: expected position, force or tactile")
             })?;
-            check_duration("--duration-s", *duration_s)?;
             if let Some(t) = threshold {
                 match contact {
                     ContactKind::Position => check_threshold(
@@ -267,7 +261,6 @@ fn build_unchecked(cmd: &HandCmd) -> anyhow::Result<HandCommand> {
             c
         }
         HandCmd::Limp { mask, duration_s } => {
-            check_duration("--duration-s", *duration_s)?;
             let mut c = HandCommand::new(0, HandCommandKind::Limp);
             c.joint_mask = parse_mask(mask)?;
             c.duration_s = *duration_s;
@@ -475,12 +468,7 @@ pub fn run(args: &HandArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     } else {
         OnGiveUp::Cancel
     };
-    let status = send_and_wait_with(
-        prefix,
-        cmd,
-        Duration::from_secs_f64(args.timeout_s.max(0.1)),
-        on_give_up,
-    )?;
+    let status = send_and_wait_with(prefix, cmd, args.timeout_s, on_give_up)?;
     if args.json {
         println!("{}", status_json(&status));
     } else {
@@ -527,7 +515,7 @@ mod tests {
         ] {
             let c = Cli::try_parse_from(argv).unwrap_or_else(|e| panic!("{argv:?}: {e}"));
             assert!(c.hand.json, "{argv:?}");
-            assert_eq!(c.hand.timeout_s, 5.0);
+            assert_eq!(c.hand.timeout_s, Duration::from_secs(5));
             assert!(
                 matches!(c.hand.command, HandCmd::Pose { ref name, .. } if name == "open_hand")
             );
@@ -600,40 +588,41 @@ mod tests {
             (&["--threshold", "-1"][..], "--threshold -1"),
             (&["--threshold", "inf"][..], "--threshold inf"),
             (&["--threshold", "1e300"][..], "--threshold 1e300"),
-            (&["--duration-s", "NaN"][..], "--duration-s NaN"),
-            (&["--duration-s", "1e300"][..], "--duration-s 1e300"),
-            (&["--duration-s", "-2"][..], "--duration-s -2"),
         ] {
             let argv: Vec<&str> = guarded.iter().chain(extra).copied().collect();
             let e = parsed(&argv).expect_err(&format!("{argv:?} accepted"));
             let text = format!("{e:#}");
             assert!(text.starts_with(names), "{argv:?}: {text}");
         }
+        // Durations are refused by the command line's one duration parser,
+        // which names the flag and the value.
+        let goto = ["hand", "goto", "1", "0", "0", "0", "0"];
+        let grasp = ["hand", "grasp", "0x0040", "0x0020", "300"];
+        for (argv, flag, value) in [
+            (&guarded[..], "--duration-s", "NaN"),
+            (&guarded[..], "--duration-s", "1e300"),
+            (&guarded[..], "--duration-s", "-2"),
+            (&grasp[..], "--duration-s", "inf"),
+            (&["hand", "pose", "fist"][..], "--duration-s", "NaN"),
+            (&["hand", "limp", "0x0020"][..], "--duration-s", "-1"),
+            (&goto[..], "--duration-s", "601"),
+            (&goto[..], "--timeout-s", "1e300"),
+            (&goto[..], "--timeout-s", "NaN"),
+            (&goto[..], "--timeout-s", "-1"),
+            (&goto[..], "--timeout-s", "0"),
+        ] {
+            let argv: Vec<&str> = argv.iter().chain(&[flag, value]).copied().collect();
+            let e = parsed(&argv).expect_err(&format!("{argv:?} accepted"));
+            let text = format!("{e:#}");
+            assert!(
+                text.contains(&format!("invalid value '{value}' for '{flag} "))
+                    && text.contains("expected a number of seconds"),
+                "{argv:?}: {text}"
+            );
+        }
         for argv in [
             &["hand", "grasp", "0x0040", "0x0020", "NaN"][..],
             &["hand", "grasp", "0x0040", "0x0020", "-300"][..],
-            &[
-                "hand",
-                "grasp",
-                "0x0040",
-                "0x0020",
-                "300",
-                "--duration-s",
-                "inf",
-            ][..],
-            &["hand", "pose", "fist", "--duration-s", "NaN"][..],
-            &["hand", "limp", "0x0020", "--duration-s", "-1"][..],
-            &[
-                "hand",
-                "goto",
-                "1",
-                "0",
-                "0",
-                "0",
-                "0",
-                "--duration-s",
-                "1e300",
-            ][..],
         ] {
             let e = parsed(argv).expect_err(&format!("{argv:?} accepted"));
             assert!(!format!("{e:#}").starts_with("clap"), "{argv:?}: {e:#}");

@@ -79,7 +79,7 @@ pub struct Args {
     /// A `stream` target not refreshed for longer than this holds, ms
     /// (rounded up to whole servo cycles; the teleoperation mapper
     /// refreshes every 10 ms).
-    #[arg(long, default_value_t = 1000.0 * servo::STREAM_STALE_S)]
+    #[arg(long, default_value_t = 1000.0 * servo::STREAM_STALE_S, value_parser = |s: &str| dex_runtime::duration::Spec::MILLIS.at_most_s(1.0).parse(s).map(|d| d.as_secs_f64() * 1000.0))]
     pub stream_stale_ms: f64,
     /// Bus bit rate, bit/s (for the bus-load figure).
     #[arg(long, default_value_t = 1_000_000)]
@@ -149,12 +149,6 @@ impl Lifecycle for HandProcess {
             anyhow::bail!(
                 "--rate-hz {} is out of range: use 1..2000 (the bus carries about 435 at 1 Mbit/s)",
                 args.rate_hz
-            );
-        }
-        if !(args.stream_stale_ms > 0.0 && args.stream_stale_ms <= 1000.0) {
-            anyhow::bail!(
-                "--stream-stale-ms {} is out of range: use more than 0 and at most 1000",
-                args.stream_stale_ms
             );
         }
         let (robot, poses) = load_model(&args.model, &args.poses)?;

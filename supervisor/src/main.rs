@@ -68,8 +68,8 @@ enum Command {
         #[arg(long)]
         count: Option<u64>,
         /// Fail if no sample arrives for this many seconds.
-        #[arg(long)]
-        timeout: Option<f64>,
+        #[arg(long, allow_negative_numbers = true, value_parser = dex_runtime::duration::seconds)]
+        timeout: Option<Duration>,
     },
     /// Print the emulated world's objects and outcome.
     World {
@@ -180,7 +180,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                         service,
                         json,
                         count,
-                        timeout: timeout.map(Duration::from_secs_f64),
+                        timeout,
                     },
                 )),
                 Command::World { json } => ok(world_cmd::world(&prefix, json)),

@@ -90,7 +90,7 @@ fn diagnostics_as_json_carry_code_position_and_message() {
 fn dry_run_exits_zero_and_reports_every_occurrence() {
     let args = RunArgs {
         file: script("light_bulb.dial"),
-        tick_ms: Some(20),
+        tick_ms: Some(std::time::Duration::from_millis(20)),
         dry_run: true,
         json: false,
         models: models(),

@@ -25,8 +25,8 @@ pub struct TactileArgs {
     #[arg(long)]
     pub count: Option<u64>,
     /// Give up when no scan arrives for this long, s.
-    #[arg(long, default_value_t = 5.0)]
-    pub timeout: f64,
+    #[arg(long, default_value = "5", allow_negative_numbers = true, value_parser = dex_runtime::duration::seconds)]
+    pub timeout: Duration,
     /// Heat-map full scale, counts (0: each pad's own maximum).
     #[arg(long, default_value_t = 2000.0)]
     pub scale: f32,
@@ -39,7 +39,7 @@ pub fn run(args: &TactileArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     install_termination_handler();
     let ipc = Ipc::open("dexctl", prefix).context("dexctl tactile: shared memory")?;
     let subscriber = ipc.subscriber::<TactileScan>(&services::TACTILE_SCAN)?;
-    let timeout = Duration::from_secs_f64(args.timeout.max(0.1));
+    let timeout = args.timeout;
     let mut last = Instant::now();
     let mut last_draw: Option<Instant> = None;
     let mut seen = 0u64;
@@ -55,7 +55,7 @@ pub fn run(args: &TactileArgs, prefix: &str) -> anyhow::Result<ExitCode> {
             if last.elapsed() > timeout {
                 anyhow::bail!(
                     "no tactile/scan sample for {:.1} s on prefix {prefix:?}: is tactile_ctl running (dexctl up, or tactile_ctl --port …)?",
-                    args.timeout
+                    timeout.as_secs_f64()
                 );
             }
             std::thread::sleep(Duration::from_millis(2));

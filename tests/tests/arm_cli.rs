@@ -17,7 +17,7 @@ fn args(cmd: ArmCmd) -> ArmArgs {
     ArmArgs {
         cmd,
         json: false,
-        timeout_s: 60.0,
+        timeout_s: Duration::from_secs(60),
         detach: false,
     }
 }

@@ -81,7 +81,7 @@ fn dexctl_hand_exits_non_zero_on_failure_and_the_candump_log_has_every_frame() {
             duration_s: 0.0,
         },
         json: true,
-        timeout_s: 10.0,
+        timeout_s: std::time::Duration::from_secs(10),
         detach: false,
     };
     assert_eq!(
@@ -94,7 +94,7 @@ fn dexctl_hand_exits_non_zero_on_failure_and_the_candump_log_has_every_frame() {
             duration_s: 0.0,
         },
         json: false,
-        timeout_s: 10.0,
+        timeout_s: std::time::Duration::from_secs(10),
         detach: false,
     };
     assert_eq!(

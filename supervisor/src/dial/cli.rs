@@ -69,8 +69,8 @@ pub struct RunArgs {
     /// The script.
     pub file: PathBuf,
     /// Tick period in ms (overrides `@tick`; default 100).
-    #[arg(long)]
-    pub tick_ms: Option<u64>,
+    #[arg(long, value_parser = dex_runtime::duration::millis)]
+    pub tick_ms: Option<Duration>,
     /// Run against a simulated clock and backend: no devices, no waiting.
     #[arg(long)]
     pub dry_run: bool,
@@ -158,7 +158,7 @@ pub fn run(args: &RunArgs, prefix: &str) -> anyhow::Result<ExitCode> {
         Err(code) => return Ok(code),
     };
     let opts = Options {
-        tick_override: args.tick_ms.map(Duration::from_millis),
+        tick_override: args.tick_ms,
         ..Options::default()
     };
     // A closed stdout (`dexctl run … | head`) must not panic in the middle

@@ -331,6 +331,9 @@ const CAN_SCHEMES: &[&str] = &[
 const DEVICES: &[&str] = &["hand", "tactile", "arm"];
 const FILTERS: &[&str] = &["median", "mean", "none"];
 const BAUDS: &[u32] = &[300, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200];
+/// What `supervisor.startup_timeout_s` accepts (the one duration parser's words).
+const STARTUP_TIMEOUT: dex_runtime::duration::Spec =
+    dex_runtime::duration::Spec::SECONDS.at_most_s(3600.0);
 
 /// Checks the addresses and ports of a CAN URI whose scheme is known:
 /// ports 1 to 65535, IP addresses that parse, an interface name for
@@ -451,15 +454,8 @@ impl Loaded {
             ));
         }
         let st = &m.supervisor.startup_timeout_s;
-        if !(st.get_ref().is_finite() && *st.get_ref() > 0.0 && *st.get_ref() <= 3600.0) {
-            return Err(self.at(
-                "supervisor.startup_timeout_s",
-                st,
-                format!(
-                    "expected a number of seconds above 0 and at most 3600, found {}",
-                    st.get_ref()
-                ),
-            ));
+        if let Err(e) = STARTUP_TIMEOUT.check(*st.get_ref()) {
+            return Err(self.at("supervisor.startup_timeout_s", st, e.to_string()));
         }
         let sup = &m.supervisor;
         self.range(

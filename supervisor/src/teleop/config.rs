@@ -348,9 +348,22 @@ macro_rules! ranged {
     )*};
 }
 
+/// `[teleop]` durations (s), read by the one duration parser.
+const TELEOP_SECONDS: dex_runtime::duration::Spec =
+    dex_runtime::duration::Spec::SECONDS.at_most_s(10.0);
+
+fn positive_s<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    TELEOP_SECONDS.deserialize(d).map(|t| t.as_secs_f64())
+}
+
+fn nonneg_s<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    TELEOP_SECONDS
+        .or_zero()
+        .deserialize(d)
+        .map(|t| t.as_secs_f64())
+}
+
 ranged! {
-    positive_s: 0.0, true, 10.0, " s";
-    nonneg_s: 0.0, false, 10.0, " s";
     fraction: 0.0, false, 1.0, " (normalized surface units)";
     scale: 0.0, true, 10.0, "";
     yaw: -360.0, false, 360.0, " degrees";

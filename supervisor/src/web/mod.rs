@@ -73,12 +73,19 @@ pub struct WebArgs {
     /// be sent (the page stopped reading: a frozen tab, a tablet gone out
     /// of range), s: its task and send buffer are freed, and the page, if
     /// it lives, reconnects.
-    #[arg(long, value_name = "SECS", env = "DEX_WEB_STALL_TIMEOUT_S", default_value_t = DEFAULT_STALL_TIMEOUT_S)]
+    #[arg(long, value_name = "SECS", env = "DEX_WEB_STALL_TIMEOUT_S", default_value_t = DEFAULT_STALL_TIMEOUT_S, value_parser = stall_timeout)]
     pub stall_timeout_s: f64,
 }
 
 /// The default `--stall-timeout-s`.
 pub const DEFAULT_STALL_TIMEOUT_S: f64 = 15.0;
+/// What `--stall-timeout-s` accepts.
+const STALL_TIMEOUT: dex_runtime::duration::Spec =
+    dex_runtime::duration::Spec::SECONDS.at_most_s(3600.0);
+
+fn stall_timeout(text: &str) -> Result<f64, dex_runtime::duration::DurationError> {
+    STALL_TIMEOUT.parse(text).map(|d| d.as_secs_f64())
+}
 
 /// What a server needs, resolved and checked.
 #[derive(Debug, Clone)]
@@ -126,16 +133,15 @@ impl WebArgs {
                 .map_or(crate::teleop::config::DEFAULT_TUIO, |t| t.tuio),
             (None, None) => crate::teleop::config::DEFAULT_TUIO,
         };
-        let s = self.stall_timeout_s;
-        if !(s.is_finite() && (0.1..=3600.0).contains(&s)) {
-            anyhow::bail!("--stall-timeout-s {s}: expected seconds from 0.1 to 3600, e.g. 15");
-        }
+        let stall = STALL_TIMEOUT
+            .check(self.stall_timeout_s)
+            .map_err(|e| anyhow::anyhow!("--stall-timeout-s: {e}"))?;
         Ok(WebOptions {
             bind,
             token,
             tuio,
             name: self.name.clone(),
-            stall_timeout: Duration::from_secs_f64(s),
+            stall_timeout: stall,
         })
     }
 }
