@@ -481,6 +481,13 @@ impl Servo {
         bits
     }
 
+    /// Whether finger `f` is inside the grace of a clear and its node still
+    /// reports a bit it is held for that the clear went out for.
+    fn clear_unconfirmed(&self, f: usize, inputs: &Inputs) -> bool {
+        self.cycle <= self.clear_until[f]
+            && inputs.fault_bits[f] & self.cleared_bits[f] & HOLD_BITS != 0
+    }
+
     /// Fingers whose planned motions are paused.
     pub fn paused(&self) -> FingerMask {
         self.paused

@@ -118,14 +118,25 @@ impl Servo {
             ik_full_solves: &mut self.ik_full_solves,
         };
         let end = t.prim.step(&mut view, inputs, &mut t.status);
-        self.judge_end(t, end)
+        self.judge_end(t, end, inputs)
     }
 
     /// The outcome a task ends with, as its primitive's, unless a finger of
     /// it held for its node is still held (the motion did not do what was
     /// asked: it fails and says which finger held), and noting a joint the
     /// tendon force limit held (a goto that did not arrive says it itself).
-    fn judge_end(&self, t: &mut Task, mut end: Option<End>) -> Option<End> {
+    ///
+    /// A motion that arrives while a finger of it still reports the bits
+    /// its clear went out for (inside [`super::CLEAR_GRACE_S`]: the node has
+    /// not yet shown the condition gone) does not end: it waits for the
+    /// grace to pass, when bits still reported hold the finger and the
+    /// motion fails naming them, as a longer motion does.
+    fn judge_end(&self, t: &mut Task, mut end: Option<End>, inputs: &Inputs) -> Option<End> {
+        if matches!(end, Some((Outcome::Reached, _)))
+            && t.fingers.iter().any(|f| self.clear_unconfirmed(f, inputs))
+        {
+            return None;
+        }
         let faulted = t.fingers.and(self.frozen);
         if !faulted.is_empty()
             && let Some((outcome, note)) = &end

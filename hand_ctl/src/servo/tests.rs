@@ -880,6 +880,78 @@ fn a_goto_beyond_the_joint_limits_says_it_was_clamped() {
 }
 
 #[test]
+fn a_goto_beyond_the_limits_at_several_joints_names_every_one() {
+    let mut p = Plant::new();
+    let mut s = servo(&p);
+    let mut c = cmd(58, HandCommandKind::Goto);
+    c.finger_mask = 0b0110;
+    c.target_rad = [
+        [9.0; 4],
+        [0.0, 0.3, 3.0, 3.0],
+        [-3.0, 0.3, 0.3, 0.3],
+        [9.0; 4],
+    ];
+    s.accept(&c, &p.inputs());
+    let done = run_until_done(&mut s, &mut p, 58, 500);
+    assert_eq!(done.outcome, Outcome::Reached.as_u8(), "{:?}", done.message);
+    assert_eq!(
+        done.message.as_str(),
+        "arrived; clamped to limits: f1 j23, f2 j0"
+    );
+    // All sixteen fit in the message, whatever note comes before.
+    let mut c = cmd(59, HandCommandKind::TrajectoryJoint);
+    c.target_rad = [[9.0; 4]; 4];
+    c.duration_s = 0.1;
+    s.accept(&c, &p.inputs());
+    let done = run_until_done(&mut s, &mut p, 59, 500);
+    assert_eq!(
+        done.message.as_str(),
+        "trajectory ended; clamped to limits: f0 j0123, f1 j0123, f2 j0123, f3 j0123"
+    );
+}
+
+#[test]
+fn a_goto_that_arrives_inside_the_clear_grace_is_held_and_fails_naming_the_bits() {
+    let mut p = Plant::new();
+    p.bits[1] = fault_bit::OVER_FORCE | fault_bit::JOINT_LIMIT;
+    let mut s = servo(&p);
+    // To where finger 1 is: without the grace it arrives in the first cycle.
+    let mut c = cmd(60, HandCommandKind::Goto);
+    c.finger_mask = 0b0010;
+    c.target_rad[1] = p.q[1];
+    s.accept(&c, &p.inputs());
+    assert_eq!(s.take_clear().bits(), 0b0010);
+    // The node goes on reporting the bits: the goto is held, then fails.
+    let done = run_until_done(&mut s, &mut p, 60, 400);
+    assert_eq!(done.outcome, Outcome::Failed.as_u8(), "{:?}", done.message);
+    assert_eq!(
+        done.message.as_str(),
+        "finger 1 faulted and held (over-force (bit 1), joint limit (bit 2)); the others: arrived"
+    );
+    assert_eq!(done.finger_outcome[1], Outcome::Failed.as_u8());
+    assert_eq!(
+        s.finger_flags(1).held_for,
+        fault_bit::OVER_FORCE | fault_bit::JOINT_LIMIT
+    );
+    assert_eq!(s.finger_flags(1).frozen, 1);
+    let grace = (CLEAR_GRACE_S * s.config().rate_hz).round() as u64;
+    assert!(
+        done.ended_cycle - done.accepted_cycle >= grace,
+        "ended {} cycles after it was accepted, inside the {grace}-cycle grace",
+        done.ended_cycle - done.accepted_cycle
+    );
+    // The same goto on a node whose bits go when cleared arrives.
+    let mut c = cmd(61, HandCommandKind::Goto);
+    c.finger_mask = 0b0010;
+    c.target_rad[1] = p.q[1];
+    s.accept(&c, &p.inputs());
+    p.bits[1] = 0;
+    let done = run_until_done(&mut s, &mut p, 61, 400);
+    assert_eq!(done.outcome, Outcome::Reached.as_u8(), "{:?}", done.message);
+    assert_eq!(done.message.as_str(), "arrived");
+}
+
+#[test]
 fn a_goto_held_by_the_tendon_limit_says_so() {
     let mut p = Plant::new();
     let mut s = servo(&p);

@@ -22,7 +22,7 @@ use kinematics::Robot;
 use nalgebra::Point3;
 use shm_layout::hand::RequestStatus;
 use shm_layout::hand::{ContactKind, FingerJoints, HandCommand, HandCommandKind, Outcome};
-use shm_layout::{FINGERS, FingerMask, JOINTS_PER_FINGER};
+use shm_layout::{FINGERS, FingerMask, JOINTS_PER_FINGER, JointMask};
 
 use super::trajectory::JointTrajectory;
 use super::{Inputs, Msg, ServoConfig, msg, push_cut};
@@ -241,7 +241,6 @@ impl Primitive {
 
     /// The fingers a primitive of `kind` built from `cmd` drives.
     pub(crate) fn fingers(&self, kind: HandCommandKind, cmd: &HandCommand) -> FingerMask {
-        use shm_layout::JointMask;
         match kind {
             HandCommandKind::Hold
             | HandCommandKind::Relax
@@ -297,23 +296,37 @@ impl Primitive {
     }
 }
 
-/// A target moved inside a joint limit: finger, joint, the limit (rad).
+/// The targets a request gave beyond the joint limits, moved inside them:
+/// every such joint, and the first one's limit (rad) for the one-joint note.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Clamp {
-    finger: u8,
-    joint: u8,
-    to_rad: f64,
+    joints: JointMask,
+    first_to_rad: f64,
 }
 
 impl Clamp {
-    /// "finger 1 joint 2 target clamped to 100.0°".
+    /// One joint: "finger 1 joint 2 target clamped to its limit 100.0°";
+    /// several, each named by finger and joint digits (all sixteen fit
+    /// after any note): "clamped to limits: f1 j23, f2 j0".
     fn note(&self) -> Msg {
-        msg(format_args!(
-            "finger {} joint {} target clamped to its limit {:.1}°",
-            self.finger,
-            self.joint,
-            self.to_rad.to_degrees()
-        ))
+        let mut joints = self.joints.iter();
+        if let (Some((f, j)), None) = (joints.next(), joints.next()) {
+            return msg(format_args!(
+                "finger {f} joint {j} target clamped to its limit {:.1}°",
+                self.first_to_rad.to_degrees()
+            ));
+        }
+        let mut m = msg(format_args!("clamped to limits:"));
+        let mut last_finger = None;
+        for (f, j) in self.joints.iter() {
+            if last_finger != Some(f) {
+                let sep = if last_finger.is_some() { "," } else { "" };
+                push_cut(&mut m, &msg(format_args!("{sep} f{f} j")));
+                last_finger = Some(f);
+            }
+            push_cut(&mut m, &msg(format_args!("{j}")));
+        }
+        m
     }
 }
 
@@ -335,15 +348,15 @@ fn clamp_targets(t: &FingerJoints, limits: &Limits) -> Result<FingerJoints, Msg>
     clamp_targets_noting(t, limits, FingerMask::ALL).map(|(t, _)| t)
 }
 
-/// The targets inside the joint limits, and the first target of the fingers
-/// of `mask` that had to be moved there.
+/// The targets inside the joint limits, and every target of the fingers of
+/// `mask` that had to be moved there.
 fn clamp_targets_noting(
     t: &FingerJoints,
     limits: &Limits,
     mask: FingerMask,
 ) -> Result<(FingerJoints, Option<Clamp>), Msg> {
     let mut out = *t;
-    let mut first = None;
+    let mut clamp: Option<Clamp> = None;
     for f in 0..FINGERS {
         for j in 0..JOINTS_PER_FINGER {
             let x = t[f][j];
@@ -353,16 +366,16 @@ fn clamp_targets_noting(
                 )));
             }
             out[f][j] = x.clamp(limits[f][j].0, limits[f][j].1);
-            if first.is_none() && mask.has(f) && (out[f][j] - x).abs() > CLAMP_RESOLUTION_RAD {
-                first = Some(Clamp {
-                    finger: f as u8,
-                    joint: j as u8,
-                    to_rad: out[f][j],
+            if mask.has(f) && (out[f][j] - x).abs() > CLAMP_RESOLUTION_RAD {
+                let c = clamp.get_or_insert(Clamp {
+                    joints: JointMask::NONE,
+                    first_to_rad: out[f][j],
                 });
+                c.joints = c.joints.union(JointMask::one(f, j));
             }
         }
     }
-    Ok((out, first))
+    Ok((out, clamp))
 }
 
 /// `base` with the fingers of `mask` taken from `over`.
