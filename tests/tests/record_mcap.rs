@@ -350,5 +350,9 @@ fn bad_arguments_are_refused_naming_what_is_wrong() {
         &prefix,
     );
     assert!(!st.success());
-    assert!(err.contains("--duration-s -2"), "{err}");
+    assert!(
+        err.contains("invalid value '-2' for '--duration-s <N>'")
+            && err.contains("expected a number of seconds above 0"),
+        "{err}"
+    );
 }

@@ -1,7 +1,9 @@
 //! `dexctl record -o FILE.mcap [--services a,b,…] [--duration-s N]`:
 //! records until Ctrl-C/SIGTERM or the duration, finalizes the file, and
 //! prints `recorded N samples of S services, D dropped` with a line per
-//! service. It exits non-zero when writing failed.
+//! service. A write error stops it at once; it then says how many messages
+//! it wrote and lost, leaves a file any MCAP reader opens, and exits
+//! non-zero.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -20,17 +22,13 @@ pub struct RecordArgs {
     #[arg(long, value_name = "a,b,…")]
     pub services: Option<String>,
     /// Stop after this many seconds (default: at Ctrl-C).
-    #[arg(long, value_name = "N")]
-    pub duration_s: Option<f64>,
+    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = dex_runtime::duration::seconds)]
+    pub duration_s: Option<Duration>,
 }
 
 /// Runs `dexctl record` on the set of `prefix`.
 pub fn run(args: &RecordArgs, prefix: &str) -> anyhow::Result<ExitCode> {
-    let duration = match args.duration_s {
-        None => None,
-        Some(d) if d.is_finite() && d > 0.0 && d < 1e7 => Some(Duration::from_secs_f64(d)),
-        Some(d) => anyhow::bail!("--duration-s {d}: expected a positive number of seconds"),
-    };
+    let duration = args.duration_s;
     let specs = channels::choose(args.services.as_deref())?;
     dex_runtime::process::install_termination_handler();
     let session = Session::start(prefix, specs, &args.output)?;
@@ -44,7 +42,9 @@ pub fn run(args: &RecordArgs, prefix: &str) -> anyhow::Result<ExitCode> {
         ))
     );
     let started = Instant::now();
+    // A write error (a full disk) stops the recording at once.
     while !dex_runtime::process::terminate_requested()
+        && !session.failed()
         && duration.is_none_or(|d| started.elapsed() < d)
     {
         std::thread::sleep(Duration::from_millis(20));

@@ -6,9 +6,10 @@
 //! own `CLOCK_MONOTONIC` time.
 //!
 //! [`channels`] knows the services and their types; [`session`] runs one
-//! recording (drain thread, writing thread, drop counting); [`cli`] is the
-//! command.
+//! recording (drain thread, writing thread, drop counting); [`reserve`]
+//! keeps the file endable on a full disk; [`cli`] is the command.
 
 pub mod channels;
 pub mod cli;
+pub mod reserve;
 pub mod session;

@@ -11,6 +11,13 @@
 //! before the drain came; a full queue to the writer (it fell behind) drops
 //! the batch and counts it. Both are in the summary.
 //!
+//! A write error (a full disk) stops the recording at once: the writer
+//! takes nothing more, the file is ended after its last complete chunk (see
+//! [`super::reserve`]: the space for that ending is kept reserved), so any
+//! MCAP reader opens it, and the summary counts the messages in the file
+//! and those lost (received, not in the file). Chunks are closed every
+//! [`CHUNK_PERIOD`] or [`CHUNK_BYTES`], which bounds what an error loses.
+//!
 //! Order: the drain stamps nothing; each message keeps its sample's own
 //! time. Samples of different services arrive out of order by up to a
 //! drain period and their publishers' stamping delays, so the writer holds
@@ -32,6 +39,7 @@ use anyhow::Context;
 use shm_layout::monotonic_ns;
 
 use super::channels::{ChannelSpec, Msg, SourceCounts};
+use super::reserve::{Ending, ReservedFile};
 
 /// How often the drain thread empties the subscribers.
 pub const DRAIN_PERIOD: Duration = Duration::from_millis(2);
@@ -39,6 +47,13 @@ pub const DRAIN_PERIOD: Duration = Duration::from_millis(2);
 pub const REORDER_WINDOW: Duration = Duration::from_millis(250);
 /// Batches (one per drain) the queue to the writer holds: 8 s of drains.
 const QUEUE_BATCHES: usize = 4096;
+/// A chunk is closed (and the file complete up to it) at least this often...
+pub const CHUNK_PERIOD: Duration = Duration::from_secs(1);
+/// ... and once it holds this many bytes of messages.
+pub const CHUNK_BYTES: usize = 512 * 1024;
+
+/// The MCAP writer of a recording.
+type McapWriter = mcap::Writer<BufWriter<ReservedFile>>;
 
 /// A drain's samples, and when it drained.
 struct Batch {
@@ -57,6 +72,9 @@ pub struct ChannelSummary {
     pub gaps: u64,
     /// Samples dropped because the writer's queue was full.
     pub queue_drops: u64,
+    /// Messages the writer received that are not in the file (a write
+    /// error stopped it: those after the last complete chunk).
+    pub lost: u64,
     /// Whether this channel's type lets gaps be seen.
     pub checks_gaps: bool,
 }
@@ -87,6 +105,11 @@ impl Summary {
     /// Samples dropped, either way.
     pub fn dropped(&self) -> u64 {
         self.channels.iter().map(|c| c.gaps + c.queue_drops).sum()
+    }
+
+    /// Messages lost to a write error.
+    pub fn lost(&self) -> u64 {
+        self.channels.iter().map(|c| c.lost).sum()
     }
 
     /// `recorded N samples of S services, D dropped` and a line per service.
@@ -122,7 +145,11 @@ impl Summary {
             ));
         }
         if let Some(e) = &self.write_error {
-            s.push_str(&format!("  writing stopped early: {e}\n"));
+            s.push_str(&format!(
+                "  writing stopped at the first error: {e}; {} messages written, {} lost (the file ends after its last complete chunk)\n",
+                self.written(),
+                self.lost()
+            ));
         }
         s
     }
@@ -137,12 +164,15 @@ pub struct Session {
     specs: Vec<ChannelSpec>,
     path: PathBuf,
     started: Instant,
+    /// Set by the writing thread when a write failed: nothing more is written.
+    failed: Arc<AtomicBool>,
 }
 
 /// What the writing thread reports.
 #[derive(Debug, Default)]
 struct WriterEnd {
     written: Vec<u64>,
+    lost: Vec<u64>,
     late: u64,
     error: Option<String>,
 }
@@ -152,9 +182,10 @@ struct WriterEnd {
 fn create_file(
     path: &Path,
     specs: &[ChannelSpec],
-) -> anyhow::Result<(mcap::Writer<BufWriter<File>>, Vec<u16>)> {
-    let file = File::create(path)
-        .with_context(|| format!("cannot write the recording {}", path.display()))?;
+) -> anyhow::Result<(McapWriter, Ending, Vec<u16>)> {
+    let cannot = || format!("cannot write the recording {}", path.display());
+    let file = File::create(path).with_context(cannot)?;
+    let (file, ending) = ReservedFile::new(file).with_context(cannot)?;
     let mut w = mcap::WriteOptions::new()
         .compression(None)
         .profile("")
@@ -172,7 +203,9 @@ fn create_file(
             .with_context(|| format!("{}: add the channel {}", path.display(), s.service.name))?;
         ids.push(id);
     }
-    Ok((w, ids))
+    // The first complete point: header, schemas and channels.
+    w.flush().with_context(cannot)?;
+    Ok((w, ending, ids))
 }
 
 impl Session {
@@ -181,12 +214,29 @@ impl Session {
     /// created or a subscriber cannot be opened.
     pub fn start(prefix: &str, specs: Vec<ChannelSpec>, path: &Path) -> anyhow::Result<Self> {
         anyhow::ensure!(!specs.is_empty(), "no services to record");
-        let (writer, ids) = create_file(path, &specs)?;
+        let (writer, ending, ids) = create_file(path, &specs)?;
+        if !ending.reserving() {
+            eprintln!(
+                "dexctl record: {}: the file system reserves no space (no fallocate): on a full disk the file may be left without its end",
+                path.display()
+            );
+        }
         let (tx, rx) = std::sync::mpsc::sync_channel::<Batch>(QUEUE_BATCHES);
         let stop = Arc::new(AtomicBool::new(false));
-        let writer = std::thread::Builder::new()
-            .name("record-write".into())
-            .spawn(move || write_loop(writer, &ids, &rx))?;
+        let failed = Arc::new(AtomicBool::new(false));
+        let writer = {
+            let failed = Arc::clone(&failed);
+            let stop = Arc::clone(&stop);
+            std::thread::Builder::new()
+                .name("record-write".into())
+                .spawn(move || {
+                    let mut f = FileWriter::new(writer, ending, &ids);
+                    f.run(&rx, || {
+                        failed.store(true, Ordering::Relaxed);
+                        stop.store(true, Ordering::Relaxed);
+                    })
+                })?
+        };
         let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), String>>();
         let drain = {
             let stop = Arc::clone(&stop);
@@ -203,6 +253,7 @@ impl Session {
             specs,
             path: path.to_path_buf(),
             started: Instant::now(),
+            failed,
         };
         match ready_rx.recv() {
             Ok(Ok(())) => Ok(session),
@@ -213,6 +264,12 @@ impl Session {
             }
             Err(_) => anyhow::bail!("the recorder's drain thread ended before it subscribed"),
         }
+    }
+
+    /// Whether a write failed: the recording has stopped (call
+    /// [`Session::stop`] for the figures).
+    pub fn failed(&self) -> bool {
+        self.failed.load(Ordering::Relaxed)
     }
 
     /// Stops draining, writes what is queued, finalizes the file (summary
@@ -245,6 +302,7 @@ impl Session {
                 ChannelSummary {
                     service: s.service.name,
                     written: end.written.get(i).copied().unwrap_or(0),
+                    lost: end.lost.get(i).copied().unwrap_or(0),
                     gaps: c.gaps,
                     queue_drops,
                     checks_gaps: s.checks_gaps,
@@ -379,68 +437,183 @@ impl Ord for Held {
     }
 }
 
-/// The writing thread: holds messages for the reorder window, writes them
-/// in time order, and finalizes the file when the drain thread hangs up.
-fn write_loop(
-    mut w: mcap::Writer<BufWriter<File>>,
-    ids: &[u16],
-    rx: &Receiver<Batch>,
-) -> WriterEnd {
-    let mut end = WriterEnd {
-        written: vec![0; ids.len()],
-        ..WriterEnd::default()
-    };
-    let mut heap: BinaryHeap<Reverse<Held>> = BinaryHeap::new();
-    let mut arrival = 0u64;
-    let mut last_written = 0u64;
-    let mut seq = vec![0u32; ids.len()];
-    let window = REORDER_WINDOW.as_nanos() as u64;
-    let mut write = |m: Msg, end: &mut WriterEnd| {
-        if end.error.is_some() {
+/// The writing thread's side: the MCAP writer, where the file is complete,
+/// and the per-channel counts.
+struct FileWriter<'a> {
+    w: Option<McapWriter>,
+    ending: Ending,
+    ids: &'a [u16],
+    end: WriterEnd,
+    /// Messages written since the last complete chunk, per channel.
+    pending: Vec<u64>,
+    pending_bytes: usize,
+    /// The file is complete up to here (the end of the last closed chunk).
+    boundary: u64,
+    chunk_started: Instant,
+    seq: Vec<u32>,
+    last_written: u64,
+}
+
+impl<'a> FileWriter<'a> {
+    fn new(w: McapWriter, ending: Ending, ids: &'a [u16]) -> Self {
+        let boundary = ending.written();
+        Self {
+            w: Some(w),
+            ending,
+            ids,
+            end: WriterEnd {
+                written: vec![0; ids.len()],
+                lost: vec![0; ids.len()],
+                ..WriterEnd::default()
+            },
+            pending: vec![0; ids.len()],
+            pending_bytes: 0,
+            boundary,
+            chunk_started: Instant::now(),
+            seq: vec![0; ids.len()],
+            last_written: 0,
+        }
+    }
+
+    /// Holds messages for the reorder window, writes them in time order,
+    /// and finalizes the file when the drain thread hangs up. On the first
+    /// write error it calls `on_error`, counts everything after as lost and
+    /// ends the file at its last complete chunk.
+    fn run(&mut self, rx: &Receiver<Batch>, on_error: impl FnOnce()) -> WriterEnd {
+        let mut heap: BinaryHeap<Reverse<Held>> = BinaryHeap::new();
+        let mut arrival = 0u64;
+        let window = REORDER_WINDOW.as_nanos() as u64;
+        let mut on_error = Some(on_error);
+        while let Ok(batch) = rx.recv() {
+            for m in batch.msgs {
+                arrival += 1;
+                heap.push(Reverse(Held(m, arrival)));
+            }
+            let until = batch.now_ns.saturating_sub(window);
+            while heap.peek().is_some_and(|h| h.0.0.time_ns <= until) {
+                if let Some(Reverse(Held(m, _))) = heap.pop() {
+                    self.write(m);
+                }
+            }
+            self.close_chunk_if_due();
+            if self.end.error.is_some()
+                && let Some(f) = on_error.take()
+            {
+                f();
+            }
+        }
+        while let Some(Reverse(Held(m, _))) = heap.pop() {
+            self.write(m);
+        }
+        self.finish();
+        std::mem::take(&mut self.end)
+    }
+
+    fn write(&mut self, m: Msg) {
+        if self.end.error.is_some() {
+            self.end.lost[m.channel] += 1;
             return;
         }
-        if m.time_ns < last_written {
-            end.late += 1;
+        let Some(w) = self.w.as_mut() else { return };
+        if m.time_ns < self.last_written {
+            self.end.late += 1;
         }
-        last_written = last_written.max(m.time_ns);
+        self.last_written = self.last_written.max(m.time_ns);
         let data = match m.payload.to_json() {
             Ok(d) => d,
             Err(e) => {
-                end.error = Some(format!("encode a sample as JSON: {e}"));
+                self.end.lost[m.channel] += 1;
+                self.fail(format!("encode a sample as JSON: {e}"));
                 return;
             }
         };
-        seq[m.channel] = seq[m.channel].wrapping_add(1);
+        self.seq[m.channel] = self.seq[m.channel].wrapping_add(1);
         let header = mcap::records::MessageHeader {
-            channel_id: ids[m.channel],
-            sequence: seq[m.channel],
+            channel_id: self.ids[m.channel],
+            sequence: self.seq[m.channel],
             log_time: m.time_ns,
             publish_time: m.time_ns,
         };
         match w.write_to_known_channel(&header, &data) {
-            Ok(()) => end.written[m.channel] += 1,
-            Err(e) => end.error = Some(format!("write: {e}")),
-        }
-    };
-    while let Ok(batch) = rx.recv() {
-        for m in batch.msgs {
-            arrival += 1;
-            heap.push(Reverse(Held(m, arrival)));
-        }
-        let until = batch.now_ns.saturating_sub(window);
-        while heap.peek().is_some_and(|h| h.0.0.time_ns <= until) {
-            if let Some(Reverse(Held(m, _))) = heap.pop() {
-                write(m, &mut end);
+            Ok(()) => {
+                self.pending[m.channel] += 1;
+                self.pending_bytes += data.len();
+            }
+            Err(e) => {
+                self.end.lost[m.channel] += 1;
+                self.fail(format!("write: {}", root_cause(&e)));
             }
         }
     }
-    while let Some(Reverse(Held(m, _))) = heap.pop() {
-        write(m, &mut end);
+
+    /// Closes the chunk when it is old or big enough: what it holds is then
+    /// in the file for good.
+    fn close_chunk_if_due(&mut self) {
+        if self.end.error.is_some()
+            || (self.pending_bytes < CHUNK_BYTES && self.chunk_started.elapsed() < CHUNK_PERIOD)
+        {
+            return;
+        }
+        let Some(w) = self.w.as_mut() else { return };
+        match w.flush() {
+            Ok(()) => self.commit(),
+            Err(e) => self.fail(format!("write: {}", root_cause(&e))),
+        }
     }
-    if let Err(e) = w.finish()
-        && end.error.is_none()
-    {
-        end.error = Some(format!("finish the file: {e}"));
+
+    fn commit(&mut self) {
+        self.boundary = self.ending.written();
+        for (w, p) in self.end.written.iter_mut().zip(&mut self.pending) {
+            *w += std::mem::take(p);
+        }
+        self.pending_bytes = 0;
+        self.chunk_started = Instant::now();
     }
-    end
+
+    /// The first error: what the open chunk held is lost.
+    fn fail(&mut self, why: String) {
+        for (l, p) in self.end.lost.iter_mut().zip(&mut self.pending) {
+            *l += std::mem::take(p);
+        }
+        self.pending_bytes = 0;
+        self.end.error = Some(why);
+    }
+
+    /// Finalizes the file (summary and footer); after an error, or when
+    /// that fails, ends it at its last complete chunk instead.
+    fn finish(&mut self) {
+        let Some(mut w) = self.w.take() else { return };
+        if self.end.error.is_none() {
+            match w.finish() {
+                Ok(_) => match w.into_inner().into_inner() {
+                    Ok(_) => {
+                        self.commit();
+                        return;
+                    }
+                    Err(e) => self.fail(format!("finish the file: {}", e.error())),
+                },
+                Err(e) => self.fail(format!("finish the file: {}", root_cause(&e))),
+            }
+        } else {
+            // Its own ending would go where the file is not complete.
+            drop(w);
+        }
+        if let Err(e) = self.ending.end_at(self.boundary)
+            && let Some(why) = &mut self.end.error
+        {
+            why.push_str(&format!(
+                "; ending the file after its last complete chunk failed too ({e}): the file has no end"
+            ));
+        }
+    }
+}
+
+/// What an error comes down to: its innermost source ("No space left on
+/// device (os error 28)"), not the writer's general words around it.
+fn root_cause(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut last: &dyn std::error::Error = e;
+    while let Some(next) = last.source() {
+        last = next;
+    }
+    last.to_string()
 }
