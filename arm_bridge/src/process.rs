@@ -130,6 +130,64 @@ struct Bridge {
     connect_aborts: u64,
     /// Full output of raw monitor commands, to go out on `arm/reply`.
     replies: VecDeque<(u64, String)>,
+    /// The link opened (and ABORT sent on) before anything else, for the
+    /// first connection.
+    early_link: Option<SerialLink>,
+}
+
+/// The message of the `recent` entry (request id 0, kind `abort`) that
+/// records an ABORT the bridge sent on connecting; its `ended_ns` is when
+/// the ABORT was written. A client that saw the bridge die reads from it
+/// when the arm was stopped.
+pub const CONNECT_ABORT_MESSAGE: &str = "ABORT sent on connecting";
+
+/// What the bridge process starts with: its configuration, and the link
+/// on which [`early_abort`] already sent ABORT, if it could.
+#[derive(Debug)]
+pub struct Launch {
+    /// The bridge's tunables.
+    pub cfg: BridgeConfig,
+    /// The controller's link, ABORT sent, and when (monotonic ns).
+    pub early_link: Option<(SerialLink, u64)>,
+}
+
+/// Leaves a path mode (`0x04`), ends whatever a predecessor left half typed
+/// (CR), and ABORTs a program or motion (on an idle controller each is a
+/// no-op).
+fn send_connect_abort(link: &mut SerialLink) -> std::io::Result<()> {
+    link.write_all(&[LEAVE, b'\r'])?;
+    link.write_all(b"ABORT\r")
+}
+
+/// The bridge's first act, before its shared memory and ports: open the
+/// controller's link and send ABORT. At start the bridge never knows the
+/// controller idle (a predecessor that was killed may have left a program
+/// or motion running), and whatever runs goes on until this ABORT, so it
+/// goes before the slower set-up (the iceoryx2 node, the ports, the
+/// prompt, STATUS, WHERE). `None` (said on stderr) when the port cannot be
+/// opened now: the loop's connection sends it then.
+pub fn early_abort(cfg: &BridgeConfig) -> Option<(SerialLink, u64)> {
+    let opened = SerialLink::open(&cfg.port, cfg.baud).and_then(|mut l| {
+        let at = monotonic_ns();
+        send_connect_abort(&mut l)?;
+        Ok((l, at))
+    });
+    match opened {
+        Ok(l) => {
+            eprintln!(
+                "arm_bridge: sent ABORT on {} first thing: the controller's state is unknown at start",
+                cfg.port
+            );
+            Some(l)
+        }
+        Err(e) => {
+            eprintln!(
+                "arm_bridge: could not send ABORT at start ({}: {e}); it goes when the link opens",
+                cfg.port
+            );
+            None
+        }
+    }
 }
 
 /// Requests whose kind is remembered for their outcome: the queue, the
@@ -145,8 +203,10 @@ fn empty_state() -> ArmState {
 }
 
 impl Bridge {
-    fn new(cfg: BridgeConfig) -> Self {
-        Self {
+    fn new(cfg: BridgeConfig, early_link: Option<(SerialLink, u64)>) -> Self {
+        let aborted_at = early_link.as_ref().map(|(_, at)| *at);
+        let mut b = Self {
+            early_link: early_link.map(|(l, _)| l),
             client: None,
             next_connect: Instant::now(),
             link_error: "not connected yet".into(),
@@ -166,7 +226,23 @@ impl Bridge {
             connect_aborts: 0,
             replies: VecDeque::new(),
             cfg,
+        };
+        if let Some(at) = aborted_at {
+            b.record_connect_abort(at);
         }
+        b
+    }
+
+    /// Puts the ABORT sent on connecting at `at_ns` into `recent`
+    /// (request id 0: no client's request; [`CONNECT_ABORT_MESSAGE`]).
+    fn record_connect_abort(&mut self, at_ns: u64) {
+        let mut done = ArmRequestOutcome::none();
+        done.kind = ArmCommandKind::Abort.as_u8();
+        done.outcome = ArmOutcome::Done.as_u8();
+        done.ended_ns = at_ns;
+        done.message.set(CONNECT_ABORT_MESSAGE);
+        self.state.recent.push(done);
+        self.connect_aborts += 1;
     }
 
     fn finish(&mut self, id: u64, outcome: ArmOutcome, message: &str) {
@@ -230,15 +306,19 @@ impl Bridge {
             return;
         }
         self.next_connect = Instant::now() + Duration::from_millis(500);
-        let link = match SerialLink::open(&self.cfg.port, self.cfg.baud) {
-            Ok(l) => l,
-            Err(e) => {
-                self.link_error = format!("cannot open {}: {e}", self.cfg.port);
-                return;
-            }
+        // The link the process opened first thing has had its ABORT.
+        let (link, aborted) = match self.early_link.take() {
+            Some(l) => (l, true),
+            None => match SerialLink::open(&self.cfg.port, self.cfg.baud) {
+                Ok(l) => (l, false),
+                Err(e) => {
+                    self.link_error = format!("cannot open {}: {e}", self.cfg.port);
+                    return;
+                }
+            },
         };
         let mut v = Val2::new(link, self.cfg.baud);
-        if self.estop || !self.idle_known {
+        if !aborted && (self.estop || !self.idle_known) {
             // Stop whatever runs before anything else: leave a path mode,
             // abort a program or motion (on an idle controller both are no-ops).
             let why = if self.estop {
@@ -246,17 +326,12 @@ impl Bridge {
             } else {
                 "the controller's state is unknown (not left idle by this bridge)"
             };
-            // CR first ends whatever a predecessor left half typed (ABORT
-            // then stops it too, if it started something).
-            if let Err(e) = v
-                .link_mut()
-                .write_all(&[LEAVE, b'\r'])
-                .and_then(|()| v.link_mut().write_all(b"ABORT\r"))
-            {
+            let at = monotonic_ns();
+            if let Err(e) = send_connect_abort(v.link_mut()) {
                 self.link_error = format!("{}: send ABORT: {e}", self.cfg.port);
                 return;
             }
-            self.connect_aborts += 1;
+            self.record_connect_abort(at);
             eprintln!(
                 "arm_bridge: connected to {}: sent ABORT because {why}",
                 self.cfg.port
@@ -985,7 +1060,16 @@ impl Bridge {
             ),
         }
     }
-    /// Leaves the arm safe at shutdown or e-stop: path mode left, motion aborted.
+    /// At the e-stop: ABORT on the line now, whatever the bridge believes
+    /// runs (on an idle controller it is a no-op; a WHERE in flight gets it
+    /// beside it), the queue dropped, a path mode left. No waiting for the
+    /// aborted command's prompt: the loop takes it, and the heartbeat that
+    /// confirms the latch goes out after this step.
+    fn estop_now(&mut self, why: &str) {
+        self.abort(0, why);
+    }
+
+    /// Leaves the arm safe at shutdown: path mode left, motion aborted.
     fn make_safe(&mut self, why: &str) {
         match &self.active {
             Active::Idle | Active::Where { .. } => {
@@ -1162,9 +1246,11 @@ struct Ports {
     replies: Publisher<IpcService, ArmReply, ()>,
 }
 
-/// Runs the bridge until SIGINT/SIGTERM.
+/// Runs the bridge until SIGINT/SIGTERM: ABORT on the line first
+/// ([`early_abort`]), then the runner.
 pub fn run(cfg: BridgeConfig, prefix: &str) -> anyhow::Result<()> {
-    dex_runtime::runner::run::<ArmProcess>(prefix, cfg)
+    let early_link = early_abort(&cfg);
+    dex_runtime::runner::run::<ArmProcess>(prefix, Launch { cfg, early_link })
 }
 
 /// The bridge process, as the runner drives it: one step takes the latch
@@ -1188,12 +1274,13 @@ impl std::fmt::Debug for ArmProcess {
 }
 
 impl Lifecycle for ArmProcess {
-    type Config = BridgeConfig;
+    type Config = Launch;
     type Error = anyhow::Error;
     const NAME: &'static str = "arm_bridge";
     const ACTS_ON_ESTOP: bool = true;
 
-    fn start(cfg: BridgeConfig, ipc: &Ipc, _cx: &mut RunContext) -> anyhow::Result<Self> {
+    fn start(launch: Launch, ipc: &Ipc, _cx: &mut RunContext) -> anyhow::Result<Self> {
+        let Launch { cfg, early_link } = launch;
         let ports = Ports {
             commands: ipc.subscriber::<ArmCommand>(&services::ARM_COMMAND)?,
             state: ipc.publisher::<ArmState>(&services::ARM_STATE)?,
@@ -1203,7 +1290,7 @@ impl Lifecycle for ArmProcess {
         };
         let period = Duration::from_secs_f64(1.0 / cfg.state_hz.clamp(1.0, 1000.0));
         Ok(Self {
-            bridge: Bridge::new(cfg),
+            bridge: Bridge::new(cfg, early_link),
             ports,
             period,
             next_pub: Instant::now(),
@@ -1216,7 +1303,7 @@ impl Lifecycle for ArmProcess {
         let latched = cx.estop();
         if latched && !b.estop {
             b.estop = true;
-            b.make_safe("e-stop latched");
+            b.estop_now("e-stop latched");
         }
         b.estop = latched;
         self.take_inputs();
@@ -1224,11 +1311,9 @@ impl Lifecycle for ArmProcess {
         if b.client.is_none() {
             b.connect();
         }
-        let wait = if matches!(b.active, Active::Alter { .. }) {
-            Duration::from_millis(1)
-        } else {
-            Duration::from_millis(4)
-        };
+        // The latch is polled once per step: a step waits 1 ms at most on
+        // the line, so a latch meets the line within about a millisecond.
+        let wait = Duration::from_millis(1);
         b.step(wait);
         self.send_replies();
         self.publish_state_if_due();

@@ -9,8 +9,9 @@
 //! deliberate clear) arrives on `system/estop`, whether or not anyone
 //! republishes it.
 
+use std::os::fd::{FromRawFd, OwnedFd};
 use std::sync::OnceLock;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -20,9 +21,52 @@ use shm_layout::health::{EStop, HEARTBEAT_PERIOD_MS, Health, ProcessState};
 use shm_layout::{FixedText, LAYOUT_VERSION, monotonic_ns, services};
 
 static TERMINATE: AtomicBool = AtomicBool::new(false);
+/// The write end of [`termination_wakeup`]'s pipe (-1: none).
+static WAKE_FD: AtomicI32 = AtomicI32::new(-1);
 
 extern "C" fn on_terminate(_sig: libc::c_int) {
     TERMINATE.store(true, Ordering::SeqCst);
+    let fd = WAKE_FD.load(Ordering::SeqCst);
+    if fd >= 0 {
+        let b = 1u8;
+        // SAFETY: write(2) is async-signal-safe; the pipe is non-blocking,
+        // so a full pipe (a wake-up already pending) loses nothing.
+        unsafe { libc::write(fd, (&raw const b).cast(), 1) };
+    }
+}
+
+/// A pipe that becomes readable when SIGINT or SIGTERM arrives (after
+/// [`install_termination_handler`]): a thread that blocks on it acts on the
+/// signal at once, where a loop polling [`terminate_requested`] would act
+/// at its next tick. Returns the read end; one per process (a second call
+/// fails). The handler itself is the one above (signal-hook would install
+/// a second mechanism beside it for this one byte).
+pub fn termination_wakeup() -> std::io::Result<OwnedFd> {
+    let mut fds = [0 as libc::c_int; 2];
+    // SAFETY: pipe2 writes two descriptors into `fds`, which has room for them.
+    if unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC | libc::O_NONBLOCK) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: both descriptors were just created and are owned by nobody else.
+    let (read, write) = unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
+    use std::os::fd::IntoRawFd;
+    let w = write.into_raw_fd();
+    if WAKE_FD
+        .compare_exchange(-1, w, Ordering::SeqCst, Ordering::SeqCst)
+        .is_err()
+    {
+        // SAFETY: `w` is ours and was not stored.
+        drop(unsafe { OwnedFd::from_raw_fd(w) });
+        return Err(std::io::Error::other(
+            "termination_wakeup: a wake-up pipe is already registered",
+        ));
+    }
+    if terminate_requested() {
+        let b = 1u8;
+        // SAFETY: as in the handler.
+        unsafe { libc::write(w, (&raw const b).cast(), 1) };
+    }
+    Ok(read)
 }
 
 /// Installs SIGINT and SIGTERM handlers that set a flag; returns the flag.
@@ -137,6 +181,8 @@ pub struct EStopWatch {
     subscriber: Subscriber<IpcService, EStop, ()>,
     seq: u64,
     latched: bool,
+    /// Who made the newest change seen on the service (empty: none yet).
+    origin: FixedText<20>,
     prefix: String,
     receive_errors: u64,
 }
@@ -158,6 +204,7 @@ impl EStopWatch {
             subscriber,
             seq,
             latched,
+            origin: FixedText::empty(),
             prefix: ipc.prefix().to_string(),
             receive_errors: 0,
         };
@@ -175,6 +222,7 @@ impl EStopWatch {
                     if sample.seq > self.seq {
                         self.seq = sample.seq;
                         self.latched = sample.latched != 0;
+                        self.origin = sample.origin;
                     }
                 }
                 Ok(None) => break,
@@ -206,7 +254,18 @@ impl EStopWatch {
     pub fn seq(&self) -> u64 {
         self.seq
     }
+
+    /// Who made the newest change seen on the service ("" when the latch
+    /// comes from the run directory only).
+    pub fn origin(&self) -> &str {
+        self.origin.as_str()
+    }
 }
+
+/// The origin of the latch `dexctl up` sets while it shuts the set down: a
+/// latch that must not outlive the set, so it is never persisted, by its
+/// publisher or by a relay that follows it ([`EStopPublisher::follow`]).
+pub const SHUTDOWN_ORIGIN: &str = "dexctl up shutdown";
 
 /// Publishes changes of the emergency-stop latch, numbered after the newest
 /// change seen on the service. Keep it alive until the change is confirmed
@@ -277,12 +336,45 @@ impl EStopPublisher {
                 _pad: [0; 7],
                 origin: FixedText::new(relay),
             };
-            if changed {
+            if changed && self.watch.origin() != SHUTDOWN_ORIGIN {
                 persist(self.watch.prefix(), &seen);
             }
             self.last = Some(seen);
         }
         latched || self.last.is_some_and(|s| s.latched != 0)
+    }
+
+    /// Connects to the subscribers that joined since the last call (and
+    /// hands them the service's history): done at every send too, but it
+    /// costs a shared-memory mapping per new subscriber, so a publisher
+    /// kept ready for a stop calls this while it waits, and the stop itself
+    /// only publishes.
+    pub fn connect(&self) -> Result<(), IpcError> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        self.publisher
+            .update_connections()
+            .map_err(|e| crate::ipc::ice("connect", services::SYSTEM_ESTOP.name, e))
+    }
+
+    /// Offers the newest change seen again, under its own sequence number
+    /// (0 when there was none): every watch that has it ignores it (only a
+    /// higher number counts), so it changes nothing. It is for a publisher
+    /// kept ready for a stop: a subscriber's first sample from a publisher
+    /// costs it far more than the next ones (hand_ctl took it ~190 ms
+    /// late), and this makes that first sample not be the stop.
+    pub fn warm(&mut self) -> Result<(), IpcError> {
+        self.watch.poll();
+        let sample = EStop {
+            seq: self.watch.seq(),
+            time_ns: monotonic_ns(),
+            latched: u8::from(self.watch.latched()),
+            _pad: [0; 7],
+            origin: self.watch.origin,
+        };
+        self.publisher
+            .send_copy(sample)
+            .map(|_| ())
+            .map_err(|e| crate::ipc::ice("publish", services::SYSTEM_ESTOP.name, e))
     }
 
     /// Sends the last change again (same sequence number: idempotent).

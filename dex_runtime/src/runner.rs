@@ -119,6 +119,8 @@ pub struct RunContext {
     heartbeat: Heartbeat,
     estop: Option<EStopWatch>,
     estop_seen: bool,
+    /// The latch changed since the last heartbeat: the next one goes at once.
+    estop_changed: bool,
     count: u64,
     faults: u64,
     measured_rate_hz: Option<f64>,
@@ -141,6 +143,7 @@ impl RunContext {
             heartbeat,
             estop,
             estop_seen: false,
+            estop_changed: false,
             count: 0,
             faults: 0,
             measured_rate_hz: None,
@@ -150,11 +153,16 @@ impl RunContext {
     }
 
     /// Polls the emergency-stop latch (never blocks); returns whether it is
-    /// latched. The heartbeat reports what this saw last. Always `false`
-    /// for a process that does not act on the stop.
+    /// latched. The heartbeat reports what this saw last; when that
+    /// changes, the next heartbeat ([`RunContext::beat`], or the runner's
+    /// after the step) goes out at once rather than at its period, so
+    /// `dexctl stop` has its confirmation within the cycle that acted on
+    /// the change. Always `false` for a process that does not act on the stop.
     pub fn estop(&mut self) -> bool {
         if let Some(w) = self.estop.as_mut() {
-            self.estop_seen = w.poll();
+            let latched = w.poll();
+            self.estop_changed |= latched != self.estop_seen;
+            self.estop_seen = latched;
         }
         self.estop_seen
     }
@@ -210,6 +218,7 @@ impl RunContext {
                 .saturating_add(estop_errors),
         );
         self.heartbeat.estop(self.estop_seen);
+        let force = force || std::mem::take(&mut self.estop_changed);
         if self.heartbeat.beat_if_due(force).is_err() {
             self.failed_beats += 1;
         }

@@ -145,6 +145,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             up::up(&loaded, plan, record.as_deref()).map(|()| ExitCode::SUCCESS)
         }
         Command::Check(args) => supervisor::dial::cli::check(&args),
+        // Handed to `dexctl up` it opens no shared memory, so it has none to
+        // retire on its way out (its fallback retires what it opened).
+        Command::Stop { clear } => {
+            let prefix = prefix(&cli.prefix, None);
+            stop::stop(&prefix, clear).map(|()| ExitCode::SUCCESS)
+        }
         Command::Teleop(args) => {
             let prefix = prefix(&cli.prefix, None);
             supervisor::teleop::cli::run(&args, &prefix).map(|()| ExitCode::SUCCESS)
@@ -184,10 +190,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     },
                 )),
                 Command::World { json } => ok(world_cmd::world(&prefix, json)),
-                Command::Stop { clear } => ok(stop::stop(&prefix, clear)),
                 Command::Clean => ok(clean::clean(&prefix)),
                 Command::Up { .. }
                 | Command::Check(_)
+                | Command::Stop { .. }
                 | Command::Teleop(_)
                 | Command::Web(_)
                 | Command::Record(_) => {

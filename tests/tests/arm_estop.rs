@@ -7,7 +7,7 @@ mod arm_common;
 
 use std::time::{Duration, Instant};
 
-use arm_common::{Setup, command, outcome};
+use arm_common::{Client, Emu, LineLog, Setup, bridge, command, outcome};
 use dex_runtime::ipc::Ipc;
 use dex_tests::wait_until;
 use shm_layout::arm::{ArmCommandKind, ArmOutcome};
@@ -103,5 +103,44 @@ fn a_latched_estop_aborts_the_arm_and_refuses_requests_until_cleared() {
         Duration::from_secs(60),
     );
     assert_eq!(outcome(&s), ArmOutcome::Done, "{}", s.message);
+    emu.shutdown();
+}
+
+/// With nothing running the bridge still puts ABORT on the line when the
+/// stop latches: whatever it believes, the controller is told to stop (and
+/// `dexctl latency --path estop` times that ABORT's first byte).
+#[test]
+fn a_latch_puts_abort_on_the_line_with_the_arm_idle() {
+    let prefix = dex_tests::unique_prefix("armestopidle");
+    let _guard = dex_tests::PrefixGuard(prefix.clone());
+    let dir = tempfile::tempdir().expect("test directory");
+    let link = dir.path().join("arm");
+    let mut emu = Emu::start_probed(&link, &[], &prefix);
+    let bridge = bridge(&prefix, &link, dir.path());
+    let mut c = Client::new(&prefix);
+    c.wait_link();
+    let mut lines = LineLog::new(&c.ipc);
+    // Let the connection's own ABORT and first WHERE polls pass.
+    std::thread::sleep(Duration::from_millis(300));
+    let latched_at = monotonic_ns();
+    let mut keep = Vec::new();
+    set_estop(&c.ipc, &mut keep, true);
+    let abort = {
+        let mut at = None;
+        wait_until(Duration::from_secs(3), || {
+            at = lines.abort_since(latched_at);
+            at.is_some()
+        });
+        at
+    };
+    assert!(
+        abort.is_some(),
+        "no ABORT on the line after the latch; the controller received {:?}\n{}",
+        lines.lines,
+        bridge.stderr()
+    );
+    keep.clear();
+    set_estop(&c.ipc, &mut keep, false);
+    drop(bridge);
     emu.shutdown();
 }

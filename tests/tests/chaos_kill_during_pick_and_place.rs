@@ -134,6 +134,16 @@ fn chaos(victim: &str) {
         failed_after < Duration::from_secs(3),
         "the run took {failed_after:?} to fail after {victim} was killed: {error}"
     );
+    if victim == "arm_bridge" {
+        // The arm went on with its motion until the successor's ABORT: the
+        // error says so, and when.
+        assert!(
+            error.contains("the arm went on with what the controller was running until the restarted arm_bridge's ABORT")
+                && error.contains("ms after the death was seen"),
+            "the run's error does not say until when the arm went on: {error:?}"
+        );
+        eprintln!("figures: the run's error: {error}");
+    }
 
     // The supervisor restores the set: the victim healthy under a new pid.
     let mut restored = None;

@@ -2,8 +2,10 @@
 //! its run directory, is readable and writable by the set's user only; and
 //! when the prefix's shared memory is damaged (its management segment
 //! overwritten, as a stranger could when it was world-writable), `dexctl
-//! stop` still stops the set (by signals), after which `dexctl clean`
-//! removes what is left.
+//! stop` still latches: through `dexctl up`'s control socket, whose ports
+//! were open before the damage, or, with no `dexctl up` answering, by
+//! signals; after which `dexctl clean` removes what is left. The control
+//! socket serves only its own user.
 
 use std::io::Write;
 use std::os::unix::fs::MetadataExt;
@@ -57,6 +59,25 @@ fn dexctl_stop_stops_a_set_whose_shared_memory_is_damaged_and_clean_removes_the_
         "status works on a damaged segment? {out}{err}"
     );
 
+    // With `dexctl up` answering on its control socket, the stop goes
+    // through its ports, opened before the damage: latched and confirmed,
+    // the set goes on (held).
+    let (st, out, err) = run("dexctl", &["stop"], &prefix);
+    assert!(st.success(), "dexctl stop failed:\n{out}\n{err}");
+    assert!(
+        out.contains("confirmed by hand_ctl, arm_bridge"),
+        "not latched through dexctl up: {out}{err}"
+    );
+    assert!(rundir::load_latch(&prefix).is_some_and(|l| l.latched));
+    assert!(
+        set.up.wait_exit(Duration::from_millis(300)).is_none(),
+        "dexctl up ended; stderr:\n{}",
+        set.up.stderr()
+    );
+
+    // Without it (its control socket gone), the command's own fallback: the
+    // segment refuses a new node, so it stops the set by signals.
+    std::fs::remove_file(rundir::run_dir(&prefix).join("control")).expect("the control socket");
     let (st, out, err) = run("dexctl", &["stop"], &prefix);
     assert!(st.success(), "dexctl stop failed:\n{out}\n{err}");
     assert!(out.contains("latched by signals"), "{out}{err}");
@@ -81,4 +102,56 @@ fn dexctl_stop_stops_a_set_whose_shared_memory_is_damaged_and_clean_removes_the_
     let left = dex_runtime::ipc::prefix_files(&prefix);
     assert!(left.is_empty(), "left behind: {left:?}");
     assert!(out.contains("kept"), "the latched stop is kept: {out}");
+}
+
+/// The control socket of `dexctl up` answers only its own user: a client
+/// of another uid that reaches it anyway (here with CAP_DAC_OVERRIDE past
+/// the private run directory and the socket's 0600) is refused by its
+/// credentials (SO_PEERCRED) and the latch is not set.
+#[test]
+fn the_control_socket_refuses_a_client_of_another_user() {
+    let python = std::path::Path::new("/usr/bin/python3");
+    if !python.exists() {
+        dex_tests::skip_unless_required("DEX_REQUIRE_PYTHON", "/usr/bin/python3 is not installed");
+        return;
+    }
+    let set = EmulatedSet::up("ctlsock", "models/worlds/default.toml");
+    let path = rundir::run_dir(&set.prefix).join("control");
+    let mode = std::fs::symlink_metadata(&path)
+        .expect("control socket")
+        .mode()
+        & 0o777;
+    assert_eq!(mode, 0o600, "{} is mode {mode:o}", path.display());
+    let client = format!(
+        "import socket\ns = socket.socket(socket.AF_UNIX)\ns.connect({:?})\n\
+         s.sendall(b'latch intruder\\n')\nprint(s.makefile().readline().strip())\n",
+        path.display().to_string()
+    );
+    let out = std::process::Command::new("setpriv")
+        .args([
+            "--reuid=65534",
+            "--regid=65534",
+            "--clear-groups",
+            "--inh-caps=+dac_override",
+            "--ambient-caps=+dac_override",
+        ])
+        .arg(python)
+        .args(["-c", &client])
+        .output()
+        .expect("run setpriv");
+    let answer = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        answer.starts_with("error refused") && answer.contains("65534"),
+        "the other user's request was not refused: {answer:?} {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        !rundir::load_latch(&set.prefix).is_some_and(|l| l.latched),
+        "the other user latched the stop"
+    );
+    let (st, out, _) = run("dexctl", &["status", "--json"], &set.prefix);
+    assert!(st.success());
+    let rows: Vec<serde_json::Value> = serde_json::from_str(&out).expect("status JSON");
+    assert!(rows.iter().all(|r| r["estop"] == false), "latched: {out}");
 }

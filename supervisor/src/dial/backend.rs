@@ -91,7 +91,9 @@ pub enum BackendError {
         source: iceoryx2::port::SendError,
     },
     /// A watched process of the set came back with another pid.
-    #[error("{process} restarted during the run (pid {old} -> {new}): what it was doing is lost")]
+    #[error(
+        "{process} restarted during the run (pid {old} -> {new}): what it was doing is lost{after}"
+    )]
     Restarted {
         /// The process.
         process: &'static str,
@@ -99,14 +101,18 @@ pub enum BackendError {
         old: u32,
         /// The pid it has now.
         new: u32,
+        /// What followed (for arm_bridge: until when the arm went on), "" or "; …".
+        after: String,
     },
     /// A watched process of the set is gone.
-    #[error("{process} (pid {pid}) died during the run")]
+    #[error("{process} (pid {pid}) died during the run{after}")]
     Died {
         /// The process.
         process: &'static str,
         /// Its pid.
         pid: u32,
+        /// What followed (for arm_bridge: until when the arm went on), "" or "; …".
+        after: String,
     },
     /// A watched process of the set stopped beating.
     #[error("{process} (pid {pid}) stopped during the run: no heartbeat for {silent_s:.2} s")]

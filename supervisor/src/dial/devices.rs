@@ -38,7 +38,7 @@ use shm_layout::hand::{
 use shm_layout::health::Health;
 use shm_layout::services;
 use shm_layout::tactile::TactileScan;
-use shm_layout::{FINGERS, FingerMask, JOINTS_PER_FINGER, JointMask};
+use shm_layout::{FINGERS, FingerMask, JOINTS_PER_FINGER, JointMask, monotonic_ns};
 
 use super::backend::{Backend, BackendError, Start, Status, Time};
 use super::instr::{Instr, Length};
@@ -53,6 +53,10 @@ pub const STALE: Duration = Duration::from_millis(500);
 /// the supervisor restarts for silence is reported as restarted (another
 /// pid); a death is seen at once in `/proc`, whatever this says.
 pub const SET_SILENCE: Duration = Duration::from_millis(2000);
+
+/// How long a run that saw arm_bridge die waits for a restarted bridge's
+/// ABORT before it reports the death.
+const ARM_ABORT_WAIT: Duration = Duration::from_secs(2);
 
 /// How long [`DeviceBackend::open`] waits for the heartbeats of the set:
 /// two heartbeat periods and some.
@@ -223,10 +227,13 @@ impl DeviceBackend {
                 continue;
             }
             if h.pid != seen.pid {
+                let (process, old, new) = (WATCHED[i], seen.pid, h.pid);
+                let after = self.after_death(process, monotonic_ns());
                 return Err(BackendError::Restarted {
-                    process: WATCHED[i],
-                    old: seen.pid,
-                    new: h.pid,
+                    process,
+                    old,
+                    new,
+                    after,
                 });
             }
             seen.time_ns = h.time_ns;
@@ -235,9 +242,12 @@ impl DeviceBackend {
         for (i, seen) in self.set.iter().enumerate() {
             if let Some(seen) = seen {
                 if !alive(seen.pid) {
+                    let (process, pid) = (WATCHED[i], seen.pid);
+                    let after = self.after_death(process, now);
                     return Err(BackendError::Died {
-                        process: WATCHED[i],
-                        pid: seen.pid,
+                        process,
+                        pid,
+                        after,
                     });
                 }
                 let silent = now.saturating_sub(seen.time_ns);
@@ -251,6 +261,54 @@ impl DeviceBackend {
             }
         }
         Ok(())
+    }
+
+    /// What followed the death of `process`, seen at `seen_ns`: for
+    /// arm_bridge, the controller went on with whatever it ran (a program,
+    /// a motion) until a restarted bridge's ABORT, which that bridge sends
+    /// first and records in `arm/state.recent` (request id 0, kind abort):
+    /// waits up to [`ARM_ABORT_WAIT`] for it and says when it came. "" for
+    /// the other processes.
+    fn after_death(&mut self, process: &str, seen_ns: u64) -> String {
+        if process != "arm_bridge" {
+            return String::new();
+        }
+        let old_epoch = self.arm.as_ref().map(|(s, _)| s.epoch);
+        let deadline = Instant::now() + ARM_ABORT_WAIT;
+        loop {
+            while let Ok(Some(s)) = self.arm_state.receive() {
+                if Some(s.epoch) == old_epoch {
+                    continue;
+                }
+                let abort = s.recent.iter().find(|d| {
+                    d.request_id == 0
+                        && d.kind == ArmCommandKind::Abort.as_u8()
+                        && d.message.as_str() == arm_bridge::process::CONNECT_ABORT_MESSAGE
+                });
+                if let Some(d) = abort {
+                    let ms = |a: u64, b: u64| a.saturating_sub(b) as f64 / 1e6;
+                    let when = if d.ended_ns >= seen_ns {
+                        format!("{:.0} ms after the death was seen", ms(d.ended_ns, seen_ns))
+                    } else {
+                        format!(
+                            "{:.0} ms before the death was seen",
+                            ms(seen_ns, d.ended_ns)
+                        )
+                    };
+                    return format!(
+                        "; the arm went on with what the controller was running until the restarted arm_bridge's ABORT, {when} (at {:.3} s CLOCK_MONOTONIC)",
+                        d.ended_ns as f64 / 1e9
+                    );
+                }
+            }
+            if Instant::now() >= deadline {
+                return format!(
+                    "; no restarted arm_bridge sent ABORT within {:.0} s: the controller may still be running what it was given (latch the stop: `dexctl stop`)",
+                    ARM_ABORT_WAIT.as_secs_f64()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
     }
 
     /// Takes every state sample waiting, remembering each ended request.

@@ -7,7 +7,9 @@
 //! in turn — [`shm`], the hand's ([`hand`]: `command-can`, `stream-can`, `sync-state`,
 //! `tactile-halt`), [`touch`] (`touch-can`, through a `dexctl teleop` mapper it starts),
 //! [`web_can`] (`web-can`, the same through a `dexctl web` server it starts, as the touch page's packets),
-//! the arm's ([`arm`]: `arm-command`, `arm-rt`) — each probe tagged so its
+//! the arm's ([`arm`]: `arm-command`, `arm-rt`), and on request only the
+//! stop's ([`estop`]: `dexctl stop`, the console's button, Ctrl-C of
+//! `dexctl up` → the hand's hold and the arm's ABORT) — each probe tagged so its
 //! sample is matched exactly and an unmatched probe is counted as lost;
 //! then print the table ([`report`]), write plots ([`plot`]) and JSON, and
 //! compare with a baseline. The exit status is non-zero only when the tool
@@ -17,6 +19,7 @@
 mod arm;
 pub mod can_listener;
 pub mod echo;
+mod estop;
 mod figure;
 mod hand;
 mod platform;
@@ -37,6 +40,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use shm_layout::emu::{EmuProbeKind, WorldState};
 use shm_layout::services;
 
+pub use estop::Via;
 pub use figure::Figure;
 use report::{Goal, Run};
 
@@ -62,6 +66,10 @@ pub enum PathName {
     ArmCommand,
     /// ALTER status packet → correction; cycle jitter.
     ArmRt,
+    /// A stop (`--via stop|web|sigint`) → the hand's hold on the bus and
+    /// the ABORT at the arm controller. Only when asked: it latches the
+    /// stop of the set (and clears it) once per sample.
+    Estop,
 }
 
 const ALL_PATHS: [PathName; 9] = [
@@ -88,6 +96,7 @@ impl PathName {
             PathName::WebCan => "web-can",
             PathName::ArmCommand => "arm-command",
             PathName::ArmRt => "arm-rt",
+            PathName::Estop => "estop",
         }
     }
 
@@ -101,6 +110,7 @@ impl PathName {
             PathName::TouchCan | PathName::WebCan => (10_000, 50),
             PathName::ArmCommand => (20, 2),
             PathName::ArmRt => (180, 36),
+            PathName::Estop => (200, 3),
         };
         if quick { q } else { full }
     }
@@ -113,7 +123,7 @@ pub struct LatencyArgs {
     #[arg(long, value_enum)]
     pub path: Vec<PathName>,
     /// Probes per path (sync-state: cycles; arm-rt: 28 ms cycles; touch-can,
-    /// web-can: TUIO events, one per 10 ms).
+    /// web-can: TUIO events, one per 10 ms; estop: stops per trigger).
     #[arg(long)]
     pub count: Option<u64>,
     /// touch-can: the fingers down, 1 (the thumb, which slides) or 2 (the
@@ -138,6 +148,11 @@ pub struct LatencyArgs {
     /// A few seconds: only check that every path produces samples.
     #[arg(long)]
     pub quick: bool,
+    /// estop: the triggers (repeat the flag; default `stop` and `web`, on
+    /// the running set). `sigint` starts a `dexctl up` of its own per
+    /// sample, so it is measured alone, on a prefix where no set runs.
+    #[arg(long, value_enum)]
+    pub via: Vec<Via>,
     /// (internal) the shared-memory echo process of a run.
     #[arg(long, hide = true, value_name = "RUN_ID")]
     pub shm_echo: Option<u64>,
@@ -148,7 +163,7 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
     if let Some(run_id) = args.shm_echo {
         return shm::echo(prefix, run_id);
     }
-    let paths: Vec<PathName> = if args.path.is_empty() {
+    let mut paths: Vec<PathName> = if args.path.is_empty() {
         ALL_PATHS.to_vec()
     } else {
         ALL_PATHS
@@ -157,13 +172,43 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
             .filter(|p| args.path.contains(p))
             .collect()
     };
+    if args.path.contains(&PathName::Estop) {
+        paths.push(PathName::Estop);
+    }
+    let vias: Vec<Via> = if args.via.is_empty() {
+        vec![Via::Stop, Via::Web]
+    } else {
+        args.via.clone()
+    };
     let count = |p: PathName| args.count.unwrap_or(p.default_count(args.quick)).max(1);
     let clock = figure::RunClock::start();
+    if paths.contains(&PathName::Estop) && vias.contains(&Via::Sigint) {
+        if paths.len() > 1 || vias.len() > 1 {
+            bail!(
+                "--via sigint starts a `dexctl up` of its own per sample on a prefix where no set runs: measure it alone (`--path estop --via sigint`)"
+            );
+        }
+        let wake =
+            platform::WakeUp::start(clock).context("start the wake-up measurement thread")?;
+        let (figures, note) = estop::sigint(prefix, count(PathName::Estop), &clock, &|| {})
+            .context("path estop --via sigint")?;
+        let run = Run {
+            goals: Vec::new(),
+            figures,
+            notes: vec![note],
+            platform: wake.finish(),
+            servo: None,
+            probes_missed: 0,
+            quick: args.quick,
+        };
+        return finish(args, prefix, run, None);
+    }
     let ipc = Ipc::open("dexctl_latency", prefix)?;
     let needs_hand = paths.iter().any(|p| {
         matches!(
             p,
-            PathName::CommandCan
+            PathName::Estop
+                | PathName::CommandCan
                 | PathName::StreamCan
                 | PathName::SyncState
                 | PathName::TactileHalt
@@ -228,7 +273,8 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
         let frac = |f: f64| bar.set_position(base + (f.clamp(0.0, 1.0) * n as f64) as u64);
         let bus_paths = matches!(
             p,
-            PathName::CommandCan
+            PathName::Estop
+                | PathName::CommandCan
                 | PathName::StreamCan
                 | PathName::SyncState
                 | PathName::TactileHalt
@@ -313,13 +359,23 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
                 figures.push(x);
                 figures.push(y);
             }
+            PathName::Estop => {
+                let h = h.context("hand")?;
+                for &via in &vias {
+                    let (figs, note) =
+                        estop::on_the_set(prefix, &ipc, h, &log, via, n, &clock, &tick)
+                            .context("path estop")?;
+                    figures.extend(figs);
+                    notes.push(note);
+                }
+            }
         }
         bar.set_position(base + n);
     }
     bar.finish_and_clear();
     let platform = wake.finish();
     let servo = hand.as_mut().and_then(hand::servo_timing);
-    let mut run = Run {
+    let run = Run {
         goals: Vec::new(),
         figures,
         notes,
@@ -328,6 +384,16 @@ pub fn run(args: &LatencyArgs, prefix: &str) -> anyhow::Result<()> {
         probes_missed: log.missed(),
         quick: args.quick,
     };
+    finish(args, prefix, run, scan_period_ms)
+}
+
+/// The report of `run`: the goals, the table, plots, JSON, the baseline.
+fn finish(
+    args: &LatencyArgs,
+    prefix: &str,
+    mut run: Run,
+    scan_period_ms: Option<f64>,
+) -> anyhow::Result<()> {
     run.goals = goals(&run, scan_period_ms);
     print!("{}", report::table(&run));
     if let Some(dir) = &args.plot {
@@ -473,6 +539,18 @@ fn goals(run: &Run, scan_period_ms: Option<f64>) -> Vec<Goal> {
             met: Some(v <= limit),
             detail: format!("p99 {v:.2} ms, limit {limit:.2} ms"),
         });
+    }
+    for (via, limit_ms) in [("stop", 10.0), ("web", 15.0), ("sigint", 15.0)] {
+        for what in ["hold", "abort"] {
+            if let Some(f) = fig(&format!("estop-{via}-{what}")) {
+                let v = f.quantile_us(0.99) / 1e3;
+                goals.push(Goal {
+                    goal: format!("estop-{via}-{what} p99 ≤ {limit_ms} ms"),
+                    met: Some(v <= limit_ms),
+                    detail: format!("p99 {v:.2} ms over {} stops ({} lost)", f.samples(), f.lost),
+                });
+            }
+        }
     }
     if let Some(f) = fig("touch-can") {
         let v = f.quantile_us(0.99) / 1e3;

@@ -203,7 +203,7 @@ impl Drop for WebProc {
 
 /// The address in the server's "dexctl web: console http://ADDR/ · …"
 /// line.
-fn serving_on(line: &str) -> Option<SocketAddr> {
+pub(super) fn serving_on(line: &str) -> Option<SocketAddr> {
     line.strip_prefix("dexctl web: console http://")?
         .split('/')
         .next()?

@@ -144,3 +144,34 @@ pub fn describe(status: ExitStatus) -> String {
         _ => "ended".to_string(),
     }
 }
+
+/// Waits up to `timeout` for any of `pids` (children of this process) to
+/// exit, waking at once when one does (pidfds, polled), so the supervisor
+/// notices a death within microseconds instead of at its next tick. Does
+/// not reap. Without pidfds (a kernel before 5.3) it sleeps `timeout`.
+pub fn wait_for_exit(pids: &[u32], timeout: Duration) {
+    use std::os::fd::{AsFd, FromRawFd, OwnedFd};
+    let fds: Vec<OwnedFd> = pids
+        .iter()
+        .filter_map(|&pid| {
+            // SAFETY: pidfd_open takes a pid and flags and returns a new
+            // descriptor (or -1); nothing else is touched.
+            let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid as libc::pid_t, 0) };
+            // SAFETY: a non-negative result is a descriptor we now own.
+            (fd >= 0).then(|| unsafe { OwnedFd::from_raw_fd(fd as i32) })
+        })
+        .collect();
+    if fds.len() != pids.len() || fds.is_empty() {
+        std::thread::sleep(timeout);
+        return;
+    }
+    use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
+    let mut polled: Vec<PollFd> = fds
+        .iter()
+        .map(|f| PollFd::new(f.as_fd(), PollFlags::POLLIN))
+        .collect();
+    let ms = u16::try_from(timeout.as_millis()).unwrap_or(u16::MAX);
+    if poll(&mut polled, PollTimeout::from(ms)).is_err() {
+        std::thread::sleep(timeout);
+    }
+}

@@ -6,6 +6,7 @@
 pub mod child;
 pub mod clean;
 pub mod health_board;
+pub mod latch;
 pub mod manifest;
 pub mod plan;
 pub mod restart;

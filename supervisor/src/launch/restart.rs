@@ -1,4 +1,5 @@
-//! The restart policy of `dexctl up`: exponential back-off, and at most
+//! The restart policy of `dexctl up`: the first restart at once, then
+//! exponential back-off, and at most
 //! `max_restarts` restarts of one process within a sliding window, after
 //! which the whole set stops. Pure logic with time passed in, so tests drive
 //! it deterministically.
@@ -27,7 +28,8 @@ pub struct RestartPolicy {
 }
 
 impl RestartPolicy {
-    /// At most `max_restarts` in `window`; delays `initial`, 2·`initial`, … up to `max`.
+    /// At most `max_restarts` in `window`; the first restart in the window
+    /// at once, then after `initial`, 2·`initial`, … up to `max`.
     pub fn new(max_restarts: u32, window: Duration, initial: Duration, max: Duration) -> Self {
         Self {
             max_restarts: max_restarts as usize,
@@ -54,7 +56,16 @@ impl RestartPolicy {
         }
         let n = self.history.len() as u32;
         self.history.push_back(now);
-        let delay = self.initial.saturating_mul(1u32 << n.min(16)).min(self.max);
+        // The first death within the window restarts at once: what the
+        // process left running on its device (a program on the arm) goes on
+        // until its successor stops it. A process that dies again backs off.
+        let delay = match n {
+            0 => Duration::ZERO,
+            n => self
+                .initial
+                .saturating_mul(1u32 << (n - 1).min(16))
+                .min(self.max),
+        };
         Decision::RestartAfter(delay)
     }
 
@@ -78,12 +89,12 @@ mod tests {
     }
 
     #[test]
-    fn backs_off_exponentially_then_gives_up_after_five_in_a_minute() {
+    fn restarts_at_once_then_backs_off_exponentially_then_gives_up_after_five_in_a_minute() {
         let mut p = RestartPolicy::new(5, s(60), Duration::from_millis(250), s(8));
         let delays: Vec<_> = (0..5).map(|i| p.on_death(s(i))).collect();
         assert_eq!(
             delays,
-            [250, 500, 1000, 2000, 4000]
+            [0, 250, 500, 1000, 2000]
                 .map(|ms| Decision::RestartAfter(Duration::from_millis(ms)))
                 .to_vec()
         );
@@ -98,11 +109,11 @@ mod tests {
     #[test]
     fn restarts_older_than_the_window_are_forgotten() {
         let mut p = RestartPolicy::new(2, s(60), s(1), s(8));
-        assert_eq!(p.on_death(s(0)), Decision::RestartAfter(s(1)));
-        assert_eq!(p.on_death(s(10)), Decision::RestartAfter(s(2)));
+        assert_eq!(p.on_death(s(0)), Decision::RestartAfter(s(0)));
+        assert_eq!(p.on_death(s(10)), Decision::RestartAfter(s(1)));
         assert!(matches!(p.on_death(s(20)), Decision::GiveUp { .. }));
         // 71 s: both earlier restarts have left the window.
-        assert_eq!(p.on_death(s(71)), Decision::RestartAfter(s(1)));
+        assert_eq!(p.on_death(s(71)), Decision::RestartAfter(s(0)));
     }
 
     #[test]

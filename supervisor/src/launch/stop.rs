@@ -2,6 +2,14 @@
 //! waits until the processes that own devices confirm it in their
 //! heartbeats.
 //!
+//! With `dexctl up` running, the request goes to it over the control
+//! socket of the run directory ([`crate::launch::latch`]): its latch thread
+//! has its node and publisher open already, so the stop is published the
+//! moment it arrives, and the devices' confirmation (a heartbeat they send
+//! at once when they act on a change) comes back within milliseconds.
+//! Without `dexctl up` (gone, or a set started by hand), `dexctl stop`
+//! opens shared memory itself and publishes.
+//!
 //! When the prefix's shared memory is unusable (damaged, or not ours), a
 //! latch cannot be published: `dexctl stop` then persists the latch in the
 //! run directory (so anything restarted comes up stopped) and sends SIGTERM
@@ -16,19 +24,27 @@ use dex_runtime::ipc::Ipc;
 use dex_runtime::process::EStopPublisher;
 
 use crate::launch::health_board::HealthBoard;
-
-/// Processes that must act on the latch.
-const ACTORS: &[&str] = &["hand_ctl", "arm_bridge"];
+use crate::launch::latch::{Handed, hand_to_up};
 
 /// Latches (`clear == false`) or clears the stop; prints who confirmed.
-/// Falls back to signals for a latch when shared memory fails.
+/// Hands the request to `dexctl up` when it runs; else publishes itself,
+/// falling back to signals for a latch when shared memory fails.
 pub fn stop(prefix: &str, clear: bool) -> anyhow::Result<()> {
     let origin = if clear {
         "dexctl stop --clear"
     } else {
         "dexctl stop"
     };
-    println!("{}", change(prefix, clear, origin)?);
+    match hand_to_up(prefix, clear, origin)? {
+        Handed::Done(sentence) => println!("{sentence}"),
+        Handed::NotTaken(_) => {
+            let result = change(prefix, clear, origin);
+            // With no set running, leave no shared memory of the prefix
+            // behind (refused while any process of it lives).
+            let _ = dex_runtime::ipc::retire_prefix(prefix);
+            println!("{}", result?);
+        }
+    }
     Ok(())
 }
 
@@ -45,7 +61,9 @@ pub fn change(prefix: &str, clear: bool, origin: &str) -> anyhow::Result<String>
             Ok((ipc, board, publisher))
         });
     match opened {
-        Ok((_ipc, board, publisher)) => publish(prefix, clear, origin, publisher, board),
+        Ok((_ipc, board, publisher)) => {
+            crate::launch::latch::change_once(board, publisher, prefix, clear, origin)
+        }
         Err(e) if !clear => stop_by_signals(prefix, &e),
         Err(e) => Err(e.context("cannot clear the emergency stop")),
     }
@@ -121,62 +139,4 @@ fn stop_by_signals(prefix: &str, why: &anyhow::Error) -> anyhow::Result<String> 
         "emergency stop latched by signals (shared memory unusable): stopped {}; run `dexctl clean` before starting the set again",
         names(&targets.iter().collect::<Vec<_>>())
     ))
-}
-
-fn publish(
-    prefix: &str,
-    clear: bool,
-    origin: &str,
-    mut publisher: EStopPublisher,
-    mut board: HealthBoard,
-) -> anyhow::Result<String> {
-    publisher.send(!clear, origin)?;
-    let want = !clear;
-    let start = Instant::now();
-    let end = start + Duration::from_secs(2);
-    // Who is present is learnt from heartbeats: hear every process at least
-    // three beats long before deciding that all present have confirmed.
-    let discover = Duration::from_millis(3 * shm_layout::health::HEARTBEAT_PERIOD_MS);
-    let mut confirmed: Vec<&str> = Vec::new();
-    let mut present: Vec<&str> = Vec::new();
-    while Instant::now() < end {
-        board.poll();
-        present = ACTORS
-            .iter()
-            .copied()
-            .filter(|a| board.get(a).is_some())
-            .collect();
-        confirmed = present
-            .iter()
-            .copied()
-            .filter(|a| board.get(a).is_some_and(|h| (h.estop != 0) == want))
-            .collect();
-        if !present.is_empty() && confirmed.len() == present.len() && start.elapsed() >= discover {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-        let _ = publisher.resend();
-    }
-    let what = if clear { "cleared" } else { "latched" };
-    if present.is_empty() {
-        return Ok(format!(
-            "emergency stop {what}; no hand_ctl or arm_bridge is running on prefix {prefix:?} to confirm it"
-        ));
-    }
-    let missing: Vec<_> = present.iter().filter(|p| !confirmed.contains(p)).collect();
-    if missing.is_empty() {
-        Ok(format!(
-            "emergency stop {what}; confirmed by {}",
-            confirmed.join(", ")
-        ))
-    } else {
-        anyhow::bail!(
-            "emergency stop {what}, but {} did not confirm within 2 s",
-            missing
-                .iter()
-                .map(|s| s.to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        )
-    }
 }

@@ -101,6 +101,14 @@ pub fn up(loaded: &Loaded, plan: Plan, record: Option<&Path>) -> anyhow::Result<
     install_termination_handler();
     let ipc = claim_prefix(&plan.prefix)?;
     let run_dir = prepare_dirs(&plan)?;
+    // The latch, ready before anyone asks: `dexctl stop` hands its request
+    // over the control socket, and SIGINT/SIGTERM latch the moment they come.
+    let latch = crate::launch::latch::LatchService::start(&plan.prefix, "dexctl_up_latch")?;
+    let control = crate::launch::latch::ControlServer::start(
+        &plan.prefix,
+        latch.handle(),
+        dex_runtime::process::termination_wakeup().ok(),
+    )?;
     // The recording starts before the first process, so it holds the
     // whole run, and ends after the last has stopped.
     let recording = match record {
@@ -127,6 +135,8 @@ pub fn up(loaded: &Loaded, plan: Plan, record: Option<&Path>) -> anyhow::Result<
     // then stop the children in reverse order.
     set.stop_children();
     drop(set);
+    drop(control);
+    drop(latch);
     if let Some(r) = recording {
         eprint!("dexctl: {}", r.stop().render());
     }
@@ -347,7 +357,9 @@ impl Set {
     /// Watches the set until Ctrl-C/SIGTERM (Ok) or a process fails for good.
     fn watch_until_stopped(&mut self) -> anyhow::Result<()> {
         loop {
-            std::thread::sleep(TICK);
+            // A child's death wakes the tick at once: a restart of the arm's
+            // bridge is what stops a program its predecessor left running.
+            crate::launch::child::wait_for_exit(&pids_of(&self.slots), TICK);
             if terminate_requested() {
                 return Ok(());
             }
@@ -380,7 +392,7 @@ impl Set {
 
     /// Latches the stop and stops the children in reverse order.
     fn stop_children(&mut self) {
-        if let Err(e) = self.relay.latch("dexctl up shutdown") {
+        if let Err(e) = self.relay.latch(dex_runtime::process::SHUTDOWN_ORIGIN) {
             eprintln!("dexctl: {e:#}; stopping the set anyway");
         }
         std::thread::sleep(Duration::from_millis(50));
@@ -598,6 +610,11 @@ impl Watching<'_> {
                     slot.policy_window_s()
                 );
                 slot.phase = Phase::Waiting(Instant::now() + delay);
+                if delay.is_zero() {
+                    let run = Running::start(&slot.spec, self.prefix)?;
+                    eprintln!("dexctl: restarted {name} (pid {})", run.pid());
+                    slot.phase = Phase::Starting(run);
+                }
                 Ok(())
             }
             Decision::GiveUp { restarts_in_window } => {

@@ -254,6 +254,7 @@ async fn listen(
         udp: Arc::new(udp),
         meta: Arc::new(meta(opts.tuio)),
         stall_timeout: opts.stall_timeout,
+        latch: open_latch(prefix),
     };
     println!(
         "dexctl web: console {} · touch page {} · touch input to TUIO {}",
@@ -318,5 +319,19 @@ mod tests {
             .unwrap();
         assert_eq!(ok.tuio.port(), 4444);
         assert!(ok.token.is_none());
+    }
+}
+
+/// The e-stop latch, opened at start so a press of the button only
+/// publishes (`None`, said on stderr, when its ports cannot be opened now).
+fn open_latch(prefix: &str) -> Option<Arc<crate::launch::latch::LatchService>> {
+    match crate::launch::latch::LatchService::start(prefix, "dexctl_web_latch") {
+        Ok(l) => Some(Arc::new(l)),
+        Err(e) => {
+            eprintln!(
+                "dexctl web: the e-stop latch could not be opened ahead ({e:#}); the button opens it when pressed"
+            );
+            None
+        }
     }
 }

@@ -69,6 +69,9 @@ pub struct App {
     /// How long one document may wait to be sent before the connection
     /// is closed (`--stall-timeout-s`).
     pub stall_timeout: Duration,
+    /// The e-stop latch, its ports open since the server started (`None`:
+    /// they could not be opened then; a press opens them).
+    pub latch: Option<Arc<crate::launch::latch::LatchService>>,
 }
 
 /// The router of `app`.
@@ -170,13 +173,16 @@ async fn api_meta(State(app): State<App>) -> Response {
     axum::Json(app.meta.as_ref().clone()).into_response()
 }
 
-/// Latches or clears the stop through `dexctl stop`'s own code (publish,
-/// persist, wait for the devices to confirm; signals when shared memory is
-/// unusable).
+/// Latches or clears the stop through the latch the server keeps open
+/// (publish, persist, wait for the devices to confirm), or, without one,
+/// through `dexctl stop`'s own code (which opens the ports, and signals
+/// when shared memory is unusable).
 async fn estop(State(app): State<App>, clear: bool) -> Response {
     let prefix = app.prefix.clone();
-    let done = tokio::task::spawn_blocking(move || {
-        crate::launch::stop::change(&prefix, clear, "dexctl web")
+    let latch = app.latch.as_ref().map(|l| l.handle());
+    let done = tokio::task::spawn_blocking(move || match latch {
+        Some(l) => l.change(clear, "dexctl web"),
+        None => crate::launch::stop::change(&prefix, clear, "dexctl web"),
     })
     .await;
     match done {

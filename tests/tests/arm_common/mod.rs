@@ -50,6 +50,16 @@ pub struct Emu {
 impl Emu {
     /// Starts the controller with models/val2 plus `extra` VAL-II files.
     pub fn start(link: &Path, extra: &[PathBuf]) -> Emu {
+        Self::start_with(link, extra, None)
+    }
+
+    /// [`Emu::start`], time-stamping the line's traffic on `emu/probe` of
+    /// `prefix` (command lines by their first byte, as `dexctl latency` reads them).
+    pub fn start_probed(link: &Path, extra: &[PathBuf], prefix: &str) -> Emu {
+        Self::start_with(link, extra, Some(prefix))
+    }
+
+    fn start_with(link: &Path, extra: &[PathBuf], probe_prefix: Option<&str>) -> Emu {
         let (master, slave) = TTYPort::pair().expect("PTY pair");
         let device = slave.name().expect("slave name");
         let _ = std::fs::remove_file(link);
@@ -64,8 +74,14 @@ impl Emu {
         let stop = Arc::new(AtomicBool::new(false));
         let joints = Arc::new(Mutex::new(Joints::default()));
         let (s, j) = (stop.clone(), joints.clone());
+        let probe = probe_prefix.map(|p| {
+            let publisher = hw_emu::probe::ProbePub::open(p, hw_emu::probe::Source::Puma)
+                .expect("emu/probe publisher");
+            hw_emu::probe::ArmProbe::new(publisher)
+        });
         let thread = std::thread::spawn(move || {
-            hw_emu::puma::serve(master, j, &config, &s).expect("emulated PUMA controller");
+            hw_emu::puma::serve_probed(master, j, &config, &s, probe)
+                .expect("emulated PUMA controller");
         });
         Emu {
             stop,
@@ -349,5 +365,44 @@ impl Setup {
             client,
             guard,
         }
+    }
+}
+
+/// The command lines the emulated controller received, as its probe on
+/// `emu/probe` time-stamped them (first byte, monotonic ns).
+pub struct LineLog {
+    sub: Subscriber<IpcService, shm_layout::emu::EmuProbe, ()>,
+    /// (time of the first byte, the line's text) in arrival order.
+    pub lines: Vec<(u64, String)>,
+}
+
+impl LineLog {
+    /// Subscribes through `ipc` (before the lines of interest are sent).
+    pub fn new(ipc: &Ipc) -> LineLog {
+        LineLog {
+            sub: ipc
+                .subscriber::<shm_layout::emu::EmuProbe>(&services::EMU_PROBE)
+                .expect("emu/probe"),
+            lines: Vec::new(),
+        }
+    }
+
+    /// Takes what arrived.
+    pub fn poll(&mut self) {
+        while let Ok(Some(p)) = self.sub.receive() {
+            if p.kind == shm_layout::emu::EmuProbeKind::ArmLine.as_u8() {
+                let text = String::from_utf8_lossy(&p.data[..usize::from(p.len)]).into_owned();
+                self.lines.push((p.t_ns, text));
+            }
+        }
+    }
+
+    /// The first `ABORT` line whose first byte came at or after `since_ns`.
+    pub fn abort_since(&mut self, since_ns: u64) -> Option<u64> {
+        self.poll();
+        self.lines
+            .iter()
+            .find(|(t, l)| *t >= since_ns && l == "ABORT")
+            .map(|(t, _)| *t)
     }
 }
