@@ -497,11 +497,15 @@ fn euid() -> u32 {
     unsafe { libc::geteuid() }
 }
 
-/// Reads one request from `conn` and answers it.
+/// Reads one request from `conn` and answers it (a peer of another uid
+/// is refused, after its line is read, so it gets the answer).
 fn answer(conn: UnixStream, latch: &LatchHandle) {
     let reply = |mut c: &UnixStream, line: String| {
         let _ = c.write_all(format!("{}\n", line.replace('\n', " ")).as_bytes());
     };
+    let _ = conn.set_nonblocking(false);
+    let _ = conn.set_read_timeout(Some(Duration::from_secs(2)));
+    let line = read_line(&conn);
     match peer_uid(&conn) {
         Ok(uid) if uid == euid() => {}
         Ok(uid) => {
@@ -516,9 +520,7 @@ fn answer(conn: UnixStream, latch: &LatchHandle) {
         }
         Err(e) => return reply(&conn, format!("error cannot tell the client's uid: {e}")),
     }
-    let _ = conn.set_nonblocking(false);
-    let _ = conn.set_read_timeout(Some(Duration::from_secs(2)));
-    let answer = match read_line(&conn) {
+    let answer = match line {
         Err(e) => Err(anyhow::anyhow!("no request line within 2 s: {e}")),
         Ok(line) => match parse_request(&line) {
             Ok((clear, origin)) => latch.change(clear, origin),

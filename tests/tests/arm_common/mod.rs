@@ -74,12 +74,15 @@ impl Emu {
         let stop = Arc::new(AtomicBool::new(false));
         let joints = Arc::new(Mutex::new(Joints::default()));
         let (s, j) = (stop.clone(), joints.clone());
-        let probe = probe_prefix.map(|p| {
-            let publisher = hw_emu::probe::ProbePub::open(p, hw_emu::probe::Source::Puma)
-                .expect("emu/probe publisher");
-            hw_emu::probe::ArmProbe::new(publisher)
-        });
+        let probe_prefix = probe_prefix.map(str::to_string);
         let thread = std::thread::spawn(move || {
+            // The publisher lives in the thread that uses it (iceoryx2's
+            // ports are not Send).
+            let probe = probe_prefix.map(|p| {
+                let publisher = hw_emu::probe::ProbePub::open(&p, hw_emu::probe::Source::Puma)
+                    .expect("emu/probe publisher");
+                hw_emu::probe::ArmProbe::new(publisher)
+            });
             hw_emu::puma::serve_probed(master, j, &config, &s, probe)
                 .expect("emulated PUMA controller");
         });
