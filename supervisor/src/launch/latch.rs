@@ -333,7 +333,7 @@ fn serve(mut l: Latcher, rx: &Receiver<Ask>) {
                 match l.publisher.send(want, &origin) {
                     Ok(_) => {
                         // A change supersedes those of the other way still waiting.
-                        for p in pending.drain(..).collect::<Vec<_>>() {
+                        for p in std::mem::take(&mut pending) {
                             if p.want == want {
                                 pending.push(p);
                             } else {

@@ -280,6 +280,20 @@ async fn listen(
     .context("serve")
 }
 
+/// The e-stop latch, opened at start so a press of the button only
+/// publishes (`None`, said on stderr, when its ports cannot be opened now).
+fn open_latch(prefix: &str) -> Option<Arc<crate::launch::latch::LatchService>> {
+    match crate::launch::latch::LatchService::start(prefix, "dexctl_web_latch") {
+        Ok(l) => Some(Arc::new(l)),
+        Err(e) => {
+            eprintln!(
+                "dexctl web: the e-stop latch could not be opened ahead ({e:#}); the button opens it when pressed"
+            );
+            None
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -319,19 +333,5 @@ mod tests {
             .unwrap();
         assert_eq!(ok.tuio.port(), 4444);
         assert!(ok.token.is_none());
-    }
-}
-
-/// The e-stop latch, opened at start so a press of the button only
-/// publishes (`None`, said on stderr, when its ports cannot be opened now).
-fn open_latch(prefix: &str) -> Option<Arc<crate::launch::latch::LatchService>> {
-    match crate::launch::latch::LatchService::start(prefix, "dexctl_web_latch") {
-        Ok(l) => Some(Arc::new(l)),
-        Err(e) => {
-            eprintln!(
-                "dexctl web: the e-stop latch could not be opened ahead ({e:#}); the button opens it when pressed"
-            );
-            None
-        }
     }
 }
