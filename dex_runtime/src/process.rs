@@ -356,27 +356,6 @@ impl EStopPublisher {
             .map_err(|e| crate::ipc::ice("connect", services::SYSTEM_ESTOP.name, e))
     }
 
-    /// Offers the newest change seen again, under its own sequence number
-    /// (0 when there was none): every watch that has it ignores it (only a
-    /// higher number counts), so it changes nothing. It is for a publisher
-    /// kept ready for a stop: a subscriber's first sample from a publisher
-    /// costs it far more than the next ones (hand_ctl took it ~190 ms
-    /// late), and this makes that first sample not be the stop.
-    pub fn warm(&mut self) -> Result<(), IpcError> {
-        self.watch.poll();
-        let sample = EStop {
-            seq: self.watch.seq(),
-            time_ns: monotonic_ns(),
-            latched: u8::from(self.watch.latched()),
-            _pad: [0; 7],
-            origin: self.watch.origin,
-        };
-        self.publisher
-            .send_copy(sample)
-            .map(|_| ())
-            .map_err(|e| crate::ipc::ice("publish", services::SYSTEM_ESTOP.name, e))
-    }
-
     /// Sends the last change again (same sequence number: idempotent).
     pub fn resend(&mut self) -> Result<(), IpcError> {
         let Some(sample) = self.last else {

@@ -51,10 +51,6 @@ const PRESENT_WITHIN_NS: u64 = 1_000_000_000;
 /// three heartbeat periods.
 const DISCOVER: Duration = Duration::from_millis(3 * shm_layout::health::HEARTBEAT_PERIOD_MS);
 
-/// How often the latch thread offers the newest change again, unchanged
-/// ([`EStopPublisher::warm`]).
-const WARM_EVERY: Duration = Duration::from_secs(1);
-
 /// The control socket of `prefix`.
 pub fn socket_path(prefix: &str) -> PathBuf {
     dex_runtime::rundir::run_dir(prefix).join(CONTROL_SOCKET)
@@ -306,17 +302,11 @@ impl LatchHandle {
 fn serve(mut l: Latcher, rx: &Receiver<Ask>) {
     let mut pending: Vec<Pending> = Vec::new();
     let mut last_resend = Instant::now();
-    let mut last_warm = Instant::now() - WARM_EVERY;
     loop {
         if pending.is_empty() {
             // Connected to every subscriber before the stop comes (a
-            // restarted hand_ctl has a new one), and each has had a first
-            // sample from us: the stop only publishes.
+            // restarted hand_ctl has a new one): the stop only publishes.
             let _ = l.publisher.connect();
-            if last_warm.elapsed() >= WARM_EVERY {
-                last_warm = Instant::now();
-                let _ = l.publisher.warm();
-            }
         }
         let wait = if pending.is_empty() {
             Duration::from_millis(100)
