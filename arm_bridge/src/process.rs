@@ -17,6 +17,11 @@
 //! left it idle itself on the link before. So a bridge that was killed and
 //! restarted stops whatever its predecessor started, and a latched e-stop
 //! is enforced at once however it was latched while the bridge was gone.
+//! At start that ABORT is the process's very first act ([`early_abort`]),
+//! before its shared memory and ports, and it is recorded in `recent`
+//! ([`CONNECT_ABORT_MESSAGE`]). A latch of the e-stop sends ABORT too,
+//! whatever the bridge believes runs; the loop polls the latch every
+//! millisecond at least.
 //!
 //! Streaming: `stream_start` enters the real-time path mode (and ends
 //! `done` at once); each `stream_increment` is the pose change of the next
