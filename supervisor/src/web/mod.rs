@@ -352,6 +352,7 @@ async fn listen(
         udp: Arc::new(udp),
         meta: Arc::new(meta(opts.tuio)),
         stall_timeout: opts.stall_timeout,
+        latch: open_latch(prefix),
     };
     print_addresses(
         "dexctl web",
@@ -377,6 +378,20 @@ async fn listen(
     })
     .await
     .context("serve")
+}
+
+/// The e-stop latch, opened at start so a press of the button only
+/// publishes (`None`, said on stderr, when its ports cannot be opened now).
+fn open_latch(prefix: &str) -> Option<Arc<crate::launch::latch::LatchService>> {
+    match crate::launch::latch::LatchService::start(prefix, "dexctl_web_latch") {
+        Ok(l) => Some(Arc::new(l)),
+        Err(e) => {
+            eprintln!(
+                "dexctl web: the e-stop latch could not be opened ahead ({e:#}); the button opens it when pressed"
+            );
+            None
+        }
+    }
 }
 
 #[cfg(test)]
