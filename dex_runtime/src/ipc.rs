@@ -242,6 +242,13 @@ fn is_management_segment(path: &std::path::Path, suffix: &str) -> bool {
 /// once; that segment is 0666 for a moment too, but nothing ever uses it.
 fn management_template(suffix: &str) -> Result<(String, Vec<u8>), IpcError> {
     static TEMPLATE: std::sync::OnceLock<(String, Vec<u8>)> = std::sync::OnceLock::new();
+    // Threads of one process share the scratch prefix: one learns it while
+    // the others wait (a second node of the prefix, dropped, would remove
+    // the segment the first is reading).
+    static LEARNING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _learning = LEARNING
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     if let Some(t) = TEMPLATE.get() {
         return Ok(t.clone());
     }

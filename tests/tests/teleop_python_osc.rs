@@ -48,6 +48,9 @@ outer.add_content(frame([6], [(6, 0.8, 0.4, 0.5, -1.0, 2.0)], 2))
 client.send(outer.build())
 client.send(frame([6], [(6, 0.1, 0.1, 0.0, 0.0, 0.0)], 1))  # late: must be dropped
 client.send_message("/dexctl/accel", [0.0, -0.5, -0.866])
+# A tracker keeps its socket while the listener reads (a datagram whose
+# sending socket has closed is dropped: its owner cannot be told).
+sys.stdin.read()
 "#;
 
 #[test]
@@ -58,15 +61,12 @@ fn python_osc_tuio_bundles_decode_into_the_cursors_sent() {
     }
     let mut listener = TuioListener::bind(SocketAddr::from(([127, 0, 0, 1], 0)), &[]).unwrap();
     let port = listener.local_addr().unwrap().port();
-    let out = Command::new("python3")
+    let mut sender = Command::new("python3")
         .args(["-c", SENDER_PY, &port.to_string()])
-        .output()
+        .stdin(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
         .expect("python3");
-    assert!(
-        out.status.success(),
-        "sender failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let mut dec = TuioDecoder::new();
     let mut frames = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(10);
@@ -79,6 +79,13 @@ fn python_osc_tuio_bundles_decode_into_the_cursors_sent() {
         dec.feed(d.bytes, 0, &mut frames);
         datagrams += 1;
     }
+    drop(sender.stdin.take());
+    let out = sender.wait_with_output().expect("python3");
+    assert!(
+        out.status.success(),
+        "sender failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_eq!(dec.counters().dropped(), 1, "{:?}", dec.counters());
     assert_eq!(dec.counters().late_frames, 1);
     assert_eq!(frames.len(), 2);
